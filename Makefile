@@ -1,0 +1,52 @@
+# dexter-drake: two commands on a fresh machine.
+#   make demo   runs the main job (writes out/)
+#   make test   runs the test suite
+#   make bench  runs the benchmarks (writes bench/results/*.json and prints a table)
+# Each target bootstraps .venv from pyproject.toml and installs the Debian packages it
+# needs (graphviz for `dot`; EGL/Mesa for headless camera rendering) when missing.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SYSTEM_PACKAGES := graphviz libegl1 libegl-mesa0 libgl1-mesa-dri
+JOBS ?= 2
+
+export DRAKE_ALLOW_NETWORK := meshcat
+export MPLBACKEND := Agg
+
+.PHONY: all demo test bench system-deps venv clean
+
+all: test
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+system-deps:
+	@missing=""; \
+	for p in $(SYSTEM_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  SUDO=""; [ "$$(id -u)" -eq 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+
+test: system-deps $(STAMP)
+	$(PY) -m pytest -q
+
+demo: system-deps $(STAMP)
+	$(PY) -m dexter_drake.cli demo --out out --jobs $(JOBS)
+
+bench: system-deps $(STAMP)
+	$(PY) -m bench.run
+
+clean:
+	rm -rf out bench/results .pytest_cache

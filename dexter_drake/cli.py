@@ -1,0 +1,55 @@
+"""The `dexter-drake` command line.
+
+Each group of subcommands lives in its own `dexter_drake.cli_*` module with a
+`register(subparsers)` function that adds its parsers and sets `func`. Those
+modules keep heavy imports (pydrake) inside their functions so that `--help` and
+argument errors stay fast.
+
+Bad input (a `ConfigError`) prints one line naming the file, the field and the
+reason, and exits with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from dexter_drake.errors import ConfigError
+
+# Modules that contribute subcommands, in the order they appear in --help.
+COMMAND_MODULES = (
+    "dexter_drake.cli_station",  # graph, view
+)
+
+
+class UsageError(Exception):
+    """A bad combination of command-line options (exit status 2)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dexter-drake",
+        description="Affordance exploration with an intrinsic reward (Hart, ICDL 2009) on Drake.")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args.func(args)
+    except (ConfigError, UsageError) as e:
+        print(f"dexter-drake: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dexter-drake: interrupted", file=sys.stderr)
+        return 130
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

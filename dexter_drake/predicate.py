@@ -1,0 +1,188 @@
+"""The four-valued predicate of the paper, shared by both layers.
+
+Eq. (1) summarises a controller by p(phi, phi-dot) and Eq. (3) summarises an
+affordance model by p(Sigma-dot); both take values in {X, -, 0, 1}. One type and
+one quiescence detector serve both, so the symmetry the paper points out between
+control programs and knowledge structures is visible in the code.
+
+Values are small integers so that a predicate travels on a numeric Drake port:
+X = -2 (unknown: not running / no experience), "-" = -1 (undefined reference:
+no target stimulus / undefined features), 0 = transient, 1 = quiescent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import Sequence
+
+import numpy as np
+
+
+class Predicate(enum.IntEnum):
+    """p in {X, -, 0, 1} (paper Eqs. 1 and 3)."""
+
+    UNKNOWN = -2  # "X": not running, or no experience yet
+    UNDEFINED = -1  # "-": no target stimulus / undefined features
+    TRANSIENT = 0  # "0": |rate| > epsilon
+    QUIESCENT = 1  # "1": |rate| <= epsilon
+
+    @property
+    def symbol(self) -> str:
+        """The paper's symbol: "X", "-", "0" or "1"."""
+        return _SYMBOLS[self]
+
+    @classmethod
+    def from_symbol(cls, symbol: str) -> "Predicate":
+        """Inverse of `symbol`; raises ValueError on anything else."""
+        for p, s in _SYMBOLS.items():
+            if s == symbol:
+                return p
+        raise ValueError(f"not a predicate symbol: {symbol!r} (use X, -, 0 or 1)")
+
+    @classmethod
+    def from_value(cls, value: float) -> "Predicate":
+        """Decodes a value read from a numeric port; NaN or junk reads as X."""
+        if value is None or not math.isfinite(value):
+            return cls.UNKNOWN
+        try:
+            return cls(int(round(value)))
+        except ValueError:
+            return cls.UNKNOWN
+
+
+_SYMBOLS = {
+    Predicate.UNKNOWN: "X",
+    Predicate.UNDEFINED: "-",
+    Predicate.TRANSIENT: "0",
+    Predicate.QUIESCENT: "1",
+}
+
+
+def state_symbol(predicates: Sequence[Predicate | int | float]) -> str:
+    """A predicate vector as the paper writes states, e.g. (0, -) -> "0-"."""
+    return "".join(Predicate.from_value(float(p)).symbol for p in predicates)
+
+
+def parse_state(symbols: str) -> tuple[Predicate, ...]:
+    """Inverse of `state_symbol`: "0-" -> (TRANSIENT, UNDEFINED)."""
+    return tuple(Predicate.from_symbol(s) for s in symbols)
+
+
+@dataclasses.dataclass(frozen=True)
+class QuiescenceConfig:
+    """Parameters of a quiescence detector.
+
+    Attributes:
+        epsilon: threshold on |rate| (units of the signal per unit of time
+            between samples; epsilon_phi for controllers, epsilon_m for models).
+        filter_time_constant: time constant of the first-order low-pass filter
+            on the rate (same time unit as `dt`); 0 disables filtering.
+        hold: how long |filtered rate| must stay <= epsilon before the predicate
+            becomes 1 (hysteresis against chatter); 0 gives 1 at once.
+        release: how long |filtered rate| must stay > epsilon before a
+            quiescent predicate falls back to 0; 0 falls back at once.
+    """
+
+    epsilon: float
+    filter_time_constant: float = 0.0
+    hold: float = 0.0
+    release: float = 0.0
+
+    def __post_init__(self):
+        for name in ("epsilon", "filter_time_constant", "hold", "release"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"QuiescenceConfig.{name} must be finite and >= 0, got {value}")
+
+
+# Layout of a detector's state vector; a plain float vector, so it can live in
+# Drake discrete state and be copied, compared and reset like any other state.
+_PREV, _RATE, _HAS_PREV, _TIMER, _P = range(5)
+STATE_SIZE = 5
+
+
+def initial_state() -> np.ndarray:
+    """Detector state before any sample: no previous value, predicate X."""
+    state = np.zeros(STATE_SIZE)
+    state[_P] = Predicate.UNKNOWN
+    return state
+
+
+def filtered_rate(state: np.ndarray) -> float:
+    """The detector's current filtered rate estimate (NaN before two samples)."""
+    return float(state[_RATE]) if state[_HAS_PREV] >= 2 else float("nan")
+
+
+def predicate_of(state: np.ndarray) -> Predicate:
+    """The predicate held in a detector state."""
+    return Predicate.from_value(float(state[_P]))
+
+
+def quiescence_step(state: np.ndarray, value: float, dt: float, config: QuiescenceConfig,
+                    *, running: bool = True, defined: bool = True,
+                    rate: float | None = None) -> np.ndarray:
+    """Advances a quiescence detector by one sample and returns its new state.
+
+    Args:
+        state: the detector state (see `initial_state`); not modified.
+        value: the monitored scalar (phi for a controller, Sigma for a model).
+        dt: time since the previous sample (> 0); 1 for "per execution".
+        config: thresholds, filter and hysteresis.
+        running: False gives X (the controller is not running) and forgets the
+            previous sample, so a restart is a fresh transient.
+        defined: False gives "-" (no stimulus / undefined features); the
+            previous sample is forgotten for the same reason.
+        rate: when given, used instead of the finite difference of `value`
+            (e.g. an analytic phi-dot, or a normalised change in variance).
+
+    A NaN `value` or `rate` is treated as undefined ("-"): NaN never enters the
+    filter.
+    """
+    new = np.array(state, dtype=float, copy=True)
+    if not running:
+        new[:] = initial_state()
+        return new
+    value = float(value)
+    if rate is not None:
+        rate = float(rate)
+    if not defined or not math.isfinite(value) or (rate is not None and not math.isfinite(rate)):
+        new[:] = initial_state()
+        new[_P] = Predicate.UNDEFINED
+        return new
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be finite and > 0, got {dt}")
+
+    if rate is None:
+        if new[_HAS_PREV] < 1:
+            # First sample of a run: no rate yet, the controller is transient.
+            new[_PREV] = value
+            new[_HAS_PREV] = 1
+            new[_TIMER] = 0.0
+            new[_P] = Predicate.TRANSIENT
+            return new
+        rate = (value - new[_PREV]) / dt
+    if new[_HAS_PREV] < 2:
+        new[_RATE] = rate  # the first rate initialises the filter
+    else:
+        tau = config.filter_time_constant
+        a = 1.0 if tau == 0.0 else dt / (tau + dt)
+        new[_RATE] += a * (rate - new[_RATE])
+    new[_PREV] = value
+    new[_HAS_PREV] = 2
+
+    quiet = abs(new[_RATE]) <= config.epsilon
+    current = Predicate.from_value(new[_P])
+    if current == Predicate.QUIESCENT:
+        # Stay at 1 until the rate has been above epsilon for `release`.
+        new[_TIMER] = 0.0 if quiet else new[_TIMER] + dt
+        if not quiet and new[_TIMER] >= config.release:
+            new[_P], new[_TIMER] = Predicate.TRANSIENT, 0.0
+    else:
+        new[_TIMER] = new[_TIMER] + dt if quiet else 0.0
+        if quiet and new[_TIMER] >= config.hold:
+            new[_P], new[_TIMER] = Predicate.QUIESCENT, 0.0
+        else:
+            new[_P] = Predicate.TRANSIENT
+    return new

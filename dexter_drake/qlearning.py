@@ -1,0 +1,99 @@
+"""Tabular Q-learning over predicate states, shared by schemas and model exploration programs.
+
+Both the schemas (learned with the MMI reward, Sec. II-4) and the model
+exploration programs (learned with r_aff, Sec. III-A) are MDPs over predicate
+states, learned with one-step Q-learning [Sutton & Barto 1998, Sec. 6.5]:
+
+    Q(s, a) <- Q(s, a) + alpha * (r + gamma * max_a' Q(s', a') - Q(s, a)).
+
+States are keys such as "0-1" (see `dexter_drake.predicate.state_symbol`).
+Randomness comes from `rng_stream(seed, *keys)`, a generator derived from the
+seed and the decision's coordinates (trial, step), so no generator state has to
+be carried and a trial gives the same result serial or in a worker process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import numpy as np
+
+
+def rng_stream(seed: int, *keys: int) -> np.random.Generator:
+    """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+
+
+@dataclasses.dataclass
+class QTable:
+    """Q values per state key, one entry per action; unseen states read `initial`.
+
+    Attributes:
+        actions: action names, in the order of the value vectors.
+        values: state key -> Q vector (len(actions)).
+        initial: value of an unvisited (state, action).
+    """
+
+    actions: tuple[str, ...]
+    values: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    initial: float = 0.0
+
+    def q(self, state: str) -> np.ndarray:
+        """Q vector of `state` (a copy; `initial` everywhere if unvisited)."""
+        v = self.values.get(state)
+        return np.full(len(self.actions), self.initial) if v is None else v.copy()
+
+    def index(self, action: str) -> int:
+        return self.actions.index(action)
+
+    def update(self, state: str, action: int, reward: float, next_state: str | None,
+               learning_rate: float, discount: float) -> float:
+        """One Q-learning backup in place; `next_state=None` is terminal. Returns the TD error."""
+        if not np.isfinite(reward):
+            raise ValueError(f"non-finite reward {reward} for {state!r}, action {action}")
+        row = self.values.setdefault(state, np.full(len(self.actions), self.initial))
+        bootstrap = 0.0 if next_state is None else discount * float(np.max(self.q(next_state)))
+        delta = reward + bootstrap - row[action]
+        row[action] += learning_rate * delta
+        return float(delta)
+
+    def greedy(self, state: str, allowed: Sequence[bool] | None = None) -> int:
+        """Index of the best allowed action; ties go to the lowest index."""
+        q = self.q(state)
+        if allowed is not None:
+            q = np.where(np.asarray(allowed, bool), q, -np.inf)
+        return int(np.argmax(q))
+
+    def copy(self) -> "QTable":
+        return QTable(self.actions, {k: v.copy() for k, v in self.values.items()}, self.initial)
+
+    def to_json(self) -> dict:
+        return {"actions": list(self.actions), "initial": self.initial,
+                "values": {k: [float(x) for x in v] for k, v in sorted(self.values.items())}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "QTable":
+        actions = tuple(data["actions"])
+        values = {}
+        for key, row in data["values"].items():
+            if len(row) != len(actions):
+                raise ValueError(f"state {key!r} has {len(row)} values for {len(actions)} actions")
+            values[key] = np.asarray(row, dtype=float)
+        return cls(actions, values, float(data.get("initial", 0.0)))
+
+
+def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generator,
+                   allowed: Sequence[bool] | None = None) -> int:
+    """Epsilon-greedy choice: with probability epsilon a uniformly random allowed
+    action, otherwise a greedy one (ties broken uniformly at random)."""
+    q = np.asarray(q_values, dtype=float)
+    mask = np.ones(q.shape, bool) if allowed is None else np.asarray(allowed, bool)
+    if not mask.any():
+        raise ValueError("no allowed action")
+    candidates = np.flatnonzero(mask)
+    if rng.random() < epsilon:
+        return int(rng.choice(candidates))
+    best = q[candidates].max()
+    ties = candidates[q[candidates] == best]
+    return int(ties[0] if len(ties) == 1 else rng.choice(ties))

@@ -1,0 +1,279 @@
+"""Scenarios as data: the robot's layout, the scene's objects, the behaviours explored.
+
+A scenario is a YAML file loaded into these dataclasses with Drake's typed YAML
+loader (`dexter_drake.typed_yaml.load_typed`) and then checked for meaning
+(`validate`). Every error is a `ConfigError` naming the file and the field.
+
+Frames and units: world frame, x forward from the robot, z up, metres, radians,
+seconds. Action counts (`appears_after`, `after`) are numbers of actions taken
+by the model exploration program before the event applies.
+"""
+
+# No `from __future__ import annotations`: Drake's typed YAML loader reads
+# dataclass field types at run time.
+import dataclasses
+import math
+import re
+from importlib import resources
+from pathlib import Path
+
+from dexter_drake.colours import COLOURS
+from dexter_drake.errors import ConfigError
+from dexter_drake.typed_yaml import load_typed
+
+SHAPES = ("ball", "table")
+SCHEMAS = ("SEARCHTRACK", "REACHTOUCH")
+_BEHAVIOUR = re.compile(r"^\s*([A-Z]+)\s*\(\s*([a-z]+)\s*\)\s*$")
+
+
+@dataclasses.dataclass
+class Displacement:
+    """A one-off move of an object's nominal position (paper, experiment 3).
+
+    Attributes:
+        after: number of actions taken before the move applies.
+        offset: added to the nominal position, m (world frame).
+    """
+
+    after: int = 0
+    offset: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclasses.dataclass
+class SceneObject:
+    """An object in the scene: the green table or a coloured ball.
+
+    Attributes:
+        name: unique name, e.g. "red_ball".
+        colour: a colour class of `dexter_drake.colours` ("red", "yellow", ...).
+        shape: "ball" (a free body) or "table" (welded to the world).
+        position: nominal position, m: a ball's centre, or the centre of the
+            table's top face.
+        size: ball: [radius]; table: [length_x, width_y, thickness_z], m.
+        mass: kg (balls only).
+        relocation_variance: variance of the relocation of the object about its
+            nominal position after each action, per horizontal axis, m^2 (see
+            docs/interpretation.md for how the paper's "0.01m" is read).
+        appears_after: number of actions before the object is placed (0: from
+            the start).
+        displacements: moves of the nominal position during a trial.
+    """
+
+    name: str = ""
+    colour: str = ""
+    shape: str = "ball"
+    position: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    size: list[float] = dataclasses.field(default_factory=list)
+    mass: float = 0.1
+    relocation_variance: float = 0.0
+    appears_after: int = 0
+    displacements: list[Displacement] = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass
+class Layout:
+    """Dexter's layout: estimates (dexter_parameters.md, "E"), so parameters here.
+
+    Attributes:
+        torso_position: world position of the torso's base centre on the floor, m.
+        shoulder_spacing: distance between the two shoulder centres, m.
+        shoulder_height: height of the shoulder centres above the floor, m.
+        pan_above_shoulders: pan-axis height above the shoulder line, m.
+        tilt_above_pan: tilt-axis height above the pan base, m.
+        camera_baseline: distance between the two camera centres, m.
+    """
+
+    torso_position: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    shoulder_spacing: float = 0.80
+    shoulder_height: float = 1.10
+    pan_above_shoulders: float = 0.30
+    tilt_above_pan: float = 0.10
+    camera_baseline: float = 0.22
+
+
+@dataclasses.dataclass
+class Cameras:
+    """The BiSight head's two RGB-D cameras.
+
+    Attributes:
+        width, height: image size, pixels.
+        fov_y: vertical field of view, rad.
+        rate: image rate, Hz.
+        near, far: clipping and depth range, m.
+    """
+
+    width: int = 320
+    height: int = 240
+    fov_y: float = 0.9
+    rate: float = 10.0
+    near: float = 0.05
+    far: float = 5.0
+
+
+@dataclasses.dataclass
+class Exploration:
+    """Parameters of the model exploration program (paper, Sec. IV-A).
+
+    Attributes:
+        epsilon: epsilon-greedy exploration rate (paper: 0.05).
+        rho: cost of each non-NOOP action (paper: 0.05).
+        epsilon_m: model-variance quiescence threshold (paper: 0.1).
+        learning_rate: Q-learning step size alpha (not given in the paper).
+        discount: Q-learning discount gamma (not given in the paper).
+    """
+
+    epsilon: float = 0.05
+    rho: float = 0.05
+    epsilon_m: float = 0.1
+    learning_rate: float = 0.5
+    discount: float = 0.0
+
+
+@dataclasses.dataclass
+class Scenario:
+    """One scene and what the robot explores in it.
+
+    Attributes:
+        name: a short name, used for output folders.
+        time_step: MultibodyPlant discrete time step, s.
+        layout: the robot's layout parameters.
+        cameras: the head cameras.
+        objects: the table and balls.
+        behaviours: the actions explored, e.g. ["REACHTOUCH(red)"]; NOOP is
+            always added last by the explorer and is not listed here.
+        exploration: the model exploration program's parameters.
+    """
+
+    name: str = "scenario"
+    time_step: float = 0.001
+    layout: Layout = dataclasses.field(default_factory=Layout)
+    cameras: Cameras = dataclasses.field(default_factory=Cameras)
+    objects: list[SceneObject] = dataclasses.field(default_factory=list)
+    behaviours: list[str] = dataclasses.field(default_factory=list)
+    exploration: Exploration = dataclasses.field(default_factory=Exploration)
+
+
+def parse_behaviour(text: str) -> tuple[str, str]:
+    """"REACHTOUCH(red)" -> ("REACHTOUCH", "red"); ValueError if malformed."""
+    m = _BEHAVIOUR.match(text)
+    if not m or m.group(1) not in SCHEMAS:
+        raise ValueError(f"{text!r} is not SCHEMA(colour) with SCHEMA one of {', '.join(SCHEMAS)}")
+    if m.group(2) not in COLOURS:
+        raise ValueError(f"unknown colour {m.group(2)!r} in {text!r}; known: {', '.join(sorted(COLOURS))}")
+    return m.group(1), m.group(2)
+
+
+def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
+    """Checks the meaning of a loaded scenario; raises ConfigError naming the field."""
+
+    def fail(field: str, reason: str):
+        raise ConfigError(file, field, reason)
+
+    if not scenario.name:
+        fail("name", "must not be empty")
+    if not scenario.time_step > 0.0:
+        fail("time_step", f"must be > 0, got {scenario.time_step}")
+    lay = scenario.layout
+    if len(lay.torso_position) != 3:
+        fail("layout.torso_position", "must have 3 entries [x, y, z]")
+    for key in ("shoulder_spacing", "shoulder_height", "camera_baseline"):
+        if not getattr(lay, key) > 0.0:
+            fail(f"layout.{key}", f"must be > 0, got {getattr(lay, key)}")
+    cam = scenario.cameras
+    if cam.width <= 0 or cam.height <= 0:
+        fail("cameras.width", "image size must be positive")
+    if not 0.0 < cam.fov_y < math.pi:
+        fail("cameras.fov_y", f"must be in (0, pi) rad, got {cam.fov_y}")
+    if not cam.rate > 0.0:
+        fail("cameras.rate", f"must be > 0 Hz, got {cam.rate}")
+    if not 0.0 < cam.near < cam.far:
+        fail("cameras.near", "need 0 < near < far")
+
+    names = set()
+    for i, obj in enumerate(scenario.objects):
+        at = f"objects[{i}]"
+        if not obj.name:
+            fail(f"{at}.name", "must not be empty")
+        if obj.name in names:
+            fail(f"{at}.name", f"duplicate object name {obj.name!r}")
+        names.add(obj.name)
+        if obj.colour not in COLOURS:
+            fail(f"{at}.colour", f"unknown colour {obj.colour!r}; known: {', '.join(sorted(COLOURS))}")
+        if obj.shape not in SHAPES:
+            fail(f"{at}.shape", f"unknown shape {obj.shape!r}; known: {', '.join(SHAPES)}")
+        if len(obj.position) != 3:
+            fail(f"{at}.position", "must have 3 entries [x, y, z] (m)")
+        want = 1 if obj.shape == "ball" else 3
+        if obj.size and len(obj.size) != want:
+            fail(f"{at}.size", f"a {obj.shape} needs {want} size entries")
+        if any(s <= 0.0 for s in obj.size):
+            fail(f"{at}.size", "sizes must be > 0")
+        if not obj.mass > 0.0:
+            fail(f"{at}.mass", f"must be > 0 kg, got {obj.mass}")
+        if obj.relocation_variance < 0.0:
+            fail(f"{at}.relocation_variance", f"must be >= 0, got {obj.relocation_variance}")
+        if obj.appears_after < 0:
+            fail(f"{at}.appears_after", f"must be >= 0, got {obj.appears_after}")
+        for j, d in enumerate(obj.displacements):
+            if d.after < 0:
+                fail(f"{at}.displacements[{j}].after", f"must be >= 0, got {d.after}")
+            if len(d.offset) != 3:
+                fail(f"{at}.displacements[{j}].offset", "must have 3 entries [x, y, z] (m)")
+
+    colours_present = {o.colour for o in scenario.objects}
+    seen = set()
+    for i, text in enumerate(scenario.behaviours):
+        try:
+            _, col = parse_behaviour(text)
+        except ValueError as e:
+            fail(f"behaviours[{i}]", str(e))
+        if text.replace(" ", "") in seen:
+            fail(f"behaviours[{i}]", f"duplicate behaviour {text!r}")
+        seen.add(text.replace(" ", ""))
+        if col not in colours_present:
+            fail(f"behaviours[{i}]", f"no object of colour {col!r} in the scenario")
+
+    ex = scenario.exploration
+    if not 0.0 <= ex.epsilon <= 1.0:
+        fail("exploration.epsilon", f"must be in [0, 1], got {ex.epsilon}")
+    if ex.rho < 0.0:
+        fail("exploration.rho", f"must be >= 0, got {ex.rho}")
+    if ex.epsilon_m < 0.0:
+        fail("exploration.epsilon_m", f"must be >= 0, got {ex.epsilon_m}")
+    if not 0.0 < ex.learning_rate <= 1.0:
+        fail("exploration.learning_rate", f"must be in (0, 1], got {ex.learning_rate}")
+    if not 0.0 <= ex.discount < 1.0:
+        fail("exploration.discount", f"must be in [0, 1), got {ex.discount}")
+    return scenario
+
+
+def load_scenario(filename: str | Path) -> Scenario:
+    """Loads and validates a scenario YAML file."""
+    return validate(load_typed(Scenario, filename=filename), str(filename))
+
+
+def loads_scenario(data: str, name: str = "<string>") -> Scenario:
+    """Loads and validates a scenario from YAML text."""
+    return validate(load_typed(Scenario, data=data, name=name), name)
+
+
+SHIPPED = {
+    "station": "station.yaml",
+    "table": "table.yaml",
+    "three-objects": "three_objects.yaml",
+    "novel-surprise": "novel_surprise.yaml",
+}
+
+
+def shipped_scenario_path(name: str) -> Path:
+    """Path of a scenario shipped in `models/scenarios/` ("table", "three-objects", ...)."""
+    if name not in SHIPPED:
+        raise KeyError(f"no shipped scenario {name!r}; shipped: {', '.join(SHIPPED)}")
+    return Path(str(resources.files("dexter_drake.models").joinpath("scenarios", SHIPPED[name])))
+
+
+def resolve_scenario(name_or_path: str | Path) -> Scenario:
+    """Loads a shipped scenario by name, or a scenario file by path."""
+    if str(name_or_path) in SHIPPED:
+        return load_scenario(shipped_scenario_path(str(name_or_path)))
+    return load_scenario(name_or_path)

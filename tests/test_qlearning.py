@@ -1,0 +1,44 @@
+"""Tabular Q-learning: the backup checked by hand on a two-state example."""
+
+import numpy as np
+import pytest
+
+from dexter_drake.qlearning import QTable, epsilon_greedy, rng_stream
+
+
+def test_two_state_backup_by_hand():
+    dut = QTable(actions=("go", "stay"))
+    # s0 --go--> s1, reward 1; alpha 0.5, gamma 0.9; Q(s1) = 0 so target is 1.
+    assert dut.update("s0", 0, 1.0, "s1", 0.5, 0.9) == pytest.approx(1.0)
+    assert dut.q("s0") == pytest.approx([0.5, 0.0])
+    # s1 --stay--> s0, reward 0: target = 0.9 * max Q(s0) = 0.45.
+    dut.update("s1", 1, 0.0, "s0", 0.5, 0.9)
+    assert dut.q("s1") == pytest.approx([0.0, 0.225])
+    # Terminal transition ignores the bootstrap.
+    dut.update("s0", 0, 1.0, None, 0.5, 0.9)
+    assert dut.q("s0")[0] == pytest.approx(0.75)
+
+
+def test_json_round_trip_and_mismatch():
+    dut = QTable(actions=("a", "b"))
+    dut.update("0-", 1, 2.0, None, 1.0, 0.0)
+    again = QTable.from_json(dut.to_json())
+    assert again.q("0-") == pytest.approx([0.0, 2.0])
+    bad = dut.to_json()
+    bad["values"]["0-"] = [1.0]
+    with pytest.raises(ValueError, match="0-"):
+        QTable.from_json(bad)
+
+
+def test_epsilon_greedy_is_greedy_at_zero_and_respects_the_mask():
+    rng = rng_stream(1, 2)
+    q = np.array([0.0, 3.0, 1.0])
+    assert all(epsilon_greedy(q, 0.0, rng) == 1 for _ in range(20))
+    assert all(epsilon_greedy(q, 0.0, rng, allowed=[True, False, True]) == 2 for _ in range(20))
+    picks = [epsilon_greedy(q, 1.0, rng) for _ in range(3000)]
+    assert np.bincount(picks, minlength=3) / 3000 == pytest.approx([1 / 3] * 3, abs=0.04)
+
+
+def test_rng_stream_is_reproducible():
+    assert rng_stream(7, 1, 2).random() == rng_stream(7, 1, 2).random()
+    assert rng_stream(7, 1, 2).random() != rng_stream(7, 1, 3).random()
