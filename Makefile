@@ -9,7 +9,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SYSTEM_PACKAGES := graphviz libegl1 libegl-mesa0 libgl1-mesa-dri
+SYSTEM_PACKAGES := graphviz libegl1 libegl-mesa0 libgl1-mesa-dri libglib2.0-0
 JOBS ?= 2
 
 export DRAKE_ALLOW_NETWORK := meshcat
