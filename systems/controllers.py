@@ -1,0 +1,722 @@
+"""Controllers c(phi, sigma, tau) of the control basis as Drake systems.
+
+A controller is a `Controller` LeafSystem around a `ControlLaw`: the law turns
+its feedback signal sigma and the resource's kinematics into a potential phi,
+its gradient and the task Jacobian, and the system outputs the reference
+increment delta_tau = -kappa J# grad phi (see `dexter_drake.control_basis`).
+A controller is named by its parts, e.g. `reach(sigma=stereo.red, tau=right_arm)`,
+and that name is the system's name.
+
+Also here: `ResourceKinematics` (frame poses and Jacobians of a resource from a
+MultibodyPlant: "J comes from the plant's Jacobians"), `PrioritizedComposite`
+(c_inf ◁ c_sup with any number of levels), `ReferenceIntegrator` (integrates
+delta_tau into the position reference sent to the motor units) and
+`MotorUnitModel` (a first-order model of the motor units, for analysis).
+
+Every system here except the saccade's target selection is templated on the
+scalar type (`@TemplateSystem.define`), so closed loops built from them can be
+linearised with `pydrake.systems.primitives.Linearize`.
+
+Ports (all vectors):
+    Controller inputs: `enable` (1; > 0.5 means running; unconnected: running)
+        plus the law's inputs (`sigma`, poses, Jacobians).
+    Controller outputs: `delta_tau` (n, rad), `phi` (1), `defined` (1: 1.0
+        when sigma has a target stimulus and the controller runs, else 0.0),
+        `task_jacobian` (m x n, row-major).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from dexter_drake import control_basis, perception, potentials
+
+# Scalar types: double for simulation, AutoDiffXd for Linearize. Symbolic
+# conversion is left out on purpose: the laws compare values (saturation,
+# contact thresholds), so the polynomial analysis in dexter_drake.stability
+# evaluates the laws on Expressions directly instead.
+_SCALARS = [float, AutoDiffXd]
+
+DEFAULT_CONTROL_PERIOD = 0.04  # s: 25 Hz, the control rate of every controller
+
+
+def _value(x) -> float:
+    return float(x.value()) if hasattr(x, "value") else float(x)
+
+
+def _finite(a) -> bool:
+    a = np.asarray(a)
+    if a.dtype != object:
+        return bool(np.all(np.isfinite(a)))
+    return all(math.isfinite(_value(x)) for x in a.ravel())
+
+
+def pose_vector(X) -> np.ndarray:
+    """A pose as the 12-vector used on pose ports: [p (3), R row-major (9)]."""
+    return np.concatenate([np.asarray(X.translation()), np.asarray(X.rotation().matrix()).ravel()])
+
+
+def pose_matrix(v: np.ndarray) -> np.ndarray:
+    """A 12-vector pose back to a 4x4 homogeneous matrix (float or object)."""
+    v = np.asarray(v)
+    X = np.zeros((4, 4), dtype=v.dtype)
+    X[:3, :3] = v[3:12].reshape(3, 3)
+    X[:3, 3] = v[:3]
+    X[3, 3] = 1.0
+    return X
+
+
+# ----------------------------------------------------------------------------------------------
+# Control laws: the numerics of each primitive, scalar-type generic.
+# ----------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    """How a controller descends its potential.
+
+    Attributes:
+        gain: kappa, fraction of the Gauss-Newton step per control period.
+        damping: lambda of the damped pseudo-inverse, in units of J.
+        max_step: largest joint increment per control period, rad.
+    """
+
+    gain: float
+    damping: float
+    max_step: float | None
+
+
+class ControlLaw:
+    """What a primitive controller computes; subclasses define `evaluate`.
+
+    Attributes:
+        name: the controller's name, e.g. "reach(sigma=stereo.red, tau=right_arm)".
+        n: number of motor variables tau.
+        m: task dimension.
+        inputs: input port name -> size (besides `enable`).
+        gains: see `Gains`.
+        state_size: size of the law's discrete state (0: stateless).
+    """
+
+    name: str = "controller"
+    n: int = 0
+    m: int = 0
+    inputs: dict[str, int] = {}
+    gains: Gains = Gains(0.3, 0.01, None)
+    state_size: int = 0
+
+    def evaluate(self, u: dict[str, np.ndarray], state: np.ndarray):
+        """Returns (defined, phi, grad (m), J (m x n)) for inputs `u`."""
+        raise NotImplementedError
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.state_size)
+
+    def update_state(self, u: dict[str, np.ndarray], state: np.ndarray, running: bool) -> np.ndarray:
+        return state
+
+
+class ReachLaw(ControlLaw):
+    """reach: Cartesian squared error between the hand's control point and a 3-D target.
+
+    Inputs: `sigma` (stereo features, see `dexter_drake.perception` STEREO_*),
+    `hand_pose` (12), `hand_jacobian` (6 x n: angular rows, then translational).
+    """
+
+    def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
+                 gains: Gains = Gains(0.3, 0.03, 0.06), target_offset=(0.0, 0.0, 0.0)):
+        self.name = f"reach(sigma={sigma}, tau={tau})"
+        self.n, self.m = n, 3
+        self.inputs = {"sigma": perception.STEREO_SIZE, "hand_pose": 12, "hand_jacobian": 6 * n}
+        self.gains = gains
+        self.target_offset = np.asarray(target_offset, dtype=float)
+
+    def evaluate(self, u, state):
+        sigma = u["sigma"]
+        if _value(sigma[perception.STEREO_FOUND]) < 0.5:
+            return False, None, None, None
+        x = u["hand_pose"][:3]
+        J = u["hand_jacobian"].reshape(6, self.n)[3:6, :]
+        phi, grad = potentials.reach_potential(x, sigma[perception.STEREO_X] + self.target_offset)
+        return True, phi, grad, J
+
+
+class TrackLaw(ControlLaw):
+    """track: image-space squared error of the blob centroids in both cameras.
+
+    Inputs: `left_sigma`, `right_sigma` (blob features), `stereo_sigma` (for
+    the target's depth), `left_camera_pose`, `right_camera_pose` (12),
+    `left_camera_jacobian`, `right_camera_jacobian` (6 x n). J is the camera
+    model's interaction matrix times the camera frame's plant Jacobian. A
+    camera whose blob is absent contributes no rows; with no triangulation the
+    target is placed at `nominal_depth` along the left (or right) ray.
+    """
+
+    def __init__(self, n: int, camera: perception.CameraModel, sigma: str = "red", tau: str = "head",
+                 gains: Gains = Gains(0.4, 20.0, 0.05), nominal_depth: float = 1.0):
+        self.name = f"track(sigma=left_image.{sigma}+right_image.{sigma}, tau={tau})"
+        self.n, self.m = n, 4
+        self.camera = camera
+        self.inputs = {"left_sigma": perception.BLOB_SIZE, "right_sigma": perception.BLOB_SIZE,
+                       "stereo_sigma": perception.STEREO_SIZE,
+                       "left_camera_pose": 12, "right_camera_pose": 12,
+                       "left_camera_jacobian": 6 * n, "right_camera_jacobian": 6 * n}
+        self.gains = gains
+        self.nominal_depth = nominal_depth
+
+    def evaluate(self, u, state):
+        sides = ("left", "right")
+        found = [_value(u[f"{s}_sigma"][perception.BLOB_FOUND]) > 0.5 for s in sides]
+        if not any(found):
+            return False, None, None, None
+        X = {s: pose_matrix(u[f"{s}_camera_pose"]) for s in sides}
+        stereo = u["stereo_sigma"]
+        if _value(stereo[perception.STEREO_FOUND]) > 0.5:
+            p_W = stereo[perception.STEREO_X]
+        else:
+            s = sides[found.index(True)]
+            sig = u[f"{s}_sigma"]
+            ray = self.camera.ray(sig[perception.BLOB_U:perception.BLOB_V + 1]) * self.nominal_depth
+            p_W = X[s][:3, :3] @ ray + X[s][:3, 3]
+        centre = self.camera.principal_point
+        dtype = object if any(np.asarray(v).dtype == object for v in u.values()) else float
+        grad = np.zeros(4, dtype=dtype)
+        J = np.zeros((4, self.n), dtype=dtype)
+        phi = 0.0
+        for k, s in enumerate(sides):
+            if not found[k]:
+                continue
+            R, p = X[s][:3, :3], X[s][:3, 3]
+            p_C = R.T @ (p_W - p)
+            if _value(p_C[2]) <= 0.05:
+                continue  # the target estimate is behind this camera: no rows
+            Jc = u[f"{s}_camera_jacobian"].reshape(6, self.n)
+            dpC = perception.point_in_camera_jacobian(R, p, p_W, Jc[0:3, :], Jc[3:6, :])
+            sig = u[f"{s}_sigma"]
+            phi_k, grad_k = potentials.track_potential(sig[perception.BLOB_U:perception.BLOB_V + 1], centre)
+            phi = phi + phi_k
+            grad[2 * k:2 * k + 2] = grad_k
+            J[2 * k:2 * k + 2, :] = self.camera.image_jacobian(p_C) @ dpC
+        return True, phi, grad, J
+
+
+class TouchLaw(ControlLaw):
+    """touch: the contact potential on the fingertip force magnitudes.
+
+    Inputs: `sigma` (fingertip forces, 3 per fingertip, N, world frame) and
+    `tip{i}_jacobian` (6 x n) for each fingertip i = 1..fingers.
+    """
+
+    def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
+                 tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
+                 gains: Gains = Gains(0.3, 5.0, 0.03)):
+        self.name = f"touch(sigma={sigma}, tau={tau})"
+        self.fingers = len(closing_joints)
+        self.n, self.m = n, self.fingers
+        self.closing_joints = list(closing_joints)
+        self.params = params
+        self.inputs = {"sigma": 3 * self.fingers}
+        self.inputs.update({f"tip{i + 1}_jacobian": 6 * n for i in range(self.fingers)})
+        self.gains = gains
+
+    def evaluate(self, u, state):
+        tips = np.vstack([u[f"tip{i + 1}_jacobian"].reshape(6, self.n)[3:6, :] for i in range(self.fingers)])
+        defined, phi, grad, J = potentials.touch_task(u["sigma"], tips, self.closing_joints, self.params)
+        if not defined:
+            return False, None, None, None
+        return True, phi, grad, J
+
+
+class SaccadeLaw(ControlLaw):
+    """saccade (search): drives pan/tilt towards the least-visited gaze direction.
+
+    Input: `sigma` (the head's joint positions, proprioceptive). State:
+    [target pan, target tilt, visits per grid cell]. When the gaze arrives
+    within `arrive` rad of its target, the target cell is counted as visited
+    and the next least-visited cell becomes the target. With `retarget=False`
+    the target stays fixed (for stability analysis).
+    """
+
+    def __init__(self, n: int, pan_tilt: tuple[int, int] = (0, 1), tau: str = "head",
+                 grid: potentials.SaccadeGrid = potentials.SaccadeGrid(),
+                 gains: Gains = Gains(0.35, 1e-3, 0.06), arrive: float = 0.03, retarget: bool = True,
+                 target: Sequence[float] | None = None):
+        self.name = f"saccade(sigma=head_joints, tau={tau})"
+        self.n, self.m = n, 2
+        self.pan_tilt = list(pan_tilt)
+        self.grid = grid
+        self.inputs = {"sigma": n}
+        self.gains = gains
+        self.arrive = arrive
+        self.retarget = retarget
+        self.target = None if target is None else np.asarray(target, dtype=float)
+        self.state_size = 2 + grid.size
+
+    def initial_state(self):
+        state = np.zeros(self.state_size)
+        # Without a fixed target, the first update chooses one from the gaze (NaN: none yet).
+        state[:2] = self.target if self.target is not None else np.nan
+        return state
+
+    def _target(self, state):
+        return state[:2]
+
+    def evaluate(self, u, state):
+        target = self._target(state)
+        if not _finite(target):
+            return False, None, None, None
+        q = u["sigma"][self.pan_tilt]
+        J = np.zeros((2, self.n))
+        J[0, self.pan_tilt[0]] = J[1, self.pan_tilt[1]] = 1.0
+        phi, grad = potentials.saccade_potential(q, target)
+        return True, phi, grad, J
+
+    def update_state(self, u, state, running):
+        if not self.retarget or not running:
+            return state
+        new = np.array(state, dtype=float)
+        q = np.asarray(u["sigma"], dtype=float)[self.pan_tilt]
+        visits = new[2:]
+        if not np.all(np.isfinite(new[:2])):
+            visits[self.grid.cell_of(q)] += 1.0  # where the gaze starts counts as seen
+            new[:2] = self.grid.centre(self.grid.next_target(visits, q))
+        elif np.linalg.norm(q - new[:2]) < self.arrive:
+            visits[self.grid.cell_of(new[:2])] += 1.0
+            new[:2] = self.grid.centre(self.grid.next_target(visits, q))
+        return new
+
+
+class JointLimitLaw(ControlLaw):
+    """Joint-limit avoidance, an inferior objective: J = I on the resource.
+
+    Input: `sigma` (the resource's joint positions).
+    """
+
+    def __init__(self, lower: Sequence[float], upper: Sequence[float], tau: str = "right_arm",
+                 gains: Gains = Gains(0.05, 1e-3, 0.02)):
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.name = f"joint_limits(sigma={tau}_joints, tau={tau})"
+        self.n = self.m = len(self.lower)
+        self.inputs = {"sigma": self.n}
+        self.gains = gains
+
+    def evaluate(self, u, state):
+        phi, grad = potentials.joint_limit_potential(u["sigma"], self.lower, self.upper)
+        return True, phi, grad, np.eye(self.n)
+
+
+@dataclasses.dataclass
+class _Result:
+    defined: bool = False
+    phi: object = 0.0
+    delta: np.ndarray | None = None
+    J: np.ndarray | None = None
+
+
+@TemplateSystem.define("Controller_", T_list=_SCALARS)
+def Controller_(T):
+
+    class Impl(LeafSystem_[T]):
+        """A primitive controller c(phi, sigma, tau) around a `ControlLaw`."""
+
+        def _construct(self, law: ControlLaw, period: float = DEFAULT_CONTROL_PERIOD, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._law = law
+            self._period = period
+            self.set_name(law.name)
+            self._enable = self.DeclareVectorInputPort("enable", 1)
+            self._inputs = {name: self.DeclareVectorInputPort(name, size) for name, size in law.inputs.items()}
+            if law.state_size:
+                self._state = self.DeclareDiscreteState(law.initial_state())
+                self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0,
+                                                        update=self._update_law_state)
+            else:
+                self._state = None
+            self._result = self.DeclareCacheEntry(
+                description="law result",
+                value_producer=ValueProducer(allocate=lambda: AbstractValue.Make(_Result()),
+                                             calc=self._calc_result),
+                prerequisites_of_calc={self.all_sources_ticket()})
+            self.DeclareVectorOutputPort("delta_tau", law.n, self._calc_delta_tau)
+            self.DeclareVectorOutputPort("phi", 1, self._calc_phi)
+            self.DeclareVectorOutputPort("defined", 1, self._calc_defined)
+            self.DeclareVectorOutputPort("task_jacobian", law.m * law.n, self._calc_task_jacobian)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._law, other._period, converter=converter)
+
+        @property
+        def law(self) -> ControlLaw:
+            return self._law
+
+        @property
+        def controller_name(self) -> str:
+            """The name by parts, e.g. "reach(sigma=stereo.red, tau=right_arm)"."""
+            return self._law.name
+
+        def _running(self, context) -> bool:
+            if not self._enable.HasValue(context):
+                return True
+            return _value(self._enable.Eval(context)[0]) > 0.5
+
+        def _read(self, context):
+            u = {}
+            for name, port in self._inputs.items():
+                if not port.HasValue(context):
+                    return None
+                u[name] = np.asarray(port.Eval(context))
+                if not _finite(u[name]):
+                    return None
+            return u
+
+        def _law_state(self, context):
+            if self._state is None:
+                return np.zeros(0)
+            return np.asarray(context.get_discrete_state(self._state).CopyToVector())
+
+        def _calc_result(self, context, abstract):
+            law = self._law
+            result = _Result(False, 0.0, np.zeros(law.n), np.zeros((law.m, law.n)))
+            u = self._read(context) if self._running(context) else None
+            if u is not None:
+                defined, phi, grad, J = law.evaluate(u, self._law_state(context))
+                if defined and _finite(grad) and _finite(J) and _finite([phi]):
+                    g = law.gains
+                    delta = control_basis.controller_increment(J, grad, g.gain, g.damping, g.max_step)
+                    if _finite(delta):
+                        result = _Result(True, phi, delta, J)
+            abstract.set_value(result)
+
+        def _calc_delta_tau(self, context, output):
+            output.SetFromVector(self._result.Eval(context).delta)
+
+        def _calc_phi(self, context, output):
+            output.SetAtIndex(0, self._result.Eval(context).phi)
+
+        def _calc_defined(self, context, output):
+            output.SetAtIndex(0, 1.0 if self._result.Eval(context).defined else 0.0)
+
+        def _calc_task_jacobian(self, context, output):
+            output.SetFromVector(np.asarray(self._result.Eval(context).J).ravel())
+
+        def _update_law_state(self, context, discrete_state):
+            u = self._read(context)
+            state = self._law_state(context)
+            if u is not None:
+                state = self._law.update_state(u, state, self._running(context))
+            discrete_state.set_value(self._state, state)
+
+    return Impl
+
+
+Controller = Controller_[None]
+
+
+# ----------------------------------------------------------------------------------------------
+# Kinematics: the plant's Jacobians of a resource's frames.
+# ----------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Coupling:
+    """A joint that follows another: q_follower = gear * q_leader + offset (rad)."""
+
+    follower: str
+    leader: str
+    gear: float
+    offset: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class FramePoint:
+    """A point fixed in a plant frame, whose pose and Jacobian a resource reports.
+
+    Attributes:
+        name: output prefix, e.g. "palm" gives `palm_pose`, `palm_jacobian`.
+        frame: the plant frame's name.
+        model_instance: the frame's model instance name (None: unique name).
+        offset: the point in that frame, m.
+    """
+
+    name: str
+    frame: str
+    model_instance: str | None = None
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@TemplateSystem.define("ResourceKinematics_", T_list=_SCALARS)
+def ResourceKinematics_(T):
+
+    class Impl(LeafSystem_[T]):
+        """Poses and Jacobians of points on a resource, from a MultibodyPlant.
+
+        Input `position` (the resource's joint angles, rad); outputs
+        `{point}_pose` (12: p_W, R_WF row-major) and `{point}_jacobian`
+        (6 x n row-major: angular rows, then translational; world frame) with
+        respect to the resource's joints (couplings folded in by the chain
+        rule). Joints outside the resource keep their default positions.
+        """
+
+        def _construct(self, plant, joints: Sequence[str], points: Sequence[FramePoint],
+                       couplings: Sequence[Coupling] = (), model_instance: str | None = None,
+                       converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._args = (plant, tuple(joints), tuple(points), tuple(couplings), model_instance)
+            float_plant = plant
+            self._plant = plant if T == float else plant.ToScalarType[T]()
+            self._context = self._plant.CreateDefaultContext()
+            instance = None if model_instance is None else self._plant.GetModelInstanceByName(model_instance)
+
+            def joint(name):
+                return (self._plant.GetJointByName(name) if instance is None
+                        else self._plant.GetJointByName(name, instance))
+
+            self._joints = [joint(j) for j in joints]
+            self._couplings = [(joint(c.follower), joints.index(c.leader), c.gear, c.offset) for c in couplings]
+            self._frames = []
+            for pt in points:
+                inst = None if pt.model_instance is None else self._plant.GetModelInstanceByName(pt.model_instance)
+                frame = (self._plant.GetFrameByName(pt.frame) if inst is None
+                         else self._plant.GetFrameByName(pt.frame, inst))
+                self._frames.append((pt, frame))
+            n = len(joints)
+            self._n = n
+            self._position = self.DeclareVectorInputPort("position", n)
+            for pt, frame in self._frames:
+                self.DeclareVectorOutputPort(f"{pt.name}_pose", 12,
+                                             lambda c, o, f=frame, p=pt: self._calc_pose(c, o, f, p))
+                self.DeclareVectorOutputPort(f"{pt.name}_jacobian", 6 * n,
+                                             lambda c, o, f=frame, p=pt: self._calc_jacobian(c, o, f, p))
+            del float_plant
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other._args, converter=converter)
+
+        def _set(self, context):
+            q = np.asarray(self._position.Eval(context))
+            for joint, value in zip(self._joints, q):
+                joint.set_angle(self._context, value)
+            for follower, leader, gear, offset in self._couplings:
+                follower.set_angle(self._context, gear * q[leader] + offset)
+
+        def _calc_pose(self, context, output, frame, pt):
+            self._set(context)
+            X = frame.CalcPoseInWorld(self._context)
+            p = X.multiply(np.asarray(pt.offset, dtype=float))
+            output.SetFromVector(np.concatenate([np.asarray(p), np.asarray(X.rotation().matrix()).ravel()]))
+
+        def _calc_jacobian(self, context, output, frame, pt):
+            self._set(context)
+            plant = self._plant
+            world = plant.world_frame()
+            Jfull = plant.CalcJacobianSpatialVelocity(self._context, JacobianWrtVariable.kV, frame,
+                                                      np.asarray(pt.offset, dtype=float), world, world)
+            J = np.zeros((6, self._n), dtype=Jfull.dtype)
+            for k, joint in enumerate(self._joints):
+                J[:, k] = Jfull[:, joint.velocity_start()]
+            for follower, leader, gear, offset in self._couplings:
+                J[:, leader] = J[:, leader] + gear * Jfull[:, follower.velocity_start()]
+            output.SetFromVector(J.ravel())
+
+    return Impl
+
+
+ResourceKinematics = ResourceKinematics_[None]
+
+
+# ----------------------------------------------------------------------------------------------
+# Composition, reference integration and a motor-unit model.
+# ----------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class LevelSpec:
+    """One level of a `PrioritizedComposite`.
+
+    Attributes:
+        name: input prefix (`{name}_delta_tau`, `{name}_task_jacobian`, `{name}_defined`).
+        m: task dimension of that level's controller.
+        columns: for each of that controller's motor variables, its index in the
+            composite's motor variables (so controllers on different resources,
+            e.g. reach on the arm and touch on the hand, compose).
+    """
+
+    name: str
+    m: int
+    columns: tuple[int, ...]
+
+
+@TemplateSystem.define("PrioritizedComposite_", T_list=_SCALARS)
+def PrioritizedComposite_(T):
+
+    class Impl(LeafSystem_[T]):
+        """c_k ◁ ... ◁ c_1: levels[0] is the most superior (see control_basis.compose).
+
+        Output `delta_tau` (n) over the composite's motor variables.
+        """
+
+        def _construct(self, n: int, levels: Sequence[LevelSpec], ratio: float = 1.0,
+                       nullspace_damping: float = 1e-6, name: str | None = None, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._args = (n, tuple(levels), ratio, nullspace_damping, name)
+            self._n, self._levels, self._ratio, self._ns = n, list(levels), ratio, nullspace_damping
+            if name:
+                self.set_name(name)
+            self._ports = []
+            for lv in levels:
+                k = len(lv.columns)
+                self._ports.append((self.DeclareVectorInputPort(f"{lv.name}_delta_tau", k),
+                                    self.DeclareVectorInputPort(f"{lv.name}_task_jacobian", lv.m * k),
+                                    self.DeclareVectorInputPort(f"{lv.name}_defined", 1)))
+            self.DeclareVectorOutputPort("delta_tau", n, self._calc_delta_tau)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other._args, converter=converter)
+
+        def _calc_delta_tau(self, context, output):
+            levels = []
+            for lv, (pd, pj, pdef) in zip(self._levels, self._ports):
+                k = len(lv.columns)
+                d = np.asarray(pd.Eval(context))
+                Jk = np.asarray(pj.Eval(context)).reshape(lv.m, k)
+                delta = np.zeros(self._n, dtype=d.dtype)
+                J = np.zeros((lv.m, self._n), dtype=Jk.dtype)
+                delta[list(lv.columns)] = d
+                J[:, list(lv.columns)] = Jk
+                defined = _value(pdef.Eval(context)[0]) > 0.5 and _finite(d) and _finite(Jk)
+                levels.append(control_basis.Level(delta, J, defined))
+            output.SetFromVector(control_basis.compose(levels, self._ratio, self._ns))
+
+    return Impl
+
+
+PrioritizedComposite = PrioritizedComposite_[None]
+
+
+@TemplateSystem.define("ReferenceIntegrator_", T_list=_SCALARS)
+def ReferenceIntegrator_(T):
+
+    class Impl(LeafSystem_[T]):
+        """The reference sent to the motor units: q_ref[k+1] = q_ref[k] + delta_tau[k].
+
+        Discrete state q_ref (rad), updated every control period, initialised
+        from `position_measured` at Initialize, clamped to the joint limits and
+        to `position_measured +- max_lead` (so pushing against a table does not
+        wind the reference up). Inputs `delta_tau` (n), `position_measured`
+        (n); output `position` (n) = q_ref (a state output port).
+        """
+
+        def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, lower=None, upper=None,
+                       max_lead: float = 0.3, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._args = (n, period, lower, upper, max_lead)
+            self._lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
+            self._upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
+            self._max_lead = max_lead
+            self._delta = self.DeclareVectorInputPort("delta_tau", n)
+            self._measured = self.DeclareVectorInputPort("position_measured", n)
+            self._q = self.DeclareDiscreteState(n)
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._integrate)
+            self.DeclareInitializationDiscreteUpdateEvent(update=self._initialise)
+            self.DeclareStateOutputPort("position", self._q)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other._args, converter=converter)
+
+        def _clamp(self, q, measured):
+            out = np.array(q, copy=True)
+            for i in range(len(out)):
+                lo = max(self._lower[i], _value(measured[i]) - self._max_lead)
+                hi = min(self._upper[i], _value(measured[i]) + self._max_lead)
+                if _value(out[i]) < lo:
+                    out[i] = out[i] * 0.0 + lo
+                elif _value(out[i]) > hi:
+                    out[i] = out[i] * 0.0 + hi
+            return out
+
+        def _initialise(self, context, discrete_state):
+            measured = np.asarray(self._measured.Eval(context))
+            if _finite(measured):
+                discrete_state.set_value(self._q, measured)
+
+        def _integrate(self, context, discrete_state):
+            q = np.asarray(context.get_discrete_state(self._q).CopyToVector())
+            delta = np.asarray(self._delta.Eval(context))
+            measured = np.asarray(self._measured.Eval(context))
+            if not (_finite(delta) and _finite(measured)):
+                return  # hold the reference: nothing non-finite reaches the motor units
+            discrete_state.set_value(self._q, self._clamp(q + delta, measured))
+
+    return Impl
+
+
+ReferenceIntegrator = ReferenceIntegrator_[None]
+
+
+@TemplateSystem.define("MotorUnitModel_", T_list=_SCALARS)
+def MotorUnitModel_(T):
+
+    class Impl(LeafSystem_[T]):
+        """Reference integration and a first-order model of the motor units, for analysis.
+
+        One discrete state group [q_ref, q] (so Drake's `Linearize` accepts the
+        closed loop as a difference-equation system), updated per control period:
+
+            q_ref[k+1] = q_ref[k] + delta_tau[k]            (as ReferenceIntegrator)
+            q[k+1]     = q[k] + alpha (q_ref[k] - q[k])       (the 1 kHz PD, lumped)
+
+        with alpha = 1 - exp(-period / time_constant). Input `delta_tau` (n);
+        outputs `position` (q_ref) and `position_measured` (q). Joint limits and
+        the lead clamp of ReferenceIntegrator are left out: they are inactive
+        near an attractor.
+        """
+
+        def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, time_constant: float = 0.02,
+                       converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._args = (n, period, time_constant)
+            self._n = n
+            self._alpha = 1.0 - math.exp(-period / time_constant) if time_constant > 0 else 1.0
+            self._delta = self.DeclareVectorInputPort("delta_tau", n)
+            self._x = self.DeclareDiscreteState(2 * n)
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._step)
+            self.DeclareVectorOutputPort("position", n, self._calc_reference,
+                                         prerequisites_of_calc={self.xd_ticket()})
+            self.DeclareVectorOutputPort("position_measured", n, self._calc_measured,
+                                         prerequisites_of_calc={self.xd_ticket()})
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other._args, converter=converter)
+
+        @property
+        def alpha(self) -> float:
+            return self._alpha
+
+        def set_positions(self, context, q) -> None:
+            """Sets q_ref = q_measured = q in this system's context."""
+            context.SetDiscreteState(np.concatenate([q, q]))
+
+        def _calc_reference(self, context, output):
+            output.SetFromVector(np.asarray(context.get_discrete_state(self._x).CopyToVector())[:self._n])
+
+        def _calc_measured(self, context, output):
+            output.SetFromVector(np.asarray(context.get_discrete_state(self._x).CopyToVector())[self._n:])
+
+        def _step(self, context, discrete_state):
+            x = np.asarray(context.get_discrete_state(self._x).CopyToVector())
+            q_ref, q = x[:self._n], x[self._n:]
+            delta = np.asarray(self._delta.Eval(context))
+            discrete_state.set_value(self._x, np.concatenate([q_ref + delta, q + self._alpha * (q_ref - q)]))
+
+    return Impl
+
+
+MotorUnitModel = MotorUnitModel_[None]
