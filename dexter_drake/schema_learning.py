@@ -1,0 +1,545 @@
+"""Learning a schema with the multi-modal imperative: tabular Q-learning over predicate states.
+
+One decision machine, `schema_step`, runs a schema. It is a pure function of
+(Q table, run state, observed predicate state, time), so the same code runs
+inside the schema-policy LeafSystem's unrestricted update event (the
+Q table and the run state live in Drake abstract state: a Context is the whole
+truth) and in the offline loop `learn_on_model` below.
+
+Semantics (a semi-Markov decision process over predicate states):
+
+* A decision happens at the start of an execution, whenever the predicate
+  state changes, and when the running action is idle (none of the components
+  it runs is transient) and the state has not changed for `dwell_timeout`
+  seconds, so that an action that achieves nothing can be abandoned. A busy
+  action (something it runs is converging) is given until the state changes.
+* The reward of a decision step is the MMI reward of the state change
+  (`dexter_drake.mmi.mmi_reward`); the discount applies per decision.
+* An execution ends when a termination rule of the schema matches (success,
+  failure, undefined), or at the time limit: then FAILURE if the schema's
+  stimulus was ever seen in this execution, else UNDEFINED. The time limit
+  truncates: the last backup bootstraps from the state reached.
+* Selecting the action that is already running continues it (controllers are
+  not restarted; a running sub-schema keeps its execution).
+
+All randomness is `rng_stream(seed, episode, decision, purpose)`: an episode
+replays bit for bit, in a Simulator or offline.
+
+Two learning modes exist. `robot` (the default of `dexter-drake learn-schema`)
+simulates the full station with the real controllers and predicates, the
+update in Drake events (`dexter_drake.diagrams.schema`). `recorded` is a faster,
+explicitly named mode: Q-learning on a `RecordedTransitions` model, the
+empirical distribution of predicate transitions recorded from robot runs
+(`TransitionModel.from_transitions`), driven by the same `schema_step`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Iterable, Protocol, Sequence
+
+import numpy as np
+
+from dexter_drake.mmi import mmi_reward
+from dexter_drake.predicate import Predicate
+from dexter_drake.qlearning import QTable, epsilon_greedy, rng_stream
+from dexter_drake.schema import Outcome, SchemaSpec, check_state_key, schema_predicate
+
+#: rng_stream purposes.
+PURPOSE_ACTION = 1
+PURPOSE_WORLD = 2
+PURPOSE_START = 3
+
+#: Sub-schema executions started by a parent get episode numbers
+#: parent_episode * SUB_EPISODE_STRIDE + invocation, so they are distinct and seeded.
+SUB_EPISODE_STRIDE = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class LearningParams:
+    """Parameters of schema learning and execution.
+
+    Attributes:
+        learning_rate: the floor of the Q-learning step size alpha (the paper
+            gives none); see `Learner.update`.
+        learning_rate_exponent: omega of the step size n^-omega, in (0.5, 1].
+        discount: per-decision discount gamma; < 1 makes shorter programs
+            preferable, which is what orders the Fig. 2 actions.
+        epsilon: epsilon-greedy exploration while learning.
+        dwell_timeout: s without a predicate change before a new decision.
+        time_limit: s of one execution; None uses the schema's default.
+        initial_q: Q value of unvisited (state, action) pairs: 1, the largest
+            return of an MMI schema, is optimistic and makes the learner try
+            every action of a state before settling.
+    """
+
+    learning_rate: float = 0.02
+    learning_rate_exponent: float = 0.6
+    discount: float = 0.7
+    epsilon: float = 0.2
+    dwell_timeout: float = 2.0
+    time_limit: float | None = None
+    initial_q: float = 1.0
+
+    def __post_init__(self):
+        checks = {
+            "learning_rate": 0.0 < self.learning_rate <= 1.0,
+            "learning_rate_exponent": 0.5 < self.learning_rate_exponent <= 1.0,
+            "discount": 0.0 <= self.discount < 1.0,
+            "epsilon": 0.0 <= self.epsilon <= 1.0,
+            "dwell_timeout": self.dwell_timeout > 0.0 and math.isfinite(self.dwell_timeout),
+            "time_limit": self.time_limit is None or (self.time_limit > 0.0 and math.isfinite(self.time_limit)),
+            "initial_q": math.isfinite(self.initial_q),
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"LearningParams.{name} is out of range: {getattr(self, name)}")
+
+    def limit(self, spec: SchemaSpec) -> float:
+        return spec.time_limit if self.time_limit is None else self.time_limit
+
+
+@dataclasses.dataclass(frozen=True)
+class Transition:
+    """One decision step of an execution, as recorded for learning curves, graphs and models.
+
+    Attributes:
+        episode, decision: where it happened (decision counts from 1).
+        state, action: the state decided in and the action index taken.
+        next_state: the state at the next decision.
+        reward: the MMI reward of the change.
+        duration: s between the two decisions.
+        outcome: the outcome if the execution ended here, else None.
+    """
+
+    episode: int
+    decision: int
+    state: str
+    action: int
+    next_state: str
+    reward: float
+    duration: float
+    outcome: Outcome | None
+
+
+@dataclasses.dataclass(frozen=True)
+class RunState:
+    """Where one schema execution is (kept in Drake abstract state by the LeafSystem).
+
+    Attributes:
+        episode: number of the current/last execution (0: never started).
+        running: an execution is in progress.
+        outcome: how the last execution ended (None while running/never).
+        decision: decisions taken in this execution.
+        key: the state at the last decision ("" before the first).
+        action: action index running (-1: none).
+        decided_at, started_at, ended_at: simulated times, s.
+        mmi_reward: MMI reward collected in this execution.
+        stimulus_seen: the schema's stimulus component was defined (0 or 1)
+            at some point of this execution.
+        invocation: number of sub-schema invocations in this execution.
+        commands: per component, 0 = not running, 1 = running (primitive), or
+            the episode number given to a running sub-schema.
+        last: the last decision step taken (for recording), or None.
+    """
+
+    episode: int = 0
+    running: bool = False
+    outcome: Outcome | None = None
+    decision: int = 0
+    key: str = ""
+    action: int = -1
+    decided_at: float = 0.0
+    started_at: float = 0.0
+    ended_at: float = 0.0
+    mmi_reward: float = 0.0
+    stimulus_seen: bool = False
+    invocation: int = 0
+    commands: tuple[float, ...] = ()
+    last: Transition | None = None
+
+    @property
+    def predicate(self) -> Predicate:
+        """The schema's own predicate X/-/0/1."""
+        return schema_predicate(self.running, self.outcome)
+
+
+@dataclasses.dataclass
+class Learner:
+    """A schema's learned values: the Q table and per-(state, action) visit counts.
+
+    The step size of the n-th backup of (s, a) is max(learning_rate, n^-omega)
+    with omega = `learning_rate_exponent`, a polynomial schedule (Even-Dar and
+    Mansour 2003) that averages out the stochastic predicate transitions (is
+    the stimulus in view, is it within reach) yet forgets the optimistic
+    initial values faster than the plain sample average 1/n.
+
+    Attributes:
+        q: the Q table (`dexter_drake.qlearning.QTable`).
+        visits: state -> visits per action.
+    """
+
+    q: QTable
+    visits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    def update(self, state: str, action: int, reward: float, next_state: str | None,
+               params: "LearningParams") -> float:
+        """One Q-learning backup; returns the TD error."""
+        row = self.visits.setdefault(state, np.zeros(len(self.q.actions)))
+        row[action] += 1.0
+        alpha = max(params.learning_rate, row[action] ** -params.learning_rate_exponent)
+        return self.q.update(state, action, reward, next_state, alpha, params.discount)
+
+    def greedy(self, state: str) -> int:
+        """The best action among those tried in `state` (all, if none was tried).
+
+        Untried actions keep the initial (optimistic) value, which says nothing
+        about them; they are left out so the policy reflects experience.
+        """
+        visits = self.visits.get(state)
+        allowed = None if visits is None or not np.any(visits > 0) else visits > 0
+        return self.q.greedy(state, allowed)
+
+    def policy(self, spec: SchemaSpec) -> dict[str, str]:
+        """The greedy action name in every state with a Q row."""
+        return {s: spec.actions[self.greedy(s)].name for s in sorted(self.q.values)}
+
+    def copy(self) -> "Learner":
+        return Learner(self.q.copy(), {k: v.copy() for k, v in self.visits.items()})
+
+
+def new_learner(spec: SchemaSpec, params: "LearningParams | None" = None) -> Learner:
+    """An empty learner over the schema's actions."""
+    params = params or LearningParams()
+    return Learner(QTable(spec.action_names, initial=params.initial_q))
+
+
+def idle_state(spec: SchemaSpec) -> RunState:
+    """A schema that has never run: predicate X, nothing commanded."""
+    return RunState(commands=(0.0,) * len(spec.components))
+
+
+def start_execution(spec: SchemaSpec, episode: int, t: float) -> RunState:
+    """A fresh execution numbered `episode` (> 0) starting at time `t` (s)."""
+    if episode <= 0:
+        raise ValueError(f"episode numbers are positive, got {episode}")
+    return RunState(episode=int(episode), running=True, started_at=float(t), decided_at=float(t),
+                    commands=(0.0,) * len(spec.components))
+
+
+def stop_execution(spec: SchemaSpec, run: RunState, t: float) -> RunState:
+    """Stops the execution (the parent chose another action): predicate X, nothing commanded."""
+    return dataclasses.replace(run, running=False, outcome=None, action=-1, ended_at=float(t),
+                               commands=(0.0,) * len(spec.components), last=None)
+
+
+def choose_action(spec: SchemaSpec, learner: Learner, key: str, *, explore: bool, epsilon: float,
+                  seed: int, episode: int, decision: int) -> int:
+    """Epsilon-greedy on Q when exploring (ties at random), else `Learner.greedy`."""
+    if not explore:
+        return learner.greedy(key)
+    rng = rng_stream(seed, episode, decision, PURPOSE_ACTION)
+    return epsilon_greedy(learner.q.q(key), epsilon, rng)
+
+
+def _commands(spec: SchemaSpec, run: RunState, action: int) -> tuple[tuple[float, ...], int]:
+    """Component commands for running `action` after `run.action`; returns (commands, invocation)."""
+    mask = spec.running_mask(action)
+    previous = run.commands if len(run.commands) == len(mask) else (0.0,) * len(mask)
+    still = spec.running_mask(run.action) if run.action >= 0 else np.zeros(len(mask), bool)
+    invocation = run.invocation
+    out = []
+    for i, c in enumerate(spec.components):
+        if not mask[i]:
+            out.append(0.0)
+        elif not c.is_schema:
+            out.append(1.0)
+        elif still[i] and previous[i] > 0:
+            out.append(previous[i])  # continue the running sub-schema execution
+        else:
+            invocation += 1
+            out.append(float(run.episode * SUB_EPISODE_STRIDE + invocation))
+    return tuple(out), invocation
+
+
+def busy(spec: SchemaSpec, key: str, action: int) -> bool:
+    """Is the running action still doing something: is any component it runs transient (0)?
+
+    A busy action is left alone until the predicate state changes; an idle one
+    (every component it runs at X, - or 1) is re-decided after the dwell timeout.
+    """
+    if action < 0:
+        return False
+    mask = spec.running_mask(action)
+    return any(m and s == Predicate.TRANSIENT.symbol for m, s in zip(mask, key))
+
+
+def settling(spec: SchemaSpec, key: str, action: int) -> bool:
+    """Is the running action still starting up, or running a sub-schema as an option?
+
+    True when a component the action runs still reads X (its controller has not
+    produced a predicate yet: states seen then are artefacts of update order),
+    or a sub-schema it runs reads 0: a sub-schema is a temporally extended
+    action, invoked "until such a feature is found and tracked" (Fig. 2), so
+    its parent does not decide while it runs.
+    """
+    if action < 0:
+        return False
+    mask = spec.running_mask(action)
+    for i, c in enumerate(spec.components):
+        if mask[i] and (key[i] == Predicate.UNKNOWN.symbol
+                        or (c.is_schema and key[i] == Predicate.TRANSIENT.symbol)):
+            return True
+    return False
+
+
+def schema_step(spec: SchemaSpec, learner: Learner, run: RunState, key: str, t: float,
+                params: LearningParams, *, learn: bool, explore: bool, seed: int) -> RunState:
+    """Advances a schema execution by one observation of its predicate state.
+
+    Args:
+        spec: the schema.
+        learner: its Q table and visit counts; updated in place when `learn`
+            and a decision step completes.
+        run: the execution's state before this observation.
+        key: the predicate state observed now, e.g. "0-".
+        t: simulated time now, s.
+        params: learning/execution parameters.
+        learn: apply the Q-learning backup at decisions.
+        explore: choose epsilon-greedily (else greedily).
+        seed: the seed of all random draws.
+
+    Returns:
+        The new run state. `run.last` is the decision step completed at this
+        observation (None if no decision happened).
+    """
+    check_state_key(key, len(spec.components))
+    if not run.running:
+        return run if run.last is None else dataclasses.replace(run, last=None)
+    stim = spec.component_index(spec.stimulus)
+    seen = run.stimulus_seen or key[stim] in (Predicate.TRANSIENT.symbol, Predicate.QUIESCENT.symbol)
+    if run.action < 0:
+        action = choose_action(spec, learner, key, explore=explore, epsilon=params.epsilon, seed=seed,
+                               episode=run.episode, decision=1)
+        commands, invocation = _commands(spec, run, action)
+        return dataclasses.replace(run, decision=1, key=key, action=action, decided_at=float(t),
+                                   stimulus_seen=seen, commands=commands, invocation=invocation,
+                                   last=None)
+    changed = key != run.key
+    over_time = t - run.started_at >= params.limit(spec) - 1e-12
+    stalled = not busy(spec, key, run.action) and t - run.decided_at >= params.dwell_timeout - 1e-12
+    if settling(spec, key, run.action) and not over_time:
+        changed = stalled = False  # the action is starting up, or a sub-schema (an option) runs
+    if not changed and not stalled and not over_time:
+        if seen != run.stimulus_seen or run.last is not None:
+            return dataclasses.replace(run, stimulus_seen=seen, last=None)
+        return run
+
+    reward = mmi_reward(spec, run.key, key)
+    rule = spec.outcome(key)
+    outcome = rule.outcome if rule is not None else None
+    if reward > 0.0 and outcome is None:
+        outcome = Outcome.SUCCESS  # the schema's rewarding event always ends it
+    truncated = outcome is None and over_time
+    if truncated:
+        outcome = Outcome.FAILURE if seen else Outcome.UNDEFINED
+    if learn:
+        terminal = outcome is not None and not truncated
+        learner.update(run.key, run.action, reward, None if terminal else key, params)
+    step = Transition(run.episode, run.decision, run.key, run.action, key, reward,
+                      float(t - run.decided_at), outcome)
+    total = run.mmi_reward + reward
+    if outcome is not None:
+        return dataclasses.replace(run, running=False, outcome=outcome, key=key, action=-1,
+                                   ended_at=float(t), mmi_reward=total, stimulus_seen=seen,
+                                   commands=(0.0,) * len(spec.components), last=step)
+    decision = run.decision + 1
+    action = choose_action(spec, learner, key, explore=explore, epsilon=params.epsilon, seed=seed,
+                           episode=run.episode, decision=decision)
+    commands, invocation = _commands(spec, run, action)
+    return dataclasses.replace(run, decision=decision, key=key, action=action, decided_at=float(t),
+                               mmi_reward=total, stimulus_seen=seen, commands=commands,
+                               invocation=invocation, last=step)
+
+
+# ---------------------------------------------------------------------------
+# Offline learning on a predicate-transition model (the `recorded` mode).
+
+class PredicateWorld(Protocol):
+    """A predicate-level model of how a schema's state responds to its actions."""
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Starts a new execution (e.g. draws a new placement)."""
+
+    def sample(self, state: str, action: int, rng: np.random.Generator,
+               dwell_timeout: float) -> tuple[str, float]:
+        """The next different state reached by running `action` from `state`, and the time it
+        takes (s); (state, dwell_timeout) if nothing changes within the dwell timeout."""
+
+
+@dataclasses.dataclass
+class TransitionModel:
+    """The empirical distribution of predicate transitions recorded on the robot.
+
+    Attributes:
+        schema: the schema's name.
+        counts: (state, action) -> list of (next_state, mean duration s, count).
+    """
+
+    schema: str
+    counts: dict[tuple[str, int], list[tuple[str, float, int]]]
+
+    @classmethod
+    def from_transitions(cls, spec: SchemaSpec, transitions: Iterable[Transition]) -> "TransitionModel":
+        """Builds the model from recorded decision steps (truncations are skipped)."""
+        acc: dict[tuple[str, int], dict[str, list[float]]] = {}
+        for tr in transitions:
+            if tr.outcome is not None and tr.reward == 0.0 and spec.outcome(tr.next_state) is None:
+                continue  # a time-limit truncation, not a transition of the system
+            acc.setdefault((tr.state, tr.action), {}).setdefault(tr.next_state, []).append(tr.duration)
+        counts = {sa: [(nxt, float(np.mean(d)), len(d)) for nxt, d in sorted(by.items())]
+                  for sa, by in sorted(acc.items())}
+        return cls(spec.name, counts)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        del rng  # the recorded model is Markov over predicate states: nothing hidden to draw
+
+    def sample(self, state: str, action: int, rng: np.random.Generator,
+               dwell_timeout: float) -> tuple[str, float]:
+        """Draws a recorded successor; unrecorded pairs are taken to change nothing."""
+        options = self.counts.get((state, action))
+        if not options:
+            return state, dwell_timeout
+        weights = np.array([c for _, _, c in options], float)
+        nxt, duration, _ = options[int(rng.choice(len(options), p=weights / weights.sum()))]
+        if nxt == state:
+            return state, dwell_timeout
+        return nxt, min(duration, dwell_timeout) if duration > 0 else 1e-3
+
+    def to_json(self, spec: SchemaSpec) -> list[dict]:
+        return [{"state": s, "action": spec.actions[a].name, "next_state": n, "duration": d, "count": c}
+                for (s, a), rows in self.counts.items() for n, d, c in rows]
+
+    @classmethod
+    def from_json(cls, spec: SchemaSpec, rows: Sequence[dict]) -> "TransitionModel":
+        counts: dict[tuple[str, int], list[tuple[str, float, int]]] = {}
+        for row in rows:
+            sa = (check_state_key(str(row["state"]), len(spec.components)), spec.action_index(row["action"]))
+            counts.setdefault(sa, []).append(
+                (check_state_key(str(row["next_state"]), len(spec.components)),
+                 float(row["duration"]), int(row["count"])))
+        return cls(spec.name, counts)
+
+
+@dataclasses.dataclass
+class LearningResult:
+    """What a learning run produced.
+
+    Attributes:
+        learner: the learned Q table and visit counts.
+        curve: MMI reward collected per episode.
+        outcomes: outcome per episode.
+        transitions: every decision step, in order.
+    """
+
+    learner: Learner
+    curve: list[float]
+    outcomes: list[Outcome]
+    transitions: list[Transition]
+
+
+def run_on_model(spec: SchemaSpec, world: PredicateWorld, learner: Learner, episode: int, seed: int,
+                 params: LearningParams, *, learn: bool, explore: bool,
+                 max_decisions: int = 1000) -> tuple[RunState, list[Transition]]:
+    """Runs one execution of `spec` against a predicate-level world, with `schema_step`.
+
+    Time advances from one state change to the next as the world says; the
+    execution ends as in the robot (rules, time limit).
+
+    Returns:
+        The final run state and the decision steps taken, in order.
+    """
+    history: list[Transition] = []
+    world.reset(rng_stream(seed, episode, 0, PURPOSE_START))
+    t = 0.0
+    run = start_execution(spec, episode, t)
+    key = spec.initial_state
+    run = schema_step(spec, learner, run, key, t, params, learn=learn, explore=explore, seed=seed)
+    for _ in range(max_decisions):
+        if not run.running:
+            break
+        rng = rng_stream(seed, episode, run.decision, PURPOSE_WORLD)
+        nxt, dt = world.sample(key, run.action, rng, params.dwell_timeout)
+        remaining = params.limit(spec) - (t - run.started_at)
+        if dt <= remaining:
+            t, key = t + dt, nxt
+        else:
+            t = run.started_at + params.limit(spec)  # the time limit comes first
+        run = schema_step(spec, learner, run, key, t, params, learn=learn, explore=explore, seed=seed)
+        if run.last is not None:
+            history.append(run.last)
+    return run, history
+
+
+def learn_on_model(spec: SchemaSpec, world: PredicateWorld, episodes: int, seed: int,
+                   params: LearningParams | None = None,
+                   learner: Learner | None = None) -> LearningResult:
+    """Q-learning with the MMI from scratch (or from `q`) against a predicate-level world.
+
+    Episodes are numbered 1..episodes; episode k draws from rng_stream(seed, k, ...).
+    """
+    params = params or LearningParams()
+    learner = learner if learner is not None else new_learner(spec, params)
+    curve, outcomes, transitions = [], [], []
+    for episode in range(1, episodes + 1):
+        run, history = run_on_model(spec, world, learner, episode, seed, params, learn=True, explore=True)
+        curve.append(run.mmi_reward)
+        outcomes.append(run.outcome if run.outcome is not None else Outcome.FAILURE)
+        transitions += history
+    return LearningResult(learner, curve, outcomes, transitions)
+
+
+def greedy_transition_counts(spec: SchemaSpec, transitions: Iterable[Transition],
+                             learner: Learner) -> list[dict]:
+    """Observed transitions under the greedy action of each state, with counts (for graphs)."""
+    acc: dict[tuple[str, int, str], list] = {}
+    for tr in transitions:
+        if tr.action != learner.greedy(tr.state):
+            continue
+        row = acc.setdefault((tr.state, tr.action, tr.next_state), [0, 0.0, None])
+        row[0] += 1
+        row[1] = max(row[1], tr.reward)
+        row[2] = tr.outcome.value if tr.outcome is not None else row[2]
+    return [{"state": s, "action": spec.actions[a].name, "next_state": n, "count": c,
+             "reward": r, "outcome": o} for (s, a, n), (c, r, o) in sorted(acc.items())]
+
+
+def plot_learning_curve(curves: dict[str, Sequence[float]], path, title: str = "") -> None:
+    """Writes MMI reward per episode (and a 10-episode running mean) as a PNG/SVG, atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dexter_drake.atomic_io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    for label, curve in curves.items():
+        y = np.asarray(curve, float)
+        x = np.arange(1, len(y) + 1)
+        line, = ax.plot(x, y, ".", alpha=0.35)
+        k = min(10, len(y))
+        if k:
+            mean = np.convolve(y, np.ones(k) / k, mode="valid")
+            ax.plot(np.arange(k, len(y) + 1), mean, color=line.get_color(), label=f"{label} (mean of {k})")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("MMI reward per episode")
+    ax.set_ylim(-0.05, 1.1)
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
