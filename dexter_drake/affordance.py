@@ -1,0 +1,271 @@
+"""Affordance models M(a) = Pr(f | r_mmi, a): one multivariate Gaussian per action.
+
+Paper, Sec. III and IV: each model is a Gaussian over the features f measured
+immediately before action a ran, "initialized with zero mean and unit
+variance", and updated only after an execution of a that earned MMI reward. The
+confidence in a model is summarised by its variance magnitude Sigma(M) and by
+the change Sigma-dot of that magnitude between successive updates.
+
+The estimate is incremental and numerically stable (Welford's algorithm in its
+multivariate form: the running mean and the scatter matrix about it, never the
+raw sums of squares). How the unit-variance prior enters and how the
+magnitude of a covariance is taken are choices the paper leaves open; both are
+parameters here (`ModelConfig`) and are discussed in docs/interpretation.md.
+
+Models save and load as JSON (the robot's memory), written atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from dexter_drake.atomic_io import write_json
+from dexter_drake.errors import ConfigError
+
+#: How the "zero mean, unit variance" initialisation enters the estimate.
+#:   "pseudo":  the prior counts as `prior_weight` pseudo-observations with mean 0
+#:              and covariance I, pooled with the data (a conjugate-style
+#:              estimate: the prior fades as 1 / (n + prior_weight)).
+#:   "replace": the prior is the model until there are two samples; from then on
+#:              the model is the sample estimate alone.
+PRIORS = ("pseudo", "replace")
+
+#: How a covariance becomes the scalar Sigma(M) ("the magnitude of the variance
+#: across all dimensions", Sec. III-A).
+#:   "trace":     sum of the variances (units^2; sensitive to the largest scale).
+#:   "geometric": det(C)^(1/d), the geometric mean of the eigenvalues.
+#:   "frobenius": the Frobenius norm of C.
+#:   "std_sum":   sum of the per-dimension standard deviations sqrt(C_ii).
+MAGNITUDES = ("trace", "geometric", "frobenius", "std_sum")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """How a Gaussian affordance model turns samples into Sigma(M).
+
+    Attributes:
+        prior: one of `PRIORS`.
+        prior_weight: pseudo-observation count of the unit-variance prior
+            (used by "pseudo"), > 0.
+        magnitude: one of `MAGNITUDES`.
+        feature_scale: per-dimension scale the features are divided by before
+            they enter the model (e.g. 100 pixels, 0.1 m), so that the prior's
+            "unit variance" means one scale unit and dimensions in different
+            units are comparable. Empty: no scaling.
+    """
+
+    prior: str = "replace"
+    prior_weight: float = 1.0
+    magnitude: str = "trace"
+    feature_scale: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        if self.prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
+        if self.magnitude not in MAGNITUDES:
+            raise ValueError(f"magnitude must be one of {MAGNITUDES}, got {self.magnitude!r}")
+        if not (math.isfinite(self.prior_weight) and self.prior_weight > 0.0):
+            raise ValueError(f"prior_weight must be finite and > 0, got {self.prior_weight}")
+        if any(not (math.isfinite(s) and s > 0.0) for s in self.feature_scale):
+            raise ValueError(f"feature_scale entries must be finite and > 0, got {self.feature_scale}")
+
+
+def variance_magnitude(covariance: np.ndarray, kind: str = "trace") -> float:
+    """Sigma(M): a scalar magnitude of a covariance matrix (see `MAGNITUDES`).
+
+    Args:
+        covariance: symmetric positive semi-definite (d, d) matrix.
+        kind: one of `MAGNITUDES`.
+    """
+    c = np.asarray(covariance, dtype=float)
+    if kind == "trace":
+        return float(np.trace(c))
+    if kind == "frobenius":
+        return float(np.linalg.norm(c))
+    if kind == "std_sum":
+        return float(np.sum(np.sqrt(np.clip(np.diag(c), 0.0, None))))
+    if kind == "geometric":
+        sign, logdet = np.linalg.slogdet(c)
+        if sign <= 0:
+            return 0.0
+        return float(np.exp(logdet / c.shape[0]))
+    raise ValueError(f"unknown magnitude {kind!r}; known: {', '.join(MAGNITUDES)}")
+
+
+@dataclasses.dataclass
+class GaussianAffordanceModel:
+    """An incrementally estimated Gaussian Pr(f | r_mmi, a).
+
+    Attributes:
+        dim: feature dimension d.
+        config: prior, magnitude and feature scaling.
+        count: number of successful executions folded in (n).
+        data_mean: running mean of the (scaled) samples, (d,).
+        scatter: sum over samples of (f - mean)(f - mean)^T, (d, d) (Welford).
+        magnitude: Sigma(M) after the latest update.
+        change: Sigma(M_n) - Sigma(M_{n-1}) of the latest update (NaN before
+            the first update).
+    """
+
+    dim: int
+    config: ModelConfig = dataclasses.field(default_factory=ModelConfig)
+    count: int = 0
+    data_mean: np.ndarray = None  # type: ignore[assignment]
+    scatter: np.ndarray = None  # type: ignore[assignment]
+    magnitude: float = float("nan")
+    change: float = float("nan")
+
+    def __post_init__(self):
+        if self.dim < 1:
+            raise ValueError(f"dim must be >= 1, got {self.dim}")
+        if self.config.feature_scale and len(self.config.feature_scale) != self.dim:
+            raise ValueError(f"feature_scale has {len(self.config.feature_scale)} entries for dim {self.dim}")
+        if self.data_mean is None:
+            self.data_mean = np.zeros(self.dim)
+        if self.scatter is None:
+            self.scatter = np.zeros((self.dim, self.dim))
+        if not math.isfinite(self.magnitude):
+            self.magnitude = variance_magnitude(self.covariance(), self.config.magnitude)
+
+    # -- estimates --------------------------------------------------------
+    def mean(self) -> np.ndarray:
+        """Mean of the model, in scaled feature units."""
+        if self.config.prior == "pseudo":
+            w = self.config.prior_weight
+            return self.count * self.data_mean / (self.count + w)
+        return self.data_mean.copy() if self.count >= 1 else np.zeros(self.dim)
+
+    def covariance(self) -> np.ndarray:
+        """Covariance of the model, in scaled feature units squared.
+
+        "pseudo" pools the prior's w pseudo-samples (mean 0, covariance I) with
+        the data: C = (w I + S + w n / (w + n) m m^T) / (w + n), the pooled
+        covariance of two sample sets (S the data scatter, m the data mean).
+        "replace" is I until n >= 2, then the unbiased sample covariance S/(n-1).
+        """
+        n = self.count
+        if self.config.prior == "pseudo":
+            w = self.config.prior_weight
+            m = self.data_mean
+            c = (w * np.eye(self.dim) + self.scatter + (w * n / (w + n)) * np.outer(m, m)) / (w + n)
+        elif n < 2:
+            c = np.eye(self.dim)
+        else:
+            c = self.scatter / (n - 1)
+        return 0.5 * (c + c.T)
+
+    def scale(self, features: Sequence[float]) -> np.ndarray:
+        """Features in model units (divided by `config.feature_scale`)."""
+        f = np.asarray(features, dtype=float).reshape(-1)
+        if f.shape[0] != self.dim:
+            raise ValueError(f"expected {self.dim} features, got {f.shape[0]}")
+        return f / np.asarray(self.config.feature_scale) if self.config.feature_scale else f
+
+    # -- learning ---------------------------------------------------------
+    def update(self, features: Sequence[float]) -> float:
+        """Folds in one successful execution's features; returns Sigma-dot.
+
+        Raises:
+            ValueError: on a wrong size or a non-finite feature (NaN never enters).
+        """
+        x = self.scale(features)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"non-finite features {x}")
+        self.count += 1
+        delta = x - self.data_mean
+        self.data_mean = self.data_mean + delta / self.count
+        self.scatter = self.scatter + np.outer(delta, x - self.data_mean)
+        self.scatter = 0.5 * (self.scatter + self.scatter.T)
+        new = variance_magnitude(self.covariance(), self.config.magnitude)
+        self.change = new - self.magnitude
+        self.magnitude = new
+        return self.change
+
+    def predicted_change(self, features: Sequence[float]) -> float:
+        """Sigma-dot the model would show if `features` were folded in (NaN if undefined).
+
+        This is how a robot can notice, before acting, that the context it
+        perceives now would change its model: the "surprise" check of the
+        model exploration program (docs/interpretation.md).
+        """
+        x = np.asarray(features, dtype=float).reshape(-1)
+        if x.shape[0] != self.dim or not np.all(np.isfinite(x)):
+            return float("nan")
+        trial = self.copy()
+        return trial.update(x)
+
+    def copy(self) -> "GaussianAffordanceModel":
+        return GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
+                                       self.scatter.copy(), self.magnitude, self.change)
+
+    # -- memory -----------------------------------------------------------
+    def to_json(self) -> dict:
+        return {
+            "dim": self.dim,
+            "config": {"prior": self.config.prior, "prior_weight": self.config.prior_weight,
+                       "magnitude": self.config.magnitude,
+                       "feature_scale": list(self.config.feature_scale)},
+            "count": self.count,
+            "data_mean": [float(v) for v in self.data_mean],
+            "scatter": [[float(v) for v in row] for row in self.scatter],
+            "magnitude": self.magnitude,
+            "change": None if not math.isfinite(self.change) else self.change,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict, file: str = "<memory>", field: str = "") -> "GaussianAffordanceModel":
+        """Rebuilds a model; raises ConfigError naming the field on bad data."""
+        at = (lambda k: f"{field}.{k}" if field else k)
+        try:
+            dim = int(data["dim"])
+            cfg = data.get("config", {})
+            config = ModelConfig(prior=cfg.get("prior", "replace"),
+                                 prior_weight=float(cfg.get("prior_weight", 1.0)),
+                                 magnitude=cfg.get("magnitude", "trace"),
+                                 feature_scale=tuple(float(s) for s in cfg.get("feature_scale", ())))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(file, at("config" if "dim" in data else "dim"), str(e)) from None
+        for key, shape in (("data_mean", (dim,)), ("scatter", (dim, dim))):
+            try:
+                arr = np.asarray(data[key], dtype=float)
+            except (KeyError, TypeError, ValueError) as e:
+                raise ConfigError(file, at(key), f"missing or not numeric ({e})") from None
+            if arr.shape != shape:
+                raise ConfigError(file, at(key), f"expected shape {shape}, got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ConfigError(file, at(key), "must be finite")
+        count = data.get("count")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise ConfigError(file, at("count"), f"must be an integer >= 0, got {count!r}")
+        change = data.get("change")
+        model = cls(dim, config, count, np.asarray(data["data_mean"], float),
+                    np.asarray(data["scatter"], float))
+        model.change = float("nan") if change is None else float(change)
+        return model
+
+
+def save_memory(path: str | Path, models: dict[str, GaussianAffordanceModel]) -> None:
+    """Writes the robot's affordance memory (action name -> model) atomically as JSON."""
+    write_json(path, {"format": "dexter-drake affordance memory", "version": 1,
+                      "models": {name: m.to_json() for name, m in models.items()}})
+
+
+def load_memory(path: str | Path) -> dict[str, GaussianAffordanceModel]:
+    """Reads a memory written by `save_memory`; ConfigError on a corrupt file."""
+    file = str(path)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ConfigError(file, "", f"cannot read: {e.strerror or e}") from None
+    except json.JSONDecodeError as e:
+        raise ConfigError(file, "", f"not valid JSON at line {e.lineno}: {e.msg}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("models"), dict):
+        raise ConfigError(file, "models", "missing or not a mapping")
+    return {name: GaussianAffordanceModel.from_json(m, file, f"models.{name}")
+            for name, m in data["models"].items()}

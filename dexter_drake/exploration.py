@@ -1,0 +1,279 @@
+"""The pure step of a model exploration program (paper, Sec. III-A).
+
+A model exploration program is an MDP whose state is one predicate per
+affordance model (Eq. 3): X before any experience, "-" when the action's
+features are undefined now (no stimulus), 0 while the model's variance is
+changing and 1 once |Sigma-dot| <= epsilon_m. Its actions are the behaviours
+plus a free NOOP (last). Its reward is an intrinsic reward (default r_aff,
+Eq. 4) and it is learned with epsilon-greedy tabular Q-learning.
+
+`explore_step` is one decision: it takes the outcome of the action just taken
+(did it succeed, how much did its model's variance change) and returns the new
+program state, the reward and the next action. The LeafSystem
+`dexter_drake.systems.explorer.ModelExplorer` calls it inside a discrete update
+event; the benchmark's plain loop calls it directly.
+
+Normalisation (Sec. IV-A: "The change in variance after each action was
+normalized to the maximum value observed during each trial across all
+affordance models"): the raw |Sigma-dot| is divided by the running maximum of
+|Sigma-dot| seen so far in the trial over all models (causal: a robot cannot
+know the trial's future maximum). Quiescence is tested on the same normalised
+change. See docs/interpretation.md for the alternatives and their effect.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+
+from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward
+from dexter_drake.predicate import (Predicate, QuiescenceConfig, initial_state, predicate_of,
+                                    quiescence_step, state_symbol)
+from dexter_drake.qlearning import QTable, epsilon_greedy
+
+NOOP = "NOOP"
+
+#: What the change in variance is divided by before the reward and the predicate.
+#:   "running_max": the largest |Sigma-dot| seen so far in the trial, all models.
+#:   "running_max_data": the same, but the change from the prior to the first
+#:       data estimate (a model's first `min_samples` updates) does not enter
+#:       the maximum (it is capped at 1).
+#:   "none": no normalisation (raw model units).
+NORMALISATIONS = ("running_max", "running_max_data", "none")
+
+# Purposes of the random streams drawn by the explorer (see qlearning.rng_stream).
+RNG_CHOICE = 1
+_P_INDEX = 4  # the predicate's slot in a quiescence-detector state (predicate.py layout)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExplorerConfig:
+    """Parameters of a model exploration program.
+
+    Attributes:
+        actions: behaviour names; NOOP is appended by `action_names`.
+        epsilon: epsilon-greedy rate (paper: 0.05).
+        rho: cost of each non-NOOP action (paper: 0.05).
+        epsilon_m: quiescence threshold on the normalised |Sigma-dot| (paper: 0.1).
+        learning_rate: Q-learning alpha (paper: not given; default 0.5).
+        discount: Q-learning gamma (paper: not given; default 0: the reward is
+            non-stationary and the paper wants greedy information gathering).
+        normalisation: one of `NORMALISATIONS`.
+        hold: consecutive quiet executions needed for predicate 1 (1: the
+            paper's single test between successive executions).
+        reward: name of the intrinsic reward (`intrinsic_reward.make_reward`).
+        q_initial: value of an unvisited (state, action).
+        min_samples: samples a model needs before it can be quiescent.
+        filter_time_constant: low-pass filter on the normalised change before
+            the epsilon_m test, in executions (0: none; the paper's literal test).
+        surprise: let the perceived context turn a quiescent predicate to 0
+            (see `explore_step`'s `predicted`).
+    """
+
+    actions: tuple[str, ...]
+    epsilon: float = 0.05
+    rho: float = 0.05
+    epsilon_m: float = 0.1
+    learning_rate: float = 0.5
+    discount: float = 0.0
+    normalisation: str = "running_max"
+    hold: int = 1
+    reward: str = "r_aff"
+    q_initial: float = 0.0
+    min_samples: int = 2
+    surprise: bool = True
+    filter_time_constant: float = 0.0
+
+    def __post_init__(self):
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
+        if self.hold < 1:
+            raise ValueError(f"hold must be >= 1, got {self.hold}")
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """The behaviours, then NOOP."""
+        return tuple(self.actions) + (NOOP,)
+
+    @property
+    def noop(self) -> int:
+        return len(self.actions)
+
+    def quiescence(self) -> QuiescenceConfig:
+        # One sample per execution (dt = 1); `hold` quiet samples give 1.
+        return QuiescenceConfig(epsilon=self.epsilon_m, hold=float(self.hold),
+                                filter_time_constant=self.filter_time_constant)
+
+
+@dataclasses.dataclass
+class ExplorerState:
+    """Everything a model exploration program knows; lives in Drake abstract state.
+
+    Attributes:
+        q: the Q table over predicate-state keys.
+        detectors: (n_models, STATE_SIZE) quiescence-detector states.
+        normaliser: running max of |raw Sigma-dot| over all models (0: none yet).
+        step: decisions taken so far.
+        state_key: the current predicate state, e.g. "0X-".
+        action: the action chosen for the next step.
+        executions: executions per action so far (NOOP included).
+        first_quiescence_execution: per model, executions of its action when it
+            first quiesced (-1: not yet).
+        first_quiescence_step: per model, the step index of that event (-1).
+    """
+
+    q: QTable
+    detectors: np.ndarray
+    normaliser: float
+    step: int
+    state_key: str
+    action: int
+    executions: np.ndarray
+    first_quiescence_execution: np.ndarray
+    first_quiescence_step: np.ndarray
+
+    def copy(self) -> "ExplorerState":
+        return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
+                             self.state_key, self.action, self.executions.copy(),
+                             self.first_quiescence_execution.copy(), self.first_quiescence_step.copy())
+
+    def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
+        return _predicates(self.detectors, defined)
+
+
+@dataclasses.dataclass(frozen=True)
+class StepRecord:
+    """What one decision saw and did, for logs and figures.
+
+    Attributes:
+        step: index of the action that was evaluated (0-based).
+        action: that action's index.
+        success: it earned MMI reward.
+        reward: the intrinsic reward it earned.
+        change: normalised |Sigma-dot| per model this step (0 for models not updated).
+        predicates: the predicate state after the step.
+        next_action: the action chosen for the next step.
+    """
+
+    step: int
+    action: int
+    success: bool
+    reward: float
+    change: np.ndarray
+    predicates: tuple[int, ...]
+    next_action: int
+
+
+def _predicates(detectors: np.ndarray, defined: Sequence[bool] | None) -> list[Predicate]:
+    out = []
+    for i in range(detectors.shape[0]):
+        p = predicate_of(detectors[i])
+        if defined is not None and not defined[i]:
+            p = Predicate.UNDEFINED
+        out.append(p)
+    return out
+
+
+def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
+    """The program before any experience: every model X, an empty Q table."""
+    n = len(config.actions)
+    detectors = np.tile(initial_state(), (n, 1))
+    key = state_symbol([Predicate.UNKNOWN] * n)
+    return ExplorerState(q=QTable(config.action_names, initial=config.q_initial), detectors=detectors,
+                         normaliser=0.0, step=0, state_key=key, action=-1,
+                         executions=np.zeros(n + 1, dtype=np.int64),
+                         first_quiescence_execution=np.full(n, -1, dtype=np.int64),
+                         first_quiescence_step=np.full(n, -1, dtype=np.int64))
+
+
+def choose_action(state: ExplorerState, config: ExplorerConfig, rng: np.random.Generator) -> int:
+    """Epsilon-greedy over Q(state_key, .)."""
+    return epsilon_greedy(state.q.q(state.state_key), config.epsilon, rng)
+
+
+def first_action(config: ExplorerConfig, rng: np.random.Generator) -> ExplorerState:
+    """The initial state with its first action chosen."""
+    state = initial_explorer_state(config)
+    state.action = choose_action(state, config, rng)
+    return state
+
+
+def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool, raw_change: float,
+                 defined: Sequence[bool], rng: np.random.Generator, model_count: int = 2,
+                 predicted: Sequence[float] | None = None,
+                 reward_fn: IntrinsicReward | None = None) -> tuple[ExplorerState, StepRecord]:
+    """Evaluates the action `state.action` and chooses the next one.
+
+    Args:
+        state: the program state; not modified.
+        config: the program's parameters.
+        success: the action earned MMI reward, so its model was updated.
+        raw_change: Sigma(M_t) - Sigma(M_{t-1}) of the action's model (model
+            units); ignored unless `success`. NaN counts as "no update".
+        defined: per model, whether its features are defined now (a stimulus is
+            present); False gives the "-" predicate.
+        rng: the stream for this decision (epsilon-greedy draw).
+        model_count: samples in the action's model after the update. A model
+            with fewer than `config.min_samples` samples stays transient (0):
+            one sample does not define a change between successive estimates.
+        predicted: per model, the raw Sigma-dot that folding in the features
+            perceived now would cause (NaN: undefined). With `config.surprise`,
+            a quiescent model whose predicted normalised change exceeds
+            epsilon_m shows 0 in the state: the context it sees no longer fits it.
+        reward_fn: the intrinsic reward (default: `config.reward`).
+
+    Returns:
+        The new state and a record of the step.
+    """
+    reward_fn = reward_fn or make_reward(config.reward)
+    new = state.copy()
+    n = len(config.actions)
+    a = state.action
+    if not 0 <= a <= n:
+        raise ValueError(f"no pending action (got {a}); call first_action first")
+    is_noop = a == config.noop
+    updated = bool(success) and not is_noop and math.isfinite(raw_change)
+    raw = abs(float(raw_change)) if updated else 0.0
+    if updated and config.normalisation == "running_max":
+        new.normaliser = max(new.normaliser, raw)
+        change = raw / new.normaliser if new.normaliser > 0.0 else 0.0
+    elif updated and config.normalisation == "running_max_data":
+        # The step from the unit-variance prior to the first data estimate says
+        # nothing about the data's variability: it does not set the scale.
+        if model_count > config.min_samples:
+            new.normaliser = max(new.normaliser, raw)
+        change = min(raw / new.normaliser, 1.0) if new.normaliser > 0.0 else 1.0
+    else:
+        change = raw
+    changes = np.zeros(n)
+    new.executions[a] += 1
+    if updated:
+        changes[a] = change
+        if model_count < config.min_samples:
+            new.detectors[a] = initial_state()
+            new.detectors[a][_P_INDEX] = Predicate.TRANSIENT
+        else:
+            new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, config.quiescence(),
+                                               rate=change)
+        if predicate_of(new.detectors[a]) == Predicate.QUIESCENT and new.first_quiescence_execution[a] < 0:
+            new.first_quiescence_execution[a] = new.executions[a]
+            new.first_quiescence_step[a] = state.step
+    reward = float(reward_fn(RewardInput(a, is_noop, updated, change, raw, config.rho)))
+    if not math.isfinite(reward):
+        raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
+    preds = _predicates(new.detectors, defined)
+    if config.surprise and predicted is not None and new.normaliser > 0.0:
+        for i, p in enumerate(preds):
+            c = float(predicted[i])
+            if p == Predicate.QUIESCENT and math.isfinite(c) and abs(c) / new.normaliser > config.epsilon_m:
+                preds[i] = Predicate.TRANSIENT
+    new.state_key = state_symbol(preds)
+    new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)
+    new.step = state.step + 1
+    new.action = choose_action(new, config, rng)
+    record = StepRecord(step=state.step, action=a, success=updated, reward=reward, change=changes,
+                        predicates=tuple(int(p) for p in preds), next_action=new.action)
+    return new, record

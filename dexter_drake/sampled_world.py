@@ -1,0 +1,422 @@
+"""The sampled world: the paper's "realistic Dexter simulator" (Sec. IV).
+
+The paper ran one trial on Dexter and 24 more in a simulator that drew, for
+each action, MMI success from the likelihood learned on the robot and features
+from a generative model of the scene. This module is that generative model,
+as plain functions of (scenario, calibration, seed, trial, step):
+
+* the scene at step k (k actions already taken): each object present once
+  k >= appears_after, at its nominal position plus the displacements whose
+  `after` <= k, relocated in x and y by a Gaussian of variance
+  `relocation_variance` (m^2 per axis) drawn afresh for every step;
+* the features an action measures immediately before it runs (Sec. III:
+  means, velocities, volumes of sigma), with perception noise:
+  SEARCHTRACK f_s = [u (2) px, u-dot (2) px/s, gamma_u px^2] and
+  REACHTOUCH f_r = [x (3) m, x-dot (3) m/s, gamma_x m^3];
+* MMI success drawn from the calibrated likelihood: SEARCHTRACK succeeds with
+  `success_visible` when its colour is present; REACHTOUCH with
+  `success_in_reach` when the object is within `reach_radius` of a shoulder,
+  `success_out_of_reach` otherwise; nothing succeeds on an absent colour.
+
+Every draw comes from `rng_stream(seed, trial, step, purpose, object)`, so an
+outcome does not depend on what was drawn before it, and a trial is the same
+in any process.
+
+The likelihoods and noise levels come from a calibration file
+(`models/calibration/paper.yaml`), loaded with Drake's typed YAML loader, and
+`fit_calibration` refits one from robot outcomes.
+"""
+
+# No `from __future__ import annotations`: Drake's typed YAML loader reads
+# dataclass field types at run time.
+import dataclasses
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from dexter_drake.errors import ConfigError
+from dexter_drake.qlearning import rng_stream
+from dexter_drake.scenario import Scenario, SceneObject, parse_behaviour
+from dexter_drake.typed_yaml import load_typed
+
+FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
+FEATURE_NAMES = {
+    "SEARCHTRACK": ("u", "v", "u_dot", "v_dot", "area"),
+    "REACHTOUCH": ("x", "y", "z", "x_dot", "y_dot", "z_dot", "volume"),
+}
+
+# Purposes of the random streams (the fourth key of rng_stream).
+RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
+
+
+@dataclasses.dataclass
+class CameraCalibration:
+    """A pinhole model of the left camera at the head's resting pose.
+
+    Attributes:
+        position: camera centre in the world, m.
+        target: the point the optical axis looks at, m.
+        focal_length: pixels.
+        image_size: [width, height], pixels.
+    """
+
+    position: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.11, 1.50])
+    target: list[float] = dataclasses.field(default_factory=lambda: [0.62, 0.0, 0.75])
+    focal_length: float = 250.0
+    image_size: list[float] = dataclasses.field(default_factory=lambda: [320.0, 240.0])
+
+
+@dataclasses.dataclass
+class BehaviourCalibration:
+    """Success likelihood and feature model of one schema.
+
+    Attributes:
+        success_in_range: Pr(MMI | stimulus present and in range).
+        success_out_of_range: Pr(MMI | stimulus present, out of range).
+        noise: perception noise std per feature (feature units; the volume or
+            area entry is relative, a fraction of the true value).
+        model_scale: per feature, the unit in which the affordance model holds
+            it (its perception resolution), so that the prior's unit variance
+            means one resolution unit in every dimension.
+    """
+
+    success_in_range: float = 0.9
+    success_out_of_range: float = 0.1
+    noise: list[float] = dataclasses.field(default_factory=list)
+    model_scale: list[float] = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass
+class Calibration:
+    """What the sampled world needs to imitate the robot.
+
+    Attributes:
+        name: a label, e.g. "paper".
+        reach_origins: shoulder centres, m.
+        reach_radius: how far from a shoulder a hand can touch, m.
+        camera: the left camera's pinhole model.
+        searchtrack: SEARCHTRACK's calibration (5 features).
+        reachtouch: REACHTOUCH's calibration (7 features).
+    """
+
+    name: str = "paper"
+    reach_origins: list[list[float]] = dataclasses.field(
+        default_factory=lambda: [[0.0, 0.4, 1.1], [0.0, -0.4, 1.1]])
+    reach_radius: float = 0.95
+    camera: CameraCalibration = dataclasses.field(default_factory=CameraCalibration)
+    searchtrack: BehaviourCalibration = dataclasses.field(default_factory=lambda: BehaviourCalibration(
+        0.95, 0.0, [2.0, 2.0, 5.0, 5.0, 0.05], [2.0, 2.0, 5.0, 5.0, 100.0]))
+    reachtouch: BehaviourCalibration = dataclasses.field(default_factory=lambda: BehaviourCalibration(
+        0.9, 0.1, [0.01, 0.01, 0.01, 0.01, 0.01, 0.01, 0.05], [0.01, 0.01, 0.01, 0.01, 0.01, 0.01, 1e-5]))
+
+    def behaviour(self, schema: str) -> BehaviourCalibration:
+        return self.searchtrack if schema == "SEARCHTRACK" else self.reachtouch
+
+
+def validate_calibration(cal: Calibration, file: str = "<calibration>") -> Calibration:
+    """Checks meaning; ConfigError naming the field."""
+    if not cal.reach_origins or any(len(o) != 3 for o in cal.reach_origins):
+        raise ConfigError(file, "reach_origins", "need at least one [x, y, z] (m)")
+    if not cal.reach_radius > 0.0:
+        raise ConfigError(file, "reach_radius", f"must be > 0 m, got {cal.reach_radius}")
+    cam = cal.camera
+    if len(cam.position) != 3 or len(cam.target) != 3:
+        raise ConfigError(file, "camera.position", "position and target need 3 entries (m)")
+    if not cam.focal_length > 0.0:
+        raise ConfigError(file, "camera.focal_length", "must be > 0 px")
+    if len(cam.image_size) != 2 or any(s <= 0 for s in cam.image_size):
+        raise ConfigError(file, "camera.image_size", "need [width, height] > 0 px")
+    for schema in FEATURE_DIMS:
+        key = schema.lower()
+        b = cal.behaviour(schema)
+        for name in ("success_in_range", "success_out_of_range"):
+            p = getattr(b, name)
+            if not 0.0 <= p <= 1.0:
+                raise ConfigError(file, f"{key}.{name}", f"a probability in [0, 1], got {p}")
+        for name in ("noise", "model_scale"):
+            v = getattr(b, name)
+            if len(v) != FEATURE_DIMS[schema]:
+                raise ConfigError(file, f"{key}.{name}", f"need {FEATURE_DIMS[schema]} entries, got {len(v)}")
+            if any(x < 0.0 for x in v) or (name == "model_scale" and any(x <= 0.0 for x in v)):
+                raise ConfigError(file, f"{key}.{name}", "entries must be >= 0 (model_scale > 0)")
+    return cal
+
+
+def load_calibration(filename: str | Path) -> Calibration:
+    """Loads and checks a calibration YAML file."""
+    return validate_calibration(load_typed(Calibration, filename=filename), str(filename))
+
+
+def paper_calibration_path() -> Path:
+    """The shipped calibration for the paper's setting."""
+    return Path(str(resources.files("dexter_drake.models").joinpath("calibration", "paper.yaml")))
+
+
+def paper_calibration() -> Calibration:
+    return load_calibration(paper_calibration_path())
+
+
+# -- the scene -----------------------------------------------------------------
+
+def object_volume(obj: SceneObject) -> float:
+    """m^3: a ball's 4/3 pi r^3 or the table top's box volume."""
+    if obj.shape == "ball":
+        r = obj.size[0] if obj.size else 0.04
+        return 4.0 / 3.0 * math.pi * r ** 3
+    size = obj.size or [0.7, 1.1, 0.04]
+    return float(size[0] * size[1] * size[2])
+
+
+def object_present(obj: SceneObject, step: int) -> bool:
+    return step >= obj.appears_after
+
+
+def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
+    """The object's nominal position at step k: position plus the displacements due by then."""
+    p = np.array(obj.position, dtype=float)
+    for d in obj.displacements:
+        if step >= d.after:
+            p += np.asarray(d.offset, dtype=float)
+    return p
+
+
+def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int) -> np.ndarray:
+    """Where the object is before action `step`: nominal plus a fresh relocation in x, y."""
+    p = nominal_position(obj, step)
+    if obj.relocation_variance > 0.0:
+        rng = rng_stream(seed, trial, step, RNG_RELOCATE, index)
+        p[:2] += rng.normal(0.0, math.sqrt(obj.relocation_variance), 2)
+    return p
+
+
+def _camera_frame(cam: CameraCalibration) -> tuple[np.ndarray, np.ndarray]:
+    c = np.asarray(cam.position, float)
+    z = np.asarray(cam.target, float) - c
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return c, np.stack([x, y, z])  # rows: camera axes in world
+
+
+def project(cam: CameraCalibration, point: Sequence[float]) -> tuple[np.ndarray, float]:
+    """Pixel coordinates (u right, v down) and depth (m) of a world point."""
+    c, r = _camera_frame(cam)
+    pc = r @ (np.asarray(point, float) - c)
+    depth = float(pc[2])
+    uv = cam.focal_length * pc[:2] / max(depth, 1e-6) + 0.5 * np.asarray(cam.image_size, float)
+    return uv, depth
+
+
+def visible_area(obj: SceneObject, cam: CameraCalibration, point: np.ndarray, depth: float) -> float:
+    """Approximate image area of the object, px^2 (pinhole, object facing the camera)."""
+    if obj.shape == "ball":
+        r = obj.size[0] if obj.size else 0.04
+        area = math.pi * r * r
+    else:
+        size = obj.size or [0.7, 1.1, 0.04]
+        view = np.asarray(cam.position, float) - point
+        area = size[0] * size[1] * abs(view[2]) / max(np.linalg.norm(view), 1e-9)
+    return cam.focal_length ** 2 * area / max(depth, 1e-6) ** 2
+
+
+def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
+    p = np.asarray(point, float)
+    return min(float(np.linalg.norm(p - np.asarray(o, float))) for o in cal.reach_origins) <= cal.reach_radius
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """The world's answer to one action request (see systems/explorer.py).
+
+    Attributes:
+        request_id: the request answered (= the number of actions before it).
+        action: the action index (NOOP included).
+        success: MMI reward came.
+        features: f measured immediately before the action ran (empty for NOOP
+            or when its stimulus is absent).
+        defined: per behaviour, whether a stimulus for it is present now (for
+            the "-" predicate), measured after the action, for the next state.
+        context: per behaviour, the features it would measure now (after the
+            action, before the next one), NaN where undefined; (n, 7) padded
+            with NaN beyond a behaviour's dimension.
+    """
+
+    request_id: int
+    action: int
+    success: bool
+    features: tuple[float, ...]
+    defined: tuple[bool, ...]
+    context: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 7)))
+
+    # Immutable (its arrays are never written), so a Drake state clone shares it.
+    def __copy__(self) -> "Outcome":
+        return self
+
+    def __deepcopy__(self, memo) -> "Outcome":
+        return self
+
+
+class SampledWorld:
+    """The generative model of a scenario's scene, for a list of behaviours.
+
+    Args:
+        scenario: the objects (positions, variances, appearances, moves).
+        calibration: likelihoods and noise.
+        behaviours: the action names, e.g. ("REACHTOUCH(red)", ...), without NOOP.
+    """
+
+    def __init__(self, scenario: Scenario, calibration: Calibration, behaviours: Sequence[str]):
+        self.scenario = scenario
+        self.calibration = calibration
+        self.behaviours = tuple(behaviours)
+        self._parsed = [parse_behaviour(b) for b in self.behaviours]
+        self._objects = []
+        for schema, colour in self._parsed:
+            idx = next((i for i, o in enumerate(scenario.objects) if o.colour == colour), None)
+            if idx is None:
+                raise ConfigError(scenario.name, "behaviours", f"no object of colour {colour!r}")
+            self._objects.append(idx)
+
+    def feature_dim(self, action: int) -> int:
+        return FEATURE_DIMS[self._parsed[action][0]]
+
+    def model_scale(self, action: int) -> tuple[float, ...]:
+        return tuple(self.calibration.behaviour(self._parsed[action][0]).model_scale)
+
+    def defined(self, step: int) -> tuple[bool, ...]:
+        """Per behaviour: is its colour's object in the scene before action `step`."""
+        return tuple(object_present(self.scenario.objects[i], step) for i in self._objects)
+
+    def features(self, action: int, step: int, seed: int, trial: int) -> np.ndarray:
+        """The features action `action` measures before it runs at `step` (NaN if absent)."""
+        schema, _ = self._parsed[action]
+        oi = self._objects[action]
+        obj = self.scenario.objects[oi]
+        dim = FEATURE_DIMS[schema]
+        if not object_present(obj, step):
+            return np.full(dim, np.nan)
+        p = object_position(obj, oi, step, seed, trial)
+        noise = np.asarray(self.calibration.behaviour(schema).noise, float)
+        rng = rng_stream(seed, trial, step, RNG_NOISE, action)
+        e = rng.standard_normal(dim) * noise
+        if schema == "REACHTOUCH":
+            vol = object_volume(obj)
+            return np.concatenate([p + e[:3], e[3:6], [vol * (1.0 + e[6])]])
+        cam = self.calibration.camera
+        uv, depth = project(cam, p)
+        area = visible_area(obj, cam, p, depth)
+        return np.concatenate([uv + e[:2], e[2:4], [area * (1.0 + e[4])]])
+
+    def success_probability(self, action: int, step: int, seed: int, trial: int) -> float:
+        schema, _ = self._parsed[action]
+        oi = self._objects[action]
+        obj = self.scenario.objects[oi]
+        if not object_present(obj, step):
+            return 0.0
+        b = self.calibration.behaviour(schema)
+        if schema == "SEARCHTRACK":
+            return b.success_in_range
+        if obj.shape == "table":
+            near = nominal_position(obj, step).copy()
+            near[0] -= 0.5 * (obj.size[0] if obj.size else 0.7)  # the table's near edge
+            reach = in_reach(self.calibration, near)
+        else:
+            reach = in_reach(self.calibration, object_position(obj, oi, step, seed, trial))
+        return b.success_in_range if reach else b.success_out_of_range
+
+    def context(self, step: int, seed: int, trial: int) -> np.ndarray:
+        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded)."""
+        out = np.full((len(self.behaviours), 7), np.nan)
+        for i in range(len(self.behaviours)):
+            f = self.features(i, step, seed, trial)
+            out[i, :f.shape[0]] = f
+        return out
+
+    def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
+        """Runs action `action` as the `request_id`-th action of trial `trial`."""
+        step = int(request_id)
+        after = (self.defined(step + 1), self.context(step + 1, seed, trial))
+        if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
+            return Outcome(step, action, False, (), *after)
+        f = self.features(action, step, seed, trial)
+        if not np.all(np.isfinite(f)):
+            return Outcome(step, action, False, (), *after)
+        p = self.success_probability(action, step, seed, trial)
+        success = bool(rng_stream(seed, trial, step, RNG_SUCCESS, action).random() < p)
+        return Outcome(step, action, success, tuple(float(x) for x in f), *after)
+
+
+# -- refitting from robot runs --------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class OutcomeRecord:
+    """One executed behaviour from a robot run, for `fit_calibration`.
+
+    Attributes:
+        behaviour: e.g. "REACHTOUCH(red)".
+        success: MMI reward came.
+        features: the features measured before it ran.
+        in_range: whether the stimulus was in range (REACHTOUCH: within reach);
+            None: decide from the features with the base calibration's geometry.
+    """
+
+    behaviour: str
+    success: bool
+    features: tuple[float, ...]
+    in_range: bool | None = None
+
+
+def fit_calibration(records: Sequence[OutcomeRecord | tuple], base: Calibration | None = None,
+                    min_count: int = 5) -> Calibration:
+    """Refits a calibration's likelihoods and noise from robot outcomes.
+
+    Fits, per schema: the success rates in and out of range (a class with fewer
+    than `min_count` records keeps the base value), and the noise of the
+    velocity features (objects rest between actions, so their spread is noise)
+    and of the relative volume/area. Positions and the geometry stay those of
+    `base` (a robot run cannot separate scene variance from perception noise).
+
+    Args:
+        records: OutcomeRecords or (behaviour, success, features[, in_range]) tuples.
+        base: the calibration to start from (default: the shipped paper one).
+        min_count: records needed to refit a rate.
+    """
+    base = base or paper_calibration()
+    cal = dataclasses.replace(base, name=f"{base.name}-refit",
+                              searchtrack=dataclasses.replace(base.searchtrack,
+                                                              noise=list(base.searchtrack.noise)),
+                              reachtouch=dataclasses.replace(base.reachtouch,
+                                                             noise=list(base.reachtouch.noise)))
+    by_schema: dict[str, list[OutcomeRecord]] = {s: [] for s in FEATURE_DIMS}
+    for r in records:
+        rec = r if isinstance(r, OutcomeRecord) else OutcomeRecord(*r)
+        schema, _ = parse_behaviour(rec.behaviour)
+        if len(rec.features) != FEATURE_DIMS[schema]:
+            raise ValueError(f"{rec.behaviour}: {len(rec.features)} features, expected {FEATURE_DIMS[schema]}")
+        by_schema[schema].append(rec)
+    for schema, recs in by_schema.items():
+        b = cal.behaviour(schema)
+        if not recs:
+            continue
+        if schema == "REACHTOUCH":
+            flags = [r.in_range if r.in_range is not None else in_reach(base, r.features[:3]) for r in recs]
+        else:
+            flags = [True if r.in_range is None else r.in_range for r in recs]
+        inside = [r.success for r, f in zip(recs, flags) if f]
+        outside = [r.success for r, f in zip(recs, flags) if not f]
+        if len(inside) >= min_count:
+            b.success_in_range = float(np.mean(inside))
+        if len(outside) >= min_count:
+            b.success_out_of_range = float(np.mean(outside))
+        f = np.array([r.features for r in recs], float)
+        if len(recs) >= min_count:
+            vel = slice(3, 6) if schema == "REACHTOUCH" else slice(2, 4)
+            b.noise[vel] = [float(x) for x in np.sqrt(np.mean(f[:, vel] ** 2, axis=0))]
+            size = f[:, -1]
+            if np.mean(size) > 0:
+                b.noise[-1] = float(np.std(size, ddof=1) / np.mean(size))
+    return validate_calibration(cal, "<fit>")

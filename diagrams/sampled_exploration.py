@@ -1,0 +1,140 @@
+"""Wiring of a model exploration program against the sampled world, and one trial run.
+
+    world.action_outcome --> memory_i.action_outcome, explorer.action_outcome
+    memory_i.report ------> explorer.model_report_i
+    explorer.normaliser --> memory_i.change_scale
+    explorer.action_request --> world.action_request
+
+Every learner lives in the Diagram's Context; `run_trial` advances a Drake
+Simulator through `actions` action periods and reads each step's record from
+the explorer's state in the simulator's monitor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
+from dexter_drake.exploration import ExplorerConfig, StepRecord
+from dexter_drake.sampled_world import Calibration, SampledWorld
+from dexter_drake.scenario import Scenario
+from dexter_drake.systems.affordance_memory import AffordanceMemory
+from dexter_drake.systems.explorer import ModelExplorer
+from dexter_drake.systems.sampled_world import EXPLORER_OFFSET, SampledWorldSystem
+
+
+@dataclasses.dataclass
+class ExplorationDiagram:
+    """A built exploration diagram and handles to its parts."""
+
+    diagram: Diagram
+    world: SampledWorldSystem
+    memories: list[AffordanceMemory]
+    explorer: ModelExplorer
+    period: float
+
+
+def build_sampled_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
+                              model_config: ModelConfig, seed: int, trial: int,
+                              period: float = 1.0,
+                              models: list[GaussianAffordanceModel] | None = None) -> ExplorationDiagram:
+    """Builds world + one memory per behaviour + explorer.
+
+    Args:
+        scenario: the scene (objects) and behaviours.
+        calibration: the sampled world's likelihoods and noise.
+        config: the exploration program (its `actions` are the behaviours).
+        model_config: prior and magnitude of the Gaussian models (each
+            model's feature scale comes from the calibration).
+        seed, trial: random-stream keys.
+        period: seconds per action.
+        models: initial models (e.g. a loaded memory); default: fresh priors.
+    """
+    builder = DiagramBuilder()
+    world_model = SampledWorld(scenario, calibration, config.actions)
+    world = builder.AddNamedSystem("sampled_world", SampledWorldSystem(world_model, seed, trial, period))
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    memories = []
+    for i, name in enumerate(config.actions):
+        if models is not None:
+            model = models[i]
+        else:
+            model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
+                model_config, feature_scale=world_model.model_scale(i)))
+        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
+            i, model, config.epsilon_m, config.min_samples, period))
+        builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
+        builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
+        builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
+        memories.append(memory)
+    builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))
+    builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))
+    diagram = builder.Build()
+    diagram.set_name(f"exploration_{scenario.name}")
+    return ExplorationDiagram(diagram, world, memories, explorer, period)
+
+
+@dataclasses.dataclass
+class TrialResult:
+    """Per-step arrays of one trial.
+
+    Attributes:
+        action: (steps,) action index per step.
+        success: (steps,) MMI success per step.
+        reward: (steps,) intrinsic reward per step.
+        change: (steps, n) normalised |Sigma-dot| per model per step.
+        predicates: (steps, n) predicate state after each step.
+        first_quiescence_execution: (n,) executions before first quiescence (-1: never).
+        first_quiescence_step: (n,) step index of first quiescence (-1: never).
+        executions: (n + 1,) executions per action, NOOP last.
+        models: the final affordance models.
+    """
+
+    action: np.ndarray
+    success: np.ndarray
+    reward: np.ndarray
+    change: np.ndarray
+    predicates: np.ndarray
+    first_quiescence_execution: np.ndarray
+    first_quiescence_step: np.ndarray
+    executions: np.ndarray
+    models: list[GaussianAffordanceModel]
+
+
+def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
+              model_config: ModelConfig, seed: int, trial: int, actions: int) -> TrialResult:
+    """Simulates one trial of `actions` actions with a Drake Simulator."""
+    built = build_sampled_exploration(scenario, calibration, config, model_config, seed, trial)
+    simulator = Simulator(built.diagram)
+    context = simulator.get_mutable_context()
+    explorer_context = built.explorer.GetMyContextFromRoot(context)
+    records: list[StepRecord] = []
+
+    def monitor(root_context):
+        rec = built.explorer.record(explorer_context)
+        if rec is not None and (not records or rec.step != records[-1].step):
+            records.append(rec)
+        return None
+
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    simulator.AdvanceTo((actions - 1) * built.period + EXPLORER_OFFSET + 0.125 * built.period)
+    monitor(context)
+    if len(records) != actions:
+        raise RuntimeError(f"trial {trial}: {len(records)} steps recorded, expected {actions}")
+    program = built.explorer.program(explorer_context)
+    models = [m.memory(m.GetMyContextFromRoot(context)).model for m in built.memories]
+    return TrialResult(
+        action=np.array([r.action for r in records], np.int64),
+        success=np.array([r.success for r in records], bool),
+        reward=np.array([r.reward for r in records]),
+        change=np.array([r.change for r in records]),
+        predicates=np.array([r.predicates for r in records], np.int64),
+        first_quiescence_execution=program.first_quiescence_execution.copy(),
+        first_quiescence_step=program.first_quiescence_step.copy(),
+        executions=program.executions.copy(),
+        models=[m.copy() for m in models])

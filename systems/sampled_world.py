@@ -1,0 +1,69 @@
+"""The sampled world as a Drake LeafSystem: answers action requests with outcomes.
+
+It implements the world side of the port contract documented in
+`dexter_drake.systems.explorer`: it reads `action_request` = [request_id,
+action] and, at its periodic poll, answers a request it has not answered yet by
+drawing an `Outcome` from `dexter_drake.sampled_world.SampledWorld` (success,
+features measured before the action, stimuli present and the perceived context
+after it). The outcome lives in abstract state and is exposed as
+`action_outcome`. Every draw comes from rng_stream(seed, trial, step, ...), so
+the outcome of a request depends only on (seed, trial, request_id, action).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from dexter_drake.sampled_world import Outcome, SampledWorld
+
+# Poll offsets within one action period, so that within a period the world
+# answers, then the memories learn, then the explorer decides.
+WORLD_OFFSET, MEMORY_OFFSET, EXPLORER_OFFSET = 0.0, 0.25, 0.5
+
+
+def _no_outcome(world: SampledWorld, seed: int, trial: int) -> Outcome:
+    """The outcome before any request: what is perceived before action 0."""
+    return Outcome(-1, -1, False, (), world.defined(0), world.context(0, seed, trial))
+
+
+class SampledWorldSystem(LeafSystem):
+    """The paper's "realistic simulator" behind the explorer's port contract.
+
+    Args:
+        world: the generative model (scenario + calibration + behaviours).
+        seed: the run's seed.
+        trial: the trial index (second key of every random stream).
+        period: seconds between polls of `action_request` (one sampled action
+            takes one period).
+
+    Ports:
+        action_request (input, 2): [request_id, action index].
+        action_outcome (output, abstract Outcome): the latest answer.
+    """
+
+    def __init__(self, world: SampledWorld, seed: int, trial: int, period: float = 1.0):
+        super().__init__()
+        self._world = world
+        self._seed, self._trial = int(seed), int(trial)
+        self._request = self.DeclareVectorInputPort("action_request", BasicVector(2))
+        self._outcome_index = self.DeclareAbstractState(
+            AbstractValue.Make(_no_outcome(world, seed, trial)))
+        self.DeclareStateOutputPort("action_outcome", self._outcome_index)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=WORLD_OFFSET,
+                                                    update=self._answer)
+
+    def _answer(self, context, state):
+        request = self._request.Eval(context)
+        if not np.all(np.isfinite(request)):
+            return EventStatus.DidNothing()
+        request_id, action = int(request[0]), int(request[1])
+        last = context.get_abstract_state(self._outcome_index).get_value()
+        if request_id <= last.request_id or action < 0:
+            return EventStatus.DidNothing()
+        if action > len(self._world.behaviours):
+            return EventStatus.Failed(self, f"action index {action} out of range")
+        outcome = self._world.outcome(request_id, action, self._seed, self._trial)
+        state.get_mutable_abstract_state(self._outcome_index).set_value(outcome)
+        return EventStatus.Succeeded()
