@@ -151,20 +151,27 @@ class ReachLaw(ControlLaw):
 
 
 class TrackLaw(ControlLaw):
-    """track: image-space squared error of the blob centroids in both cameras.
+    """track: image-space squared error of the stereo pair's cyclopean blob centroid.
+
+    The task variable is the mean of the blob centroids in the cameras that see
+    the target, y = (u_L + u_R) / 2 (px), driven to the principal point. Dexter's
+    station head has pan and tilt only and parallel cameras, so the disparity
+    u_L - u_R = f b / z cannot be nulled; centring the cyclopean point centres
+    the target between both images (docs/control_basis.md). J is the camera
+    model's interaction matrix times each camera frame's plant Jacobian,
+    averaged the same way.
 
     Inputs: `left_sigma`, `right_sigma` (blob features), `stereo_sigma` (for
     the target's depth), `left_camera_pose`, `right_camera_pose` (12),
-    `left_camera_jacobian`, `right_camera_jacobian` (6 x n). J is the camera
-    model's interaction matrix times the camera frame's plant Jacobian. A
-    camera whose blob is absent contributes no rows; with no triangulation the
-    target is placed at `nominal_depth` along the left (or right) ray.
+    `left_camera_jacobian`, `right_camera_jacobian` (6 x n). Without a
+    triangulation the target is placed at `nominal_depth` along the ray of the
+    camera that sees it.
     """
 
     def __init__(self, n: int, camera: perception.CameraModel, sigma: str = "red", tau: str = "head",
                  gains: Gains = Gains(0.4, 20.0, 0.05), nominal_depth: float = 1.0):
         self.name = f"track(sigma=left_image.{sigma}+right_image.{sigma}, tau={tau})"
-        self.n, self.m = n, 4
+        self.n, self.m = n, 2
         self.camera = camera
         self.inputs = {"left_sigma": perception.BLOB_SIZE, "right_sigma": perception.BLOB_SIZE,
                        "stereo_sigma": perception.STEREO_SIZE,
@@ -187,25 +194,23 @@ class TrackLaw(ControlLaw):
             sig = u[f"{s}_sigma"]
             ray = self.camera.ray(sig[perception.BLOB_U:perception.BLOB_V + 1]) * self.nominal_depth
             p_W = X[s][:3, :3] @ ray + X[s][:3, 3]
-        centre = self.camera.principal_point
-        dtype = object if any(np.asarray(v).dtype == object for v in u.values()) else float
-        grad = np.zeros(4, dtype=dtype)
-        J = np.zeros((4, self.n), dtype=dtype)
-        phi = 0.0
+        ys, Js = [], []
         for k, s in enumerate(sides):
             if not found[k]:
                 continue
             R, p = X[s][:3, :3], X[s][:3, 3]
             p_C = R.T @ (p_W - p)
             if _value(p_C[2]) <= 0.05:
-                continue  # the target estimate is behind this camera: no rows
+                continue  # the target estimate is behind this camera
             Jc = u[f"{s}_camera_jacobian"].reshape(6, self.n)
             dpC = perception.point_in_camera_jacobian(R, p, p_W, Jc[0:3, :], Jc[3:6, :])
-            sig = u[f"{s}_sigma"]
-            phi_k, grad_k = potentials.track_potential(sig[perception.BLOB_U:perception.BLOB_V + 1], centre)
-            phi = phi + phi_k
-            grad[2 * k:2 * k + 2] = grad_k
-            J[2 * k:2 * k + 2, :] = self.camera.image_jacobian(p_C) @ dpC
+            ys.append(u[f"{s}_sigma"][perception.BLOB_U:perception.BLOB_V + 1])
+            Js.append(self.camera.image_jacobian(p_C) @ dpC)
+        if not ys:
+            return False, None, None, None
+        y = sum(ys) / len(ys)
+        J = sum(Js) / len(Js)
+        phi, grad = potentials.track_potential(y, self.camera.principal_point)
         return True, phi, grad, J
 
 
@@ -259,16 +264,20 @@ class SaccadeLaw(ControlLaw):
         self.arrive = arrive
         self.retarget = retarget
         self.target = None if target is None else np.asarray(target, dtype=float)
-        self.state_size = 2 + grid.size
+        if not retarget and self.target is None:
+            raise ValueError("a saccade without retargeting needs a fixed target")
+        # A fixed target needs no state (so the loop is one difference equation for Linearize).
+        self.state_size = 2 + grid.size if retarget else 0
 
     def initial_state(self):
         state = np.zeros(self.state_size)
-        # Without a fixed target, the first update chooses one from the gaze (NaN: none yet).
-        state[:2] = self.target if self.target is not None else np.nan
+        if self.retarget:
+            # The first update chooses the target from the gaze (NaN: none yet), unless given.
+            state[:2] = self.target if self.target is not None else np.nan
         return state
 
     def _target(self, state):
-        return state[:2]
+        return state[:2] if self.retarget else self.target
 
     def evaluate(self, u, state):
         target = self._target(state)
@@ -459,7 +468,10 @@ def ResourceKinematics_(T):
     class Impl(LeafSystem_[T]):
         """Poses and Jacobians of points on a resource, from a MultibodyPlant.
 
-        Input `position` (the resource's joint angles, rad); outputs
+        Input `position` (the resource's joint angles, rad) and, when
+        `base_joints` are given, `base_position` (the joints that carry the
+        resource, e.g. the arm under a hand: they place the frames but are not
+        columns of the Jacobians); outputs
         `{point}_pose` (12: p_W, R_WF row-major) and `{point}_jacobian`
         (6 x n row-major: angular rows, then translational; world frame) with
         respect to the resource's joints (couplings folded in by the chain
@@ -468,10 +480,11 @@ def ResourceKinematics_(T):
 
         def _construct(self, plant, joints: Sequence[str], points: Sequence[FramePoint],
                        couplings: Sequence[Coupling] = (), model_instance: str | None = None,
+                       base_joints: Sequence[str] = (), base_model_instance: str | None = None,
                        converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self._args = (plant, tuple(joints), tuple(points), tuple(couplings), model_instance)
-            float_plant = plant
+            self._args = (plant, tuple(joints), tuple(points), tuple(couplings), model_instance,
+                          tuple(base_joints), base_model_instance)
             self._plant = plant if T == float else plant.ToScalarType[T]()
             self._context = self._plant.CreateDefaultContext()
             instance = None if model_instance is None else self._plant.GetModelInstanceByName(model_instance)
@@ -481,6 +494,10 @@ def ResourceKinematics_(T):
                         else self._plant.GetJointByName(name, instance))
 
             self._joints = [joint(j) for j in joints]
+            base_instance = (None if base_model_instance is None
+                             else self._plant.GetModelInstanceByName(base_model_instance))
+            self._base_joints = [self._plant.GetJointByName(j) if base_instance is None
+                                 else self._plant.GetJointByName(j, base_instance) for j in base_joints]
             self._couplings = [(joint(c.follower), joints.index(c.leader), c.gear, c.offset) for c in couplings]
             self._frames = []
             for pt in points:
@@ -491,17 +508,21 @@ def ResourceKinematics_(T):
             n = len(joints)
             self._n = n
             self._position = self.DeclareVectorInputPort("position", n)
+            self._base_position = (self.DeclareVectorInputPort("base_position", len(base_joints))
+                                   if base_joints else None)
             for pt, frame in self._frames:
                 self.DeclareVectorOutputPort(f"{pt.name}_pose", 12,
                                              lambda c, o, f=frame, p=pt: self._calc_pose(c, o, f, p))
                 self.DeclareVectorOutputPort(f"{pt.name}_jacobian", 6 * n,
                                              lambda c, o, f=frame, p=pt: self._calc_jacobian(c, o, f, p))
-            del float_plant
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other._args, converter=converter)
 
         def _set(self, context):
+            if self._base_position is not None and self._base_position.HasValue(context):
+                for joint, value in zip(self._base_joints, np.asarray(self._base_position.Eval(context))):
+                    joint.set_angle(self._context, value)
             q = np.asarray(self._position.Eval(context))
             for joint, value in zip(self._joints, q):
                 joint.set_angle(self._context, value)
@@ -720,3 +741,44 @@ def MotorUnitModel_(T):
 
 
 MotorUnitModel = MotorUnitModel_[None]
+
+
+@TemplateSystem.define("SphereContactModel_", T_list=_SCALARS)
+def SphereContactModel_(T):
+
+    class Impl(LeafSystem_[T]):
+        """A compliant ball in the hand, for analysing touch without the physics.
+
+        Each fingertip (a sphere of radius `tip_radius` around its point) pressed
+        into a world-fixed ball of radius `radius` at `centre` feels
+        f_i = k max(0, radius + tip_radius - d_i) (p_i - centre) / d_i (N, world),
+        d_i = |p_i - centre|. Inputs `tip{i}_pose` (12); output `forces`
+        (3 per fingertip), in the layout of the station's fingertip forces.
+        """
+
+        def _construct(self, fingers: int, centre, radius: float, tip_radius: float,
+                       stiffness: float, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self._args = (fingers, tuple(centre), radius, tip_radius, stiffness)
+            self._centre = np.asarray(centre, dtype=float)
+            self._reach = radius + tip_radius
+            self._k = stiffness
+            self._tips = [self.DeclareVectorInputPort(f"tip{i + 1}_pose", 12) for i in range(fingers)]
+            self.DeclareVectorOutputPort("forces", 3 * fingers, self._calc_forces)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other._args, converter=converter)
+
+        def _calc_forces(self, context, output):
+            out = []
+            for port in self._tips:
+                r = np.asarray(port.Eval(context))[:3] - self._centre
+                d = r.dot(r) ** 0.5
+                depth = self._reach - d
+                out.append(r * (self._k * depth / d) if _value(depth) > 0.0 else r * 0.0)
+            output.SetFromVector(np.concatenate(out))
+
+    return Impl
+
+
+SphereContactModel = SphereContactModel_[None]
