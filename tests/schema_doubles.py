@@ -103,3 +103,58 @@ class ReachTouchWorldDouble:
         if state == "X00":
             return "X01", 0.5
         return "X0-", 0.05
+
+
+class ModelWorldSystem:
+    """Factory of a LeafSystem double that plays a predicate-level world in a Simulator.
+
+    Input `action` (1: the schema's running action index, from SchemaPolicy);
+    output `predicates` (n). On each tick (period s) it asks the world double
+    for the next state when the action changes, and switches to it when its
+    time comes. Abstract state holds (state, pending state, switch time, action).
+    """
+
+    @staticmethod
+    def make(spec, world, seed: int, period: float = 0.04):
+        from pydrake.common.value import AbstractValue
+        from pydrake.systems.framework import LeafSystem
+
+        from dexter_drake.qlearning import rng_stream
+
+        class _World(LeafSystem):
+            def __init__(self):
+                super().__init__()
+                self.set_name("predicate_world_double")
+                self._action = self.DeclareVectorInputPort("action", 1)
+                self._s = self.DeclareAbstractState(AbstractValue.Make(
+                    (spec.initial_state, None, float("inf"), -1, 0)))
+                self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=period / 2,
+                                                            update=self._tick)
+                self.DeclareVectorOutputPort("predicates", len(spec.components), self._out,
+                                             prerequisites_of_calc={self.all_state_ticket()})
+
+            def _tick(self, context, state):
+                key, pending, when, action, n = context.get_abstract_state(0).get_value()
+                a = int(round(self._action.Eval(context)[0]))
+                t = context.get_time()
+                if a < 0:
+                    if action >= 0:
+                        state.get_mutable_abstract_state(0).set_value(
+                            (spec.initial_state, None, float("inf"), -1, n))
+                    return
+                if pending is not None and t >= when:
+                    key, pending = pending, None
+                if a != action or pending is None:
+                    if a != action and action < 0 and n == 0:
+                        world.reset(rng_stream(seed, 0, 0, 99))
+                    nxt, dt = world.sample(key, a, rng_stream(seed, n, 0, 98), 2.0)
+                    n += 1
+                    pending, when = (nxt, t + dt) if nxt != key else (None, float("inf"))
+                state.get_mutable_abstract_state(0).set_value((key, pending, when, a, n))
+
+            def _out(self, context, output):
+                from dexter_drake.predicate import parse_state
+                key = context.get_abstract_state(0).get_value()[0]
+                output.SetFromVector([float(p) for p in parse_state(key)])
+
+        return _World()

@@ -1,0 +1,173 @@
+"""The schema-policy LeafSystem: runs (and learns) a schema in a Drake diagram.
+
+It reads the predicate vector of the schema's components (controllers'
+predicates and sub-schemas' predicates, in `SchemaSpec.components` order),
+selects the active control law, commands the components it runs, and reports
+the schema's own predicate (X not running, 0 running, 1 success, "-" no
+stimulus or failure) so that schemas nest: REACHTOUCH's `searchtrack`
+component is a SEARCHTRACK SchemaPolicy whose `run` input is REACHTOUCH's
+command for it and whose `predicate` output is REACHTOUCH's p_st.
+
+The decisions are `dexter_drake.schema_learning.schema_step`, called in a
+periodic unrestricted update event. The learner (Q table and visit counts) and
+the execution's run state are abstract state, so a Context is the whole truth:
+copy it and the learning replays bit for bit.
+
+Ports:
+    Inputs:
+        `predicates` (n): the components' predicates (Predicate values; NaN or
+            junk reads as X). Unconnected: all X.
+        `run` (1): <= 0 stops the schema; a positive number k runs execution
+            number k, and a change of k starts a new execution. Unconnected:
+            execution 1 runs from the start.
+    Outputs (none depends on an input, so schemas can be wired in loops):
+        `component_commands` (n): per component, 0 (not running), 1 (a
+            primitive controller runs: wire to its `enable`), or the execution
+            number for a sub-schema (wire to its `run`).
+        `action` (1): the running action's index in `SchemaSpec.actions`, -1
+            if none.
+        `predicate` (1): the schema's own predicate value.
+        `outcome` (1): `dexter_drake.schema.OUTCOME_CODES` (0 while running).
+        `mmi_reward` (1): MMI reward collected in the current/last execution.
+        `learner`, `run_state` (abstract): the state, for loggers and tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from dexter_drake.schema import OUTCOME_CODES, SchemaSpec, state_key
+from dexter_drake.schema_learning import (Learner, LearningParams, RunState, idle_state, new_learner,
+                                          schema_step, start_execution, stop_execution)
+
+DEFAULT_DECISION_PERIOD = 0.04  # s: the control rate of the controllers and predicates
+
+
+class SchemaPolicy(LeafSystem):
+    """Runs a schema's policy over predicate states; optionally learns it with the MMI.
+
+    Args:
+        spec: the schema (`dexter_drake.schema.SEARCHTRACK`, `REACHTOUCH`).
+        learner: initial Q table and visit counts (e.g. a loaded policy's);
+            None starts from scratch.
+        params: learning/execution parameters.
+        learn: apply Q-learning backups at decisions.
+        explore: choose epsilon-greedily; defaults to `learn`.
+        seed: the seed of every random draw (with the execution number and
+            the decision number).
+        period: decision period, s.
+        name: system name; defaults to the schema's name.
+    """
+
+    def __init__(self, spec: SchemaSpec, learner: Learner | None = None,
+                 params: LearningParams | None = None, *, learn: bool = False,
+                 explore: bool | None = None, seed: int = 0,
+                 period: float = DEFAULT_DECISION_PERIOD, name: str | None = None):
+        super().__init__()
+        self._spec = spec
+        self._params = params or LearningParams()
+        self._learn = learn
+        self._explore = learn if explore is None else explore
+        self._seed = int(seed)
+        self._period = float(period)
+        n = len(spec.components)
+        self.set_name(name or spec.name)
+        self._predicates = self.DeclareVectorInputPort("predicates", n)
+        self._run = self.DeclareVectorInputPort("run", 1)
+        initial = learner.copy() if learner is not None else new_learner(spec, self._params)
+        self._learner_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        self._run_index = self.DeclareAbstractState(AbstractValue.Make(idle_state(spec)))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=self._period, offset_sec=0.0,
+                                                    update=self._decide)
+        state_ticket = {self.all_state_ticket()}
+        self.DeclareVectorOutputPort("component_commands", n, self._calc_component_commands,
+                                     prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("action", 1, self._calc_action, prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate, prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("outcome", 1, self._calc_outcome, prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("mmi_reward", 1, self._calc_mmi_reward, prerequisites_of_calc=state_ticket)
+        self.DeclareStateOutputPort("learner", self._learner_index)
+        self.DeclareStateOutputPort("run_state", self._run_index)
+
+    @property
+    def spec(self) -> SchemaSpec:
+        return self._spec
+
+    @property
+    def params(self) -> LearningParams:
+        return self._params
+
+    @property
+    def period(self) -> float:
+        return self._period
+
+    def learner(self, context) -> Learner:
+        """The learner held in this system's context."""
+        return context.get_abstract_state(self._learner_index).get_value()
+
+    def run_state(self, context) -> RunState:
+        """The execution state held in this system's context."""
+        return context.get_abstract_state(self._run_index).get_value()
+
+    def set_learner(self, context, learner: Learner) -> None:
+        """Replaces the learner in `context` (e.g. carried over to a fresh context)."""
+        context.get_mutable_abstract_state(self._learner_index).set_value(learner.copy())
+
+    def _observed(self, context) -> str:
+        if not self._predicates.HasValue(context):
+            return self._spec.initial_state
+        return state_key(np.asarray(self._predicates.Eval(context), dtype=float))
+
+    def _command(self, context) -> float:
+        if not self._run.HasValue(context):
+            return 1.0
+        value = float(self._run.Eval(context)[0])
+        return value if math.isfinite(value) else 0.0
+
+    def _decide(self, context, state) -> None:
+        t = context.get_time()
+        run = self.run_state(context)
+        command = self._command(context)
+        if command <= 0.0:
+            if run.running:
+                state.get_mutable_abstract_state(self._run_index).set_value(
+                    stop_execution(self._spec, run, t))
+            elif run.outcome is not None:
+                state.get_mutable_abstract_state(self._run_index).set_value(
+                    stop_execution(self._spec, run, t))
+            return
+        episode = int(round(command))
+        if episode != run.episode:
+            run = start_execution(self._spec, episode, t)
+        elif not run.running:
+            return  # this execution has ended; its outcome holds until a new one starts
+        learner = self.learner(context)
+        if self._learn:
+            learner = learner.copy()
+        new_run = schema_step(self._spec, learner, run, self._observed(context), t, self._params,
+                              learn=self._learn, explore=self._explore, seed=self._seed)
+        state.get_mutable_abstract_state(self._run_index).set_value(new_run)
+        if self._learn and new_run.last is not None:
+            state.get_mutable_abstract_state(self._learner_index).set_value(learner)
+
+    def _calc_component_commands(self, context, output) -> None:
+        run = self.run_state(context)
+        commands = run.commands if len(run.commands) == len(self._spec.components) else ()
+        output.SetFromVector(np.asarray(commands or np.zeros(len(self._spec.components)), dtype=float))
+
+    def _calc_action(self, context, output) -> None:
+        output.SetAtIndex(0, float(self.run_state(context).action))
+
+    def _calc_predicate(self, context, output) -> None:
+        output.SetAtIndex(0, float(self.run_state(context).predicate))
+
+    def _calc_outcome(self, context, output) -> None:
+        output.SetAtIndex(0, OUTCOME_CODES[self.run_state(context).outcome])
+
+    def _calc_mmi_reward(self, context, output) -> None:
+        output.SetAtIndex(0, float(self.run_state(context).mmi_reward))
