@@ -141,7 +141,8 @@ class RunState:
         invocation: number of sub-schema invocations in this execution.
         commands: per component, 0 = not running, 1 = running (primitive), or
             the episode number given to a running sub-schema.
-        last: the last decision step taken (for recording), or None.
+        last: the decision step completed at the last observation, or None.
+        history: every decision step of this execution, in order.
     """
 
     episode: int = 0
@@ -158,6 +159,7 @@ class RunState:
     invocation: int = 0
     commands: tuple[float, ...] = ()
     last: Transition | None = None
+    history: tuple[Transition, ...] = ()
 
     @property
     def predicate(self) -> Predicate:
@@ -353,14 +355,15 @@ def schema_step(spec: SchemaSpec, learner: Learner, run: RunState, key: str, t: 
     if outcome is not None:
         return dataclasses.replace(run, running=False, outcome=outcome, key=key, action=-1,
                                    ended_at=float(t), mmi_reward=total, stimulus_seen=seen,
-                                   commands=(0.0,) * len(spec.components), last=step)
+                                   commands=(0.0,) * len(spec.components), last=step,
+                                   history=run.history + (step,))
     decision = run.decision + 1
     action = choose_action(spec, learner, key, explore=explore, epsilon=params.epsilon, seed=seed,
                            episode=run.episode, decision=decision)
     commands, invocation = _commands(spec, run, action)
     return dataclasses.replace(run, decision=decision, key=key, action=action, decided_at=float(t),
                                mmi_reward=total, stimulus_seen=seen, commands=commands,
-                               invocation=invocation, last=step)
+                               invocation=invocation, last=step, history=run.history + (step,))
 
 
 # ---------------------------------------------------------------------------
@@ -440,12 +443,14 @@ class LearningResult:
         learner: the learned Q table and visit counts.
         curve: MMI reward collected per episode.
         outcomes: outcome per episode.
+        decisions: decision steps per episode.
         transitions: every decision step, in order.
     """
 
     learner: Learner
     curve: list[float]
     outcomes: list[Outcome]
+    decisions: list[int]
     transitions: list[Transition]
 
 
@@ -491,13 +496,14 @@ def learn_on_model(spec: SchemaSpec, world: PredicateWorld, episodes: int, seed:
     """
     params = params or LearningParams()
     learner = learner if learner is not None else new_learner(spec, params)
-    curve, outcomes, transitions = [], [], []
+    curve, outcomes, decisions, transitions = [], [], [], []
     for episode in range(1, episodes + 1):
         run, history = run_on_model(spec, world, learner, episode, seed, params, learn=True, explore=True)
         curve.append(run.mmi_reward)
         outcomes.append(run.outcome if run.outcome is not None else Outcome.FAILURE)
+        decisions.append(len(history))
         transitions += history
-    return LearningResult(learner, curve, outcomes, transitions)
+    return LearningResult(learner, curve, outcomes, decisions, transitions)
 
 
 def greedy_transition_counts(spec: SchemaSpec, transitions: Iterable[Transition],

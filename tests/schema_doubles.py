@@ -145,8 +145,8 @@ class ModelWorldSystem:
                 if pending is not None and t >= when:
                     key, pending = pending, None
                 if a != action or pending is None:
-                    if a != action and action < 0 and n == 0:
-                        world.reset(rng_stream(seed, 0, 0, 99))
+                    if action < 0:  # a new execution: new hidden placement
+                        world.reset(rng_stream(seed, n, 0, 99))
                     nxt, dt = world.sample(key, a, rng_stream(seed, n, 0, 98), 2.0)
                     n += 1
                     pending, when = (nxt, t + dt) if nxt != key else (None, float("inf"))

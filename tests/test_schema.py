@@ -1,0 +1,166 @@
+"""Schemas as MDPs over predicate states: definitions, MMI, outcomes, the SchemaPolicy system."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dexter_drake.mmi import measures_environment, mmi_reward
+from dexter_drake.predicate import Predicate, parse_state
+from dexter_drake.schema import (REACHTOUCH, SEARCHTRACK, Outcome, bind_arm, get_schema, matches,
+                                 outcome_from_code, OUTCOME_CODES, schema_predicate)
+from dexter_drake.schema_learning import (LearningParams, new_learner, schema_step, start_execution,
+                                          stop_execution)
+
+
+def test_fig2_state_and_action_spaces():
+    assert SEARCHTRACK.component_names == ("saccade", "track")
+    assert REACHTOUCH.component_names == ("searchtrack", "reach", "touch")
+    assert "saccade◁track" in SEARCHTRACK.action_names
+    assert SEARCHTRACK.action_label("saccade◁track") == "c_saccade ◁ c_track"
+    assert REACHTOUCH.action_label("reach◁touch") == "c_reach ◁ c_touch"
+    assert REACHTOUCH.action_label("searchtrack") == "SEARCHTRACK"
+    assert get_schema("reachtouch") is REACHTOUCH
+    with pytest.raises(KeyError, match="known"):
+        get_schema("GRASP")
+
+
+def test_mmi_rewards_only_environmental_quiescence():
+    # SEARCHTRACK: track is visual, saccade proprioceptive.
+    assert measures_environment(SEARCHTRACK) == {"saccade": False, "track": True}
+    assert mmi_reward(SEARCHTRACK, "00", "01") == 1.0
+    assert mmi_reward(SEARCHTRACK, "00", "10") == 0.0  # the saccade quiescing earns nothing
+    assert mmi_reward(SEARCHTRACK, "01", "01") == 0.0  # staying quiescent is not a new event
+    # REACHTOUCH: touch is tactile; reach (palm kinematics) and the sub-schema give nothing.
+    assert measures_environment(REACHTOUCH) == {"searchtrack": False, "reach": False, "touch": True}
+    assert mmi_reward(REACHTOUCH, "X00", "X01") == 1.0
+    assert mmi_reward(REACHTOUCH, "X0-", "X1-") == 0.0
+    assert mmi_reward(REACHTOUCH, "0XX", "1XX") == 0.0
+    with pytest.raises(ValueError):
+        mmi_reward(REACHTOUCH, "X0", "X01")
+
+
+def test_outcome_rules_of_fig2():
+    assert SEARCHTRACK.outcome("01").outcome == Outcome.SUCCESS
+    assert SEARCHTRACK.outcome("0-") is None
+    assert REACHTOUCH.outcome("X01").outcome == Outcome.SUCCESS
+    assert REACHTOUCH.outcome("X11").outcome == Outcome.SUCCESS
+    assert REACHTOUCH.outcome("X1-").outcome == Outcome.FAILURE  # reach quiesced without contact
+    assert REACHTOUCH.outcome("-XX").outcome == Outcome.UNDEFINED  # SEARCHTRACK found nothing
+    assert REACHTOUCH.outcome("X0-") is None
+    assert REACHTOUCH.outcome("X1X") is None  # reach alone quiesced: touch never ran
+    assert matches("?1[X-]", "01-") and not matches("?1[X-]", "010")
+
+
+def test_schema_predicate_and_codes():
+    assert schema_predicate(False, None) == Predicate.UNKNOWN
+    assert schema_predicate(True, None) == Predicate.TRANSIENT
+    assert schema_predicate(False, Outcome.SUCCESS) == Predicate.QUIESCENT
+    assert schema_predicate(False, Outcome.UNDEFINED) == Predicate.UNDEFINED
+    assert schema_predicate(False, Outcome.FAILURE) == Predicate.UNDEFINED
+    for outcome, code in OUTCOME_CODES.items():
+        assert outcome_from_code(code) == outcome
+    assert outcome_from_code(math.nan) is None
+
+
+def test_bind_arm_picks_the_arm_that_can_reach():
+    shoulders = {"left_arm": [0.0, 0.4, 1.1], "right_arm": [0.0, -0.4, 1.1]}
+    assert bind_arm([0.5, 0.25, 0.8], shoulders, 0.95) == ("left_arm", True)
+    assert bind_arm([0.5, -0.25, 0.8], shoulders, 0.95) == ("right_arm", True)
+    arm, reachable = bind_arm([1.6, -0.1, 0.8], shoulders, 0.95)
+    assert arm == "right_arm" and not reachable
+    with pytest.raises(ValueError):
+        bind_arm([math.nan, 0.0, 0.0], shoulders, 0.95)
+
+
+def _steps(spec, observations, params=LearningParams(dwell_timeout=1.0)):
+    """Greedy execution through a list of (time, observed state) with an empty learner."""
+    learner = new_learner(spec, params)
+    run = start_execution(spec, 1, 0.0)
+    runs = []
+    for t, key in observations:
+        run = schema_step(spec, learner, run, key, t, params, learn=False, explore=False, seed=0)
+        runs.append(run)
+    return runs
+
+
+def test_decisions_happen_on_state_changes_and_on_stalls_only():
+    # With an empty table the greedy action is action 0 (saccade) everywhere.
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.04, "XX"), (0.08, "0X"), (0.5, "0X"), (3.0, "0X")])
+    assert [r.decision for r in runs] == [1, 1, 2, 2, 2]  # saccade is busy (0): no stall decision
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.08, "1X"), (0.5, "1X"), (1.2, "1X")])
+    assert [r.decision for r in runs] == [1, 2, 2, 3]  # idle (1) for the dwell timeout: re-decide
+
+
+def test_execution_ends_by_rule_or_time_limit():
+    params = LearningParams(time_limit=5.0, dwell_timeout=1.0)
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.1, "0-"), (5.0, "0-")], params)
+    assert runs[-1].outcome == Outcome.UNDEFINED  # never saw the stimulus
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.1, "00"), (5.0, "00")], params)
+    assert runs[-1].outcome == Outcome.FAILURE  # saw it, never tracked it to quiescence
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.1, "00"), (0.9, "01")], params)
+    assert runs[-1].outcome == Outcome.SUCCESS and runs[-1].mmi_reward == 1.0
+    assert runs[-1].predicate == Predicate.QUIESCENT
+    assert [s.state for s in runs[-1].history] == ["XX", "00"]
+
+
+def test_sub_schema_is_an_option_with_its_own_execution_number():
+    learner = new_learner(REACHTOUCH)
+    learner.q.values["XXX"] = np.array([1.0, 0.0, 0.0, 0.0])  # greedy: searchtrack
+    learner.visits["XXX"] = np.ones(4)
+    params = LearningParams()
+    run = start_execution(REACHTOUCH, 7, 0.0)
+    run = schema_step(REACHTOUCH, learner, run, "XXX", 0.0, params, learn=False, explore=False, seed=0)
+    assert run.commands == (7001.0, 0.0, 0.0)
+    # While SEARCHTRACK runs (p_st 0) nothing is decided, even after a long time.
+    run2 = schema_step(REACHTOUCH, learner, run, "0XX", 10.0, params, learn=False, explore=False, seed=0)
+    assert run2.decision == run.decision and run2.commands == run.commands
+    stopped = stop_execution(REACHTOUCH, run2, 11.0)
+    assert stopped.predicate == Predicate.UNKNOWN and stopped.commands == (0.0, 0.0, 0.0)
+
+
+# --- the SchemaPolicy LeafSystem ---------------------------------------------------------------
+
+def _policy_diagram(spec, learner=None):
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dexter_drake.systems.schema_policy import SchemaPolicy
+
+    builder = DiagramBuilder()
+    dut = builder.AddSystem(SchemaPolicy(spec, learner))
+    builder.ExportInput(dut.GetInputPort("predicates"), "predicates")
+    builder.ExportInput(dut.GetInputPort("run"), "run")
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    return diagram, dut, simulator
+
+
+def test_policy_system_nan_inputs_read_as_unknown_and_nothing_nan_leaves():
+    learner = new_learner(SEARCHTRACK)
+    for state in ("XX", "0-", "00"):
+        learner.q.values[state] = np.array([0.0, 0.0, 1.0])
+        learner.visits[state] = np.ones(3)
+    diagram, dut, simulator = _policy_diagram(SEARCHTRACK, learner)
+    context = simulator.get_mutable_context()
+    diagram.GetInputPort("run").FixValue(context, [1.0])
+    diagram.GetInputPort("predicates").FixValue(context, [math.nan, math.inf])
+    simulator.AdvanceTo(0.5)
+    sub = dut.GetMyContextFromRoot(context)
+    for port in ("component_commands", "action", "predicate", "outcome", "mmi_reward"):
+        assert np.all(np.isfinite(dut.GetOutputPort(port).Eval(sub)))
+    assert list(dut.GetOutputPort("component_commands").Eval(sub)) == [1.0, 1.0]  # c_saccade ◁ c_track
+    assert dut.GetOutputPort("predicate").Eval(sub)[0] == Predicate.TRANSIENT
+    # The track quiesces: success, predicate 1, commands off.
+    diagram.GetInputPort("predicates").FixValue(context, [0.0, 0.0])
+    simulator.AdvanceTo(0.6)
+    diagram.GetInputPort("predicates").FixValue(context, [float(p) for p in parse_state("01")])
+    simulator.AdvanceTo(0.7)
+    assert dut.GetOutputPort("predicate").Eval(sub)[0] == Predicate.QUIESCENT
+    assert outcome_from_code(dut.GetOutputPort("outcome").Eval(sub)[0]) == Outcome.SUCCESS
+    assert dut.GetOutputPort("mmi_reward").Eval(sub)[0] == 1.0
+    assert list(dut.GetOutputPort("component_commands").Eval(sub)) == [0.0, 0.0]
+    # run <= 0 stops it: X.
+    diagram.GetInputPort("run").FixValue(context, [0.0])
+    simulator.AdvanceTo(0.8)
+    assert dut.GetOutputPort("predicate").Eval(sub)[0] == Predicate.UNKNOWN

@@ -1,0 +1,85 @@
+"""Q-learning with the MMI over predicate states, against predicate-level test doubles.
+
+The doubles (tests/schema_doubles.py) are not the robot: they test the learner.
+Learning on the simulated station is in tests/test_schema_sim.py.
+"""
+
+import numpy as np
+import pytest
+
+from dexter_drake.schema import REACHTOUCH, SEARCHTRACK, Outcome, matches_reference, policy_agreement
+from dexter_drake.schema_learning import (LearningParams, TransitionModel, learn_on_model,
+                                          plot_learning_curve)
+from schema_doubles import ModelWorldSystem, ReachTouchWorldDouble, SearchTrackWorldDouble
+
+EPISODES = 150
+
+
+@pytest.mark.parametrize("spec, make_world", [
+    (SEARCHTRACK, lambda: SearchTrackWorldDouble(p_visible=0.5)),
+    (REACHTOUCH, lambda: ReachTouchWorldDouble(p_visible=0.75, p_reachable=0.8)),
+], ids=["searchtrack", "reachtouch"])
+def test_learning_from_scratch_recovers_fig2_in_8_of_10_seeds(spec, make_world):
+    recovered = 0
+    for seed in range(10):
+        dut = learn_on_model(spec, make_world(), EPISODES, seed)
+        recovered += matches_reference(spec, dut.learner.policy(spec))
+        # Learning shortens the program: fewer decisions per execution late than early.
+        assert np.mean(dut.decisions[-30:]) < np.mean(dut.decisions[:30])
+    assert recovered >= 8
+
+
+def test_learning_is_reproducible_bit_for_bit():
+    a = learn_on_model(REACHTOUCH, ReachTouchWorldDouble(), 40, seed=5)
+    b = learn_on_model(REACHTOUCH, ReachTouchWorldDouble(), 40, seed=5)
+    c = learn_on_model(REACHTOUCH, ReachTouchWorldDouble(), 40, seed=6)
+    assert a.learner.q.to_json() == b.learner.q.to_json()
+    assert a.curve == b.curve
+    assert a.learner.q.to_json() != c.learner.q.to_json()
+
+
+def test_recorded_transition_model_relearns_the_policy():
+    # "recorded" mode: learn on the empirical transitions of earlier executions.
+    source = learn_on_model(REACHTOUCH, ReachTouchWorldDouble(p_visible=0.75), EPISODES, seed=1)
+    model = TransitionModel.from_transitions(REACHTOUCH, source.transitions)
+    again = TransitionModel.from_json(REACHTOUCH, model.to_json(REACHTOUCH))
+    assert again.counts == model.counts
+    recovered = sum(matches_reference(REACHTOUCH, learn_on_model(REACHTOUCH, model, EPISODES, s)
+                                      .learner.policy(REACHTOUCH)) for s in range(10))
+    assert recovered >= 8
+
+
+def test_learning_in_drake_events_on_a_live_simulator(tmp_path):
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dexter_drake.diagrams.schema import SchemaExecutor
+    from dexter_drake.systems.schema_policy import SchemaPolicy
+
+    def learn(seed, episodes):
+        builder = DiagramBuilder()
+        dut = builder.AddSystem(SchemaPolicy(SEARCHTRACK, learn=True, seed=seed))
+        world = builder.AddSystem(ModelWorldSystem.make(SEARCHTRACK, SearchTrackWorldDouble(), seed))
+        builder.Connect(dut.GetOutputPort("action"), world.get_input_port(0))
+        builder.Connect(world.get_output_port(0), dut.GetInputPort("predicates"))
+        builder.ExportInput(dut.GetInputPort("run"), "run")
+        diagram = builder.Build()
+        simulator = Simulator(diagram)
+        executor = SchemaExecutor(simulator, dut, diagram.GetInputPort("run"))
+        results = [executor.run("SEARCHTRACK(green)") for _ in range(episodes)]
+        return dut.learner(dut.GetMyContextFromRoot(simulator.get_context())), results
+
+    learner, results = learn(seed=2, episodes=120)
+    agreement = policy_agreement(SEARCHTRACK, learner.policy(SEARCHTRACK))
+    assert sum(agreement.values()) >= 2, agreement
+    assert [r.episode for r in results] == list(range(1, 121))
+    assert all(r.outcome in (Outcome.SUCCESS, Outcome.FAILURE, Outcome.UNDEFINED) for r in results)
+    late = [r.mmi_reward for r in results[-30:]]
+    assert np.mean(late) > 0.8
+    # Reproducible: the same seed gives the same Q table, bit for bit.
+    learner2, _ = learn(seed=2, episodes=20)
+    learner3, _ = learn(seed=2, episodes=20)
+    assert learner2.q.to_json() == learner3.q.to_json()
+    plot = tmp_path / "curve.png"
+    plot_learning_curve({"SEARCHTRACK(green)": [r.mmi_reward for r in results]}, plot)
+    assert plot.stat().st_size > 1000
