@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import xml.etree.ElementTree as ET
 from importlib import resources as importlib_resources
 from pathlib import Path
@@ -89,6 +90,28 @@ def sdf_text(filename: str, model_name: str, poses: dict[str, str] | None = None
     return ET.tostring(tree.getroot(), encoding="unicode")
 
 
+def make_parser(plant: "MultibodyPlant"):
+    """A Drake Parser for `plant` that also works with networking switched off.
+
+    Every Parser registers Drake's remote `drake_models` package, and with
+    DRAKE_ALLOW_NETWORK set without "package_map" (the tests set "meshcat")
+    that registration itself raises. Registering is not downloading: our
+    models use no package:// URLs, so nothing is ever fetched. The variable is
+    widened for the constructor only, then restored.
+    """
+    from pydrake.multibody.parsing import Parser
+
+    allow = os.environ.get("DRAKE_ALLOW_NETWORK")
+    tokens = [t for t in (allow or "").split(":") if t and t != "none"]
+    if allow is None or "package_map" in tokens:
+        return Parser(plant)
+    os.environ["DRAKE_ALLOW_NETWORK"] = ":".join([*tokens, "package_map"])
+    try:
+        return Parser(plant)
+    finally:
+        os.environ["DRAKE_ALLOW_NETWORK"] = allow
+
+
 def check_layout(layout: "Layout", file: str = "<scenario>") -> None:
     """Raises ConfigError if the layout cannot be built (arms would overlap)."""
     minimum = 2.0 * WAM_SHOULDER_ABOVE_BASE
@@ -142,10 +165,9 @@ def add_dexter(plant: "MultibodyPlant", layout: "Layout") -> dict[str, object]:
     family: discrete_contact_approximation "sap", "lagged" or "similar").
     """
     from pydrake.math import RigidTransform
-    from pydrake.multibody.parsing import Parser
 
     check_layout(layout)
-    parser = Parser(plant)
+    parser = make_parser(plant)
 
     def add(filename: str, name: str, poses: dict[str, str] | None = None):
         (instance,) = parser.AddModelsFromString(sdf_text(filename, name, poses), "sdf")

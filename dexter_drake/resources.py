@@ -117,6 +117,9 @@ class Resource:
         effort_limit: actuator effort limits, N m.
         home: the home posture, rad.
         frames: named frames: name -> (model instance name, frame name).
+        coupled: (follower velocity index in v, leader column, gear ratio) for
+            each joint that follows one of this resource's joints through a
+            coupler constraint (the hands' distal joints and finger 2 spread).
     """
 
     name: str
@@ -132,6 +135,7 @@ class Resource:
     effort_limit: np.ndarray
     home: np.ndarray
     frames: dict[str, tuple[str, str]]
+    coupled: tuple[tuple[int, int, float], ...] = ()
 
     @property
     def size(self) -> int:
@@ -162,6 +166,10 @@ def make_resources(plant: "MultibodyPlant") -> dict[str, Resource]:
                      for i in plant.GetJointActuatorIndices(instance)}
         qi = np.array([j.position_start() for j in joints], dtype=int)
         vi = np.array([j.velocity_start() for j in joints], dtype=int)
+        coupled = tuple(
+            (plant.GetJointByName(follower, instance).velocity_start(),
+             resource_joint_names(name).index(leader), ratio)
+            for follower, leader, ratio, _ in (HAND_COUPLERS if name in HANDS else ()))
         ui = np.array([actuators[j.index()].input_start() for j in joints], dtype=int)
         out[name] = Resource(
             name=name,
@@ -177,6 +185,7 @@ def make_resources(plant: "MultibodyPlant") -> dict[str, Resource]:
             effort_limit=np.array([actuators[j.index()].effort_limit() for j in joints]),
             home=np.array(HOME[name], dtype=float),
             frames=resource_frames(name),
+            coupled=coupled,
         )
     return out
 
@@ -216,7 +225,9 @@ def frame_jacobian(plant: "MultibodyPlant", plant_context: "Context", resource: 
         p_FQ: the point Q in the frame F, m (translational and spatial only).
 
     Returns:
-        The Jacobian restricted to the resource's joint velocity columns.
+        The Jacobian with respect to the resource's joint rates (one column
+        per actuated joint); a joint's coupled followers move with it, so
+        their columns are added in, scaled by the gear ratio.
     """
     from pydrake.multibody.tree import JacobianWrtVariable
 
@@ -234,7 +245,10 @@ def frame_jacobian(plant: "MultibodyPlant", plant_context: "Context", resource: 
             plant_context, JacobianWrtVariable.kV, frame, p, world, world)
     else:
         raise ValueError(f"kind must be translational, rotational or spatial, got {kind!r}")
-    return J[:, resource.velocity_indices]
+    out = J[:, resource.velocity_indices].copy()
+    for v_follower, column, ratio in resource.coupled:
+        out[:, column] += ratio * J[:, v_follower]
+    return out
 
 
 def get_positions(plant: "MultibodyPlant", plant_context: "Context",

@@ -1,0 +1,169 @@
+"""`dexter-drake graph` and `dexter-drake view`: look at a diagram.
+
+    dexter-drake graph station --out station.svg [--depth N] [--scenario FILE]
+    dexter-drake view station [--scenario FILE] [--duration S] [--record FILE.html]
+                              [--images DIR]
+
+`graph` writes a diagram's graph as .svg, .png (both need graphviz's `dot`) or
+.dot. `view` simulates the station in Meshcat (printing its URL); `--record`
+also writes Meshcat's self-contained HTML replay, `--images` the left and right
+camera images (PNG) at the end.
+
+Diagram targets live in `GRAPH_TARGETS` (name -> builder); other modules add
+theirs with `register_graph_target` (e.g. "exploration", "schema reachtouch").
+pydrake is imported inside functions so that `--help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+from pathlib import Path
+from typing import Callable
+
+from dexter_drake.errors import ConfigError
+
+# name -> function(scenario_or_None) -> Diagram. Keys may hold spaces
+# ("schema reachtouch"): the command line joins the target words.
+GRAPH_TARGETS: dict[str, Callable[[str | None], object]] = {}
+GRAPH_FORMATS = (".svg", ".png", ".dot")
+
+
+def register_graph_target(name: str, build: Callable[[str | None], object]) -> None:
+    """Makes `dexter-drake graph NAME` draw the Diagram that `build(scenario)` returns.
+
+    Args:
+        name: the target's words joined by single spaces, e.g. "schema reachtouch".
+        build: takes the `--scenario` value (a shipped name, a path or None) and
+            returns a built Diagram.
+    """
+    GRAPH_TARGETS[name] = build
+
+
+def _station_diagram(scenario: str | None):
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.scenario import resolve_scenario
+
+    return make_station(resolve_scenario(scenario or "station")).diagram
+
+
+register_graph_target("station", _station_diagram)
+
+
+def diagram_graph_bytes(diagram, suffix: str, depth: int | None = None) -> bytes:
+    """The diagram's graph in the format named by `suffix` (".svg", ".png", ".dot")."""
+    dot = diagram.GetGraphvizString(max_depth=-1 if depth is None else depth)
+    if suffix == ".dot":
+        return dot.encode("utf-8")
+    import pydot
+
+    (graph,) = pydot.graph_from_dot_data(dot)
+    return graph.create_svg() if suffix == ".svg" else graph.create_png()
+
+
+def _cmd_graph(args: argparse.Namespace) -> int:
+    from dexter_drake.atomic_io import write_bytes
+
+    target = " ".join(args.target)
+    if target not in GRAPH_TARGETS:
+        raise ConfigError("<command line>", "target",
+                          f"unknown graph target {target!r}; known: {', '.join(sorted(GRAPH_TARGETS))}")
+    out = Path(args.out)
+    if out.suffix not in GRAPH_FORMATS:
+        raise ConfigError("<command line>", "--out",
+                          f"unknown format {out.suffix!r}; use one of {', '.join(GRAPH_FORMATS)}")
+    if args.depth is not None and args.depth < 0:
+        raise ConfigError("<command line>", "--depth", f"must be >= 0, got {args.depth}")
+    diagram = GRAPH_TARGETS[target](args.scenario)
+    write_bytes(out, diagram_graph_bytes(diagram, out.suffix, args.depth))
+    print(f"wrote {out}")
+    return 0
+
+
+def png_bytes(rgba) -> bytes:
+    """PNG encoding of an (h, w, 3 or 4) uint8 image array."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import image as mpimg
+
+    buffer = io.BytesIO()
+    mpimg.imsave(buffer, rgba, format="png")
+    return buffer.getvalue()
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    import numpy as np
+    from pydrake.geometry import StartMeshcat
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake.atomic_io import write_bytes, write_text
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.scenario import resolve_scenario
+
+    if args.target != "station":
+        raise ConfigError("<command line>", "target", f"unknown view target {args.target!r}; known: station")
+    if not args.duration > 0.0:
+        raise ConfigError("<command line>", "--duration", f"must be > 0 s, got {args.duration}")
+    if args.rate < 0.0:
+        raise ConfigError("<command line>", "--rate", f"must be >= 0, got {args.rate}")
+    scenario = resolve_scenario(args.scenario or "station")
+    meshcat = StartMeshcat()
+    print(f"meshcat: {meshcat.web_url()}", flush=True)
+    station = make_station(scenario, meshcat, cameras=args.images is not None,
+                           contact_visualizer=True)
+    context = station.diagram.CreateDefaultContext()
+    station.hold(context)
+    simulator = Simulator(station.diagram, context)
+    simulator.set_target_realtime_rate(args.rate)
+    if args.record:
+        meshcat.StartRecording(set_visualizations_while_recording=False)
+    simulator.Initialize()
+    simulator.AdvanceTo(args.duration)
+    if args.record:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        write_text(args.record, meshcat.StaticHtml())
+        print(f"wrote {args.record}")
+    if args.images is not None:
+        out = Path(args.images)
+        for name in station.info.cameras:
+            image = station.diagram.GetOutputPort(f"{name}.rgb_image").Eval(context)
+            rgb = np.array(image.data, copy=True)[:, :, :3]
+            write_bytes(out / f"{name}.png", png_bytes(rgb))
+            print(f"wrote {out / f'{name}.png'}")
+    if args.hold:
+        try:
+            input("simulation done; press Enter to stop the Meshcat server ")
+        except EOFError:
+            pass
+    return 0
+
+
+def register(subparsers) -> None:
+    """Adds the `graph` and `view` subcommands."""
+    graph = subparsers.add_parser("graph", help="write a diagram's graph (.svg, .png, .dot)",
+                                  description="Writes the graph of a Drake Diagram.")
+    graph.add_argument("target", nargs="+",
+                       help="what to draw: " + ", ".join(sorted(GRAPH_TARGETS)) + " (and others registered)")
+    graph.add_argument("--out", required=True, help="output file: .svg, .png or .dot")
+    graph.add_argument("--depth", type=int, default=None,
+                       help="nesting depth to draw (0: one block; default: everything)")
+    graph.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
+    graph.set_defaults(func=_cmd_graph)
+
+    view = subparsers.add_parser("view", help="simulate a diagram shown in Meshcat",
+                                 description="Simulates the station with Meshcat.")
+    view.add_argument("target", choices=["station"], help="what to simulate")
+    view.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
+    view.add_argument("--duration", type=float, default=3.0, help="simulated time, s (default 3)")
+    view.add_argument("--record", default=None, metavar="FILE.html",
+                      help="write Meshcat's self-contained HTML replay here")
+    view.add_argument("--images", default=None, metavar="DIR",
+                      help="write the left and right camera images (PNG) here at the end")
+    view.add_argument("--rate", type=float, default=1.0,
+                      help="target real-time rate (0: as fast as possible; default 1)")
+    view.add_argument("--hold", action="store_true",
+                      help="keep the Meshcat server up after the simulation until Enter")
+    view.set_defaults(func=_cmd_view)
+
