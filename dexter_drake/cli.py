@@ -20,7 +20,9 @@ from dexter_drake.errors import ConfigError
 # Modules that contribute subcommands, in the order they appear in --help.
 COMMAND_MODULES = (
     "dexter_drake.cli_station",  # graph, view
+    "dexter_drake.cli_explore",  # reproduce, explore
     "dexter_drake.cli_schema",  # learn-schema, run-schema
+    "dexter_drake.cli_stability",  # stability
 )
 
 

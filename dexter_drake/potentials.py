@@ -104,13 +104,14 @@ class TouchParameters:
         closing_lever: for a fingertip not yet in contact, the assumed
             sensitivity of its force to its own flexion joint, m (force grows
             as k * lever per rad of closing), so the finger closes until it
-            meets the surface: a guarded move.
+            meets the surface: a guarded move. It sets the closing speed,
+            about gain * reference_force / (k * lever) rad per control period.
     """
 
     reference_force: float = 2.0
     contact_threshold: float = 0.3
     stiffness: float = 2000.0
-    closing_lever: float = 0.1
+    closing_lever: float = 0.01
 
 
 def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: list[int],

@@ -39,9 +39,11 @@ import numpy as np
 from dexter_drake import control_basis, perception, potentials
 from dexter_drake.resources import ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS, HEAD_JOINTS
 
-CONTROL_PERIOD = 0.04  # s
-MOTOR_TIME_CONSTANT = 0.02  # s: lumped lag of the 1 kHz PD motor units
+# The motor units' reference filter (systems.motor_units, first order) dominates
+# their lag; the 1 kHz PD under it settles much faster and is lumped into it.
+MOTOR_TIME_CONSTANT = 0.1  # s
 DEFAULT_SAMPLES = 400
+RATIO = 0.5
 
 
 @dataclasses.dataclass
@@ -63,7 +65,7 @@ class StabilityResult:
     method: str
     stable: bool
     verdict: str
-    margin: float
+    margin: float | None
     region: str
     eigenvalues: list[list[float]]
     details: dict
@@ -77,6 +79,8 @@ class StabilityResult:
 # ----------------------------------------------------------------------------------------------
 
 def _verdict(rho: float, lyapunov_ok: bool) -> str:
+    if not math.isfinite(rho):
+        return "not proven"  # no attractor to linearise at
     if rho > 1.0 + 1e-9:
         return "unstable"
     if rho < 1.0 - 1e-9 and lyapunov_ok:
@@ -99,7 +103,8 @@ def task_modes(A: np.ndarray, C: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     return np.linalg.eigvals(Vo.T @ A @ Vo)
 
 
-def _linearise(diagram, context, output_port_index: int, rows: slice | None = None):
+def _linearise(diagram, context, output_port_index: int, rows: slice | None = None,
+               output_map: Callable[[np.ndarray], np.ndarray] | None = None):
     from pydrake.systems.framework import InputPortSelection, OutputPortIndex
     from pydrake.systems.primitives import Linearize
 
@@ -108,6 +113,8 @@ def _linearise(diagram, context, output_port_index: int, rows: slice | None = No
     A, C = lin.A(), lin.C()
     if rows is not None:
         C = C[rows]
+    if output_map is not None:
+        C = output_map(C)
     modes = task_modes(A, C)
     return A, modes
 
@@ -173,10 +180,16 @@ def _open_loop(build: Callable) -> Callable[[np.ndarray], tuple[bool, float, np.
     from pydrake.systems.framework import DiagramBuilder
 
     builder = DiagramBuilder()
-    kin, ctrl = build(builder)
+    kin, ctrl, *contact = build(builder)
     builder.ExportInput(kin.get_input_port(), "q")
     for port in ("delta_tau", "phi", "defined"):
         builder.ExportOutput(ctrl.GetOutputPort(port), port)
+    return _evaluator(builder, contact)
+
+
+def _evaluator(builder, contact):
+    if contact:
+        builder.ExportOutput(contact[0].get_output_port(), "forces")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     ports = [diagram.GetOutputPort(p) for p in ("defined", "phi", "delta_tau")]
@@ -185,6 +198,12 @@ def _open_loop(build: Callable) -> Callable[[np.ndarray], tuple[bool, float, np.
         diagram.get_input_port(0).FixValue(context, q)
         return (ports[0].Eval(context)[0] > 0.5, float(ports[1].Eval(context)[0]), np.array(ports[2].Eval(context)))
 
+    def all_in_contact(q, threshold: float = potentials.TouchParameters().contact_threshold) -> bool:
+        diagram.get_input_port(0).FixValue(context, q)
+        f = np.asarray(diagram.GetOutputPort("forces").Eval(context)).reshape(-1, 3)
+        return bool(np.all(np.linalg.norm(f, axis=1) > threshold))
+
+    evaluate.all_in_contact = all_in_contact
     return evaluate
 
 
@@ -239,6 +258,7 @@ def analyse_saccade(gains=None) -> StabilityResult:
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
+    from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
     from dexter_drake.systems.controllers import Controller, MotorUnitModel
 
     target = np.array([0.3, -0.4])
@@ -359,6 +379,7 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
+    from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
     from dexter_drake.systems.controllers import Controller, MotorUnitModel
     from dexter_drake.systems.perception import TargetProjection
 
@@ -466,6 +487,7 @@ def analyse_reach(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
+    from dexter_drake.systems.controllers import ARM_CONTROL_PERIOD as CONTROL_PERIOD
     from dexter_drake.systems.controllers import Controller, MotorUnitModel
 
     plant = _arm_hand_plant()
@@ -500,3 +522,397 @@ def analyse_reach(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
         margin=1.0 - rho,
         region=f"{used} random (arm pose, reachable target) pairs over the joint limits",
         eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
+
+
+# ----------------------------------------------------------------------------------------------
+# Touch: BarrettHand kinematics + a compliant ball.
+# ----------------------------------------------------------------------------------------------
+
+TOUCH_OPEN = np.array([0.0, 0.0, 0.0, 0.0])
+BALL_IN_HAND = (0.0, 0.0, 0.13)  # m, in the palm frame (a 4 cm ball resting near the palm face)
+BALL_RADIUS = 0.04
+TIP_RADIUS = 0.0085
+CONTACT_STIFFNESS = 2000.0  # N/m, also the touch law's estimate
+
+
+def touch_law(gains=None, n_base: int = 0):
+    from dexter_drake.systems.controllers import TouchLaw
+
+    kw = {} if gains is None else {"gains": gains}
+    return TouchLaw(len(HAND_JOINTS), closing_joints=[1, 2, 3], n_base=n_base, **kw)
+
+
+def _hand_plant():
+    def weld(plant):
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("palm"))
+
+    return _plant([("bh8.sdf", "right_hand", None)], weld)
+
+
+def _hand_kinematics(plant, base_joints=(), base_model_instance=None):
+    from dexter_drake.systems.controllers import ResourceKinematics
+
+    return ResourceKinematics(plant, HAND_JOINTS, _tip_points("right_hand"), _couplings(),
+                              model_instance="right_hand", base_joints=base_joints,
+                              base_model_instance=base_model_instance)
+
+
+def _wire_touch(builder, kin, ctrl, contact):
+    for i in (1, 2, 3):
+        builder.Connect(kin.GetOutputPort(f"tip{i}_pose"), contact.GetInputPort(f"tip{i}_pose"))
+        builder.Connect(kin.GetOutputPort(f"tip{i}_jacobian"), ctrl.GetInputPort(f"tip{i}_jacobian"))
+        if ctrl.HasInputPort(f"tip{i}_base_jacobian"):
+            builder.Connect(kin.GetOutputPort(f"tip{i}_base_jacobian"), ctrl.GetInputPort(f"tip{i}_base_jacobian"))
+    builder.Connect(contact.get_output_port(), ctrl.GetInputPort("sigma"))
+
+
+def _magnitude_rows(forces: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Maps the Jacobian of the 9 force components to that of the 3 magnitudes (the task)."""
+    normals = forces.reshape(3, 3) / np.linalg.norm(forces.reshape(3, 3), axis=1, keepdims=True)
+    return lambda C: np.vstack([normals[i] @ C[3 * i:3 * i + 3] for i in range(3)])
+
+
+def _settle(diagram, context, seconds: float):
+    from pydrake.systems.analysis import Simulator
+
+    simulator = Simulator(diagram, context)
+    simulator.Initialize()
+    simulator.AdvanceTo(context.get_time() + seconds)
+
+
+def analyse_touch(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> StabilityResult:
+    """touch(sigma=fingertips, tau=right_hand): Linearize at the grip + sampled Lyapunov."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from dexter_drake.qlearning import rng_stream
+    from dexter_drake.systems.controllers import ARM_CONTROL_PERIOD as CONTROL_PERIOD
+    from dexter_drake.systems.controllers import Controller, MotorUnitModel, SphereContactModel
+
+    plant = _hand_plant()
+    law = touch_law(gains)
+
+    def build(builder):
+        kin = builder.AddSystem(_hand_kinematics(plant))
+        ctrl = builder.AddSystem(Controller(law, CONTROL_PERIOD))
+        contact = builder.AddSystem(SphereContactModel(3, BALL_IN_HAND, BALL_RADIUS, TIP_RADIUS, CONTACT_STIFFNESS))
+        builder.Connect(builder.AddSystem(ConstantVectorSource([1.0])).get_output_port(), ctrl.GetInputPort("enable"))
+        _wire_touch(builder, kin, ctrl, contact)
+        return kin, ctrl, contact
+
+    builder = DiagramBuilder()
+    kin, ctrl, contact = build(builder)
+    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
+    builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
+    builder.ExportOutput(contact.get_output_port(), "forces")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    motor.set_positions(motor.GetMyMutableContextFromRoot(context), _first_contact(plant, np.eye(4)))
+    # The attractor is where the closing fingers meet the ball: find it by running the loop,
+    # then linearise there. (A finger that started in contact with the ball could only settle nearby.)
+    # The first contact is a guarded move (a finger closes until it meets the ball).
+    motor_ctx = motor.GetMyMutableContextFromRoot(context)
+    ctrl_ctx = ctrl.GetMyContextFromRoot(context)
+    forces = np.zeros(9)
+    attractor_found = False
+    for _ in range(3):
+        _settle(diagram, context, 4.0)
+        forces = np.array(contact.get_output_port().Eval(contact.GetMyContextFromRoot(context)))
+        if ctrl.GetOutputPort("defined").Eval(ctrl_ctx)[0] > 0.5:
+            attractor_found = True
+            break
+    q_star = np.array(motor.GetOutputPort("position_measured").Eval(motor_ctx))
+    motor.set_positions(motor_ctx, q_star)
+    magnitudes = np.linalg.norm(forces.reshape(3, 3), axis=1)
+    _settle(diagram, context, 4.0)
+    forces = np.array(contact.get_output_port().Eval(contact.GetMyContextFromRoot(context)))
+    q_star = np.array(motor.GetOutputPort("position_measured").Eval(motor_ctx))
+    motor.set_positions(motor_ctx, q_star)
+    magnitudes = np.linalg.norm(forces.reshape(3, 3), axis=1)
+    if attractor_found and np.all(np.abs(magnitudes - law.params.reference_force) < 0.05):
+        _, modes = _linearise(diagram, context, 0, output_map=_magnitude_rows(forces))
+        rho = float(np.max(np.abs(modes)))
+    else:
+        modes, rho = np.array([]), math.nan
+
+    rng = rng_stream(seed, 5)
+    pairs = []
+    probe = _open_loop(build)
+    tries = 0
+    while len(pairs) < samples and tries < 50 * samples:
+        tries += 1
+        q = q_star + rng.uniform(-0.15, 0.15, size=4)
+        if probe.all_in_contact(q):
+            pairs.append(q)
+    ok, worst, used = _reduced_descent(probe, pairs, 1e-4)
+    verdict = _verdict(rho, ok)
+    return StabilityResult(
+        controller=law.name, method="Linearize + sampled Lyapunov", stable=verdict == "stable", verdict=verdict,
+        margin=1.0 - rho if math.isfinite(rho) else None,
+        region=(f"{used} random hand poses within 0.15 rad of the grip with all fingertips on a "
+                f"{BALL_RADIUS * 100:.0f} cm compliant ball (k = {CONTACT_STIFFNESS:.0f} N/m)"),
+        eigenvalues=_eig_list(modes),
+        details={"worst_relative_dphi": worst, "spectral_radius": rho, "grip": q_star.tolist(),
+                 "forces_at_grip": magnitudes.tolist()})
+
+
+# ----------------------------------------------------------------------------------------------
+# Composites.
+# ----------------------------------------------------------------------------------------------
+
+def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> StabilityResult:
+    """SEARCHTRACK = saccade ◁ track on the head: Linearize + sampled descent of phi_track."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
+    from dexter_drake.systems.controllers import Controller, LevelSpec, MotorUnitModel, PrioritizedComposite
+    from dexter_drake.systems.perception import TargetProjection
+
+    plant = _head_plant()
+    track, saccade = track_law(), saccade_law(target=(-0.5, -0.2))
+    q_a = np.array([0.2, -0.5])
+
+    def build(builder, target):
+        kin = builder.AddSystem(_head_kinematics(plant))
+        c_track = builder.AddSystem(Controller(track, CONTROL_PERIOD))
+        c_sacc = builder.AddSystem(Controller(saccade, CONTROL_PERIOD))
+        proj = builder.AddSystem(TargetProjection(camera_model(), target))
+        one = builder.AddSystem(ConstantVectorSource([1.0]))
+        builder.Connect(one.get_output_port(), c_track.GetInputPort("enable"))
+        builder.Connect(one.get_output_port(), c_sacc.GetInputPort("enable"))
+        _wire_track(builder, kin, c_track, proj)
+        comp = builder.AddSystem(PrioritizedComposite(2, [LevelSpec("track", 2, (0, 1)),
+                                                          LevelSpec("saccade", 2, (0, 1))]))
+        for name, c in (("track", c_track), ("saccade", c_sacc)):
+            builder.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
+            builder.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
+            builder.Connect(c.GetOutputPort("defined"), comp.GetInputPort(f"{name}_defined"))
+        return kin, c_track, c_sacc, comp
+
+    target = _centred_target(plant, q_a, 1.0)
+    builder = DiagramBuilder()
+    kin, c_track, c_sacc, comp = build(builder, target)
+    motor = builder.AddSystem(MotorUnitModel(2, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
+    builder.Connect(motor.GetOutputPort("position_measured"), c_sacc.GetInputPort("sigma"))
+    builder.Connect(comp.get_output_port(), motor.GetInputPort("delta_tau"))
+    builder.ExportOutput(kin.GetOutputPort("left_camera_pose"), "pose")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    motor.set_positions(motor.GetMyMutableContextFromRoot(context), q_a)
+    _, modes = _linearise(diagram, context, 0)
+    rho = float(np.max(np.abs(modes)))
+
+    def build_open(b, tgt):
+        from pydrake.systems.primitives import Multiplexer  # noqa: F401  (q fans out below)
+        kin, c_track, c_sacc, comp = build(b, tgt)
+        fan = b.AddSystem(_Fanout(2))
+        b.Connect(fan.get_output_port(0), kin.get_input_port())
+        b.Connect(fan.get_output_port(1), c_sacc.GetInputPort("sigma"))
+        return _CompositeHandle(fan, c_track, comp)
+
+    worst, used = -math.inf, 0
+    for q, tgt in _head_samples(plant, samples, seed):
+        evaluate = _open_loop_composite(lambda b, t=tgt: build_open(b, t))
+        _, worst_k, used_k = _reduced_descent(evaluate, [q], 1e-3)
+        if used_k:
+            used += used_k
+            worst = max(worst, worst_k)
+    ok = used > 0 and worst < 0.0
+    verdict = _verdict(rho, ok)
+    return StabilityResult(
+        controller=f"SEARCHTRACK: {saccade.name} ◁ {track.name}", method="Linearize + sampled Lyapunov (phi_track)",
+        stable=verdict == "stable", verdict=verdict, margin=1.0 - rho,
+        region=f"{used} random (head pose, target) pairs, target in both images",
+        eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
+
+
+def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> StabilityResult:
+    """REACHTOUCH = reach ◁ touch on arm + hand: Linearize at the grip + sampled descent of phi_touch."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
+
+    from dexter_drake.qlearning import rng_stream
+    from dexter_drake.systems.controllers import ARM_CONTROL_PERIOD as CONTROL_PERIOD
+    from dexter_drake.systems.controllers import (
+        Controller, LevelSpec, MotorUnitModel, PrioritizedComposite, SphereContactModel)
+
+    plant = _arm_hand_plant()
+    touch, reach = touch_law(n_base=len(ARM_JOINTS)), reach_law()
+    X_palm = _fk_pose(plant, REACH_POSTURE)
+    ball = X_palm.multiply(np.asarray(BALL_IN_HAND))
+    # The reach's target is where the palm face is at the grip: REACHTOUCH's attractor has both
+    # potentials at rest, and the perturbed samples below set both in motion.
+    reach_target = X_palm.multiply(np.array([0.0, 0.0, 0.08]))
+
+    def build(builder, ball=ball):
+        arm_kin = builder.AddSystem(_arm_kinematics(plant))
+        hand_kin = builder.AddSystem(_hand_kinematics(plant, ARM_JOINTS, "right_arm"))
+        c_touch = builder.AddSystem(Controller(touch, CONTROL_PERIOD))
+        c_reach = builder.AddSystem(Controller(reach, CONTROL_PERIOD))
+        contact = builder.AddSystem(SphereContactModel(3, ball, BALL_RADIUS, TIP_RADIUS, CONTACT_STIFFNESS))
+        one = builder.AddSystem(ConstantVectorSource([1.0]))
+        builder.Connect(one.get_output_port(), c_touch.GetInputPort("enable"))
+        builder.Connect(one.get_output_port(), c_reach.GetInputPort("enable"))
+        _wire_touch(builder, hand_kin, c_touch, contact)
+        builder.Connect(_stereo_source(builder, reach_target).get_output_port(), c_reach.GetInputPort("sigma"))
+        builder.Connect(arm_kin.GetOutputPort("hand_pose"), c_reach.GetInputPort("hand_pose"))
+        builder.Connect(arm_kin.GetOutputPort("hand_jacobian"), c_reach.GetInputPort("hand_jacobian"))
+        comp = builder.AddSystem(PrioritizedComposite(11, [LevelSpec("touch", 3, (*range(7, 11), *range(7)), 4),
+                                                           LevelSpec("reach", 3, tuple(range(7)))], ratio=RATIO))
+        for name, c in (("touch", c_touch), ("reach", c_reach)):
+            builder.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
+            builder.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
+            builder.Connect(c.GetOutputPort("defined"), comp.GetInputPort(f"{name}_defined"))
+        split = builder.AddSystem(Demultiplexer([7, 4]))
+        builder.Connect(split.get_output_port(0), arm_kin.get_input_port())
+        builder.Connect(split.get_output_port(0), hand_kin.GetInputPort("base_position"))
+        builder.Connect(split.get_output_port(1), hand_kin.GetInputPort("position"))
+        return split, c_touch, comp, contact
+
+    builder = DiagramBuilder()
+    split, c_touch, comp, contact = build(builder)
+    motor = builder.AddSystem(MotorUnitModel(11, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    builder.Connect(motor.GetOutputPort("position_measured"), split.get_input_port())
+    builder.Connect(comp.get_output_port(), motor.GetInputPort("delta_tau"))
+    builder.ExportOutput(contact.get_output_port(), "forces")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    motor_ctx = motor.GetMyMutableContextFromRoot(context)
+    motor.set_positions(motor_ctx, np.concatenate([REACH_POSTURE, _first_contact(_hand_plant(), np.eye(4))]))
+    _settle(diagram, context, 12.0)
+    q_star = np.array(motor.GetOutputPort("position_measured").Eval(motor_ctx))
+    motor.set_positions(motor_ctx, q_star)
+    forces = np.array(contact.get_output_port().Eval(contact.GetMyContextFromRoot(context)))
+    magnitudes = np.linalg.norm(forces.reshape(3, 3), axis=1)
+    if np.all(np.abs(magnitudes - touch.params.reference_force) < 0.05):
+        _, modes = _linearise(diagram, context, 0, output_map=_magnitude_rows(forces))
+        rho = float(np.max(np.abs(modes)))
+    else:
+        modes, rho = np.array([]), math.nan
+
+    def build_open(b):
+        split, c_touch, comp, contact = build(b)
+        return _CompositeHandle(split, c_touch, comp, contact)
+
+    evaluate = _open_loop_composite(build_open)
+    rng = rng_stream(seed, 6)
+    pairs, tries = [], 0
+    while len(pairs) < samples and tries < 50 * samples:
+        tries += 1
+        q = q_star + np.concatenate([rng.uniform(-0.02, 0.02, size=7), rng.uniform(-0.15, 0.15, size=4)])
+        if evaluate.all_in_contact(q):
+            pairs.append(q)
+    ok, worst, used = _reduced_descent(evaluate, pairs, 1e-4)
+    verdict = _verdict(rho, ok)
+    return StabilityResult(
+        controller=f"REACHTOUCH: {reach.name} ◁ {touch.name}", method="Linearize + sampled Lyapunov (phi_touch)",
+        stable=verdict == "stable", verdict=verdict, margin=1.0 - rho if math.isfinite(rho) else None,
+        region=f"{used} random arm+hand poses near the grip with all fingertips on the ball",
+        eigenvalues=_eig_list(modes),
+        details={"worst_relative_dphi": worst, "spectral_radius": rho, "forces_at_grip": magnitudes.tolist()})
+
+
+def _first_contact(hand_plant, X_WP: np.ndarray) -> np.ndarray:
+    """Hand posture (palm at X_WP = identity) where closing fingers first press on the ball.
+
+    Touch is undefined ("-") until a fingertip is in contact, so the analysis
+    starts where the hand, closed uniformly from open, first touches.
+    """
+    from dexter_drake.resources import HAND_COUPLERS as COUPLERS
+
+    context = hand_plant.CreateDefaultContext()
+    centre = np.asarray(BALL_IN_HAND)
+    for closing in np.linspace(0.0, 1.5, 301):
+        q = TOUCH_OPEN + np.array([0.0, closing, closing, closing])
+        values = dict(zip(HAND_JOINTS, q))
+        for name, value in values.items():
+            hand_plant.GetJointByName(name).set_angle(context, value)
+        for f, l, g, o in COUPLERS:
+            hand_plant.GetJointByName(f).set_angle(context, g * values[l] + o)
+        for i in (1, 2, 3):
+            tip = hand_plant.GetFrameByName(f"finger{i}_tip").CalcPoseInWorld(context).multiply([0, 0, 0.006])
+            if np.linalg.norm(tip - centre) < BALL_RADIUS + TIP_RADIUS - 0.001:
+                return q
+    raise RuntimeError("the closing fingers never meet the analysis ball")
+
+
+def _fk_pose(plant, q_arm):
+    context = plant.CreateDefaultContext()
+    inst = plant.GetModelInstanceByName("right_arm")
+    for name, value in zip(ARM_JOINTS, q_arm):
+        plant.GetJointByName(name, inst).set_angle(context, value)
+    return plant.GetFrameByName("palm", plant.GetModelInstanceByName("right_hand")).CalcPoseInWorld(context)
+
+
+@dataclasses.dataclass
+class _CompositeHandle:
+    q_sink: object  # a system whose input port 0 takes the full q
+    superior: object  # the superior controller (its phi is the Lyapunov candidate)
+    composite: object
+    contact: object = None
+
+
+def _open_loop_composite(build: Callable):
+    """q -> (defined_sup, phi_sup, composite delta) for sampled checks of a composite."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    h = build(builder)
+    builder.ExportInput(h.q_sink.get_input_port(0), "q")
+    builder.ExportOutput(h.superior.GetOutputPort("defined"), "defined")
+    builder.ExportOutput(h.superior.GetOutputPort("phi"), "phi")
+    builder.ExportOutput(h.composite.get_output_port(), "delta_tau")
+    return _evaluator(builder, [h.contact] if h.contact is not None else [])
+
+
+def _Fanout(n: int):
+    """A pass-through with two copies of its input (so q can reach two systems)."""
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer  # noqa: F401
+    from pydrake.systems.framework import LeafSystem
+
+    class Fanout(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            port = self.DeclareVectorInputPort("q", n)
+            for k in range(2):
+                self.DeclareVectorOutputPort(f"q{k}", n, lambda c, o, p=port: o.SetFromVector(p.Eval(c)))
+
+    return Fanout()
+
+
+# ----------------------------------------------------------------------------------------------
+# The report.
+# ----------------------------------------------------------------------------------------------
+
+ANALYSES = {
+    "saccade": analyse_saccade,
+    "track": analyse_track,
+    "reach": analyse_reach,
+    "touch": analyse_touch,
+    "SEARCHTRACK": analyse_searchtrack,
+    "REACHTOUCH": analyse_reachtouch,
+}
+
+
+def report(only: Sequence[str] | None = None, samples: int | None = None) -> list[StabilityResult]:
+    """Runs the analyses (all, or those named in `only`) with the shipped gains."""
+    out = []
+    for key, fn in ANALYSES.items():
+        if only and key not in only:
+            continue
+        out.append(fn() if samples is None else fn(samples=samples))
+    return out
+
+
+def format_table(results: Sequence[StabilityResult]) -> str:
+    """The report as an aligned text table."""
+    headers = ["controller", "method", "result", "margin", "region"]
+    rows = [[r.controller, r.method, r.verdict, "n/a" if r.margin is None else f"{r.margin:.3f}", r.region]
+            for r in results]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(headers)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths))]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
+    return "\n".join(lines)

@@ -47,7 +47,12 @@ from dexter_drake import control_basis, perception, potentials
 # evaluates the laws on Expressions directly instead.
 _SCALARS = [float, AutoDiffXd]
 
-DEFAULT_CONTROL_PERIOD = 0.04  # s: 25 Hz, the control rate of every controller
+# Control rates (docs/control_basis.md). The arm and hand run at 25 Hz; the head
+# runs at the camera rate, so that every track step sees a fresh image instead of
+# integrating the same stale centroid several times.
+ARM_CONTROL_PERIOD = 0.04  # s
+HEAD_CONTROL_PERIOD = 0.1  # s
+DEFAULT_CONTROL_PERIOD = ARM_CONTROL_PERIOD  # s: 25 Hz, the control rate of every controller
 
 
 def _value(x) -> float:
@@ -105,6 +110,10 @@ class ControlLaw:
         inputs: input port name -> size (besides `enable`).
         gains: see `Gains`.
         state_size: size of the law's discrete state (0: stateless).
+        jacobian_columns: columns of the task Jacobian it reports: its own n
+            motor variables first, then any joints that carry the resource
+            (e.g. touch reports d|f|/dq for the arm too, so that a composite
+            can keep an inferior reach out of the fingertip forces).
     """
 
     name: str = "controller"
@@ -114,8 +123,12 @@ class ControlLaw:
     gains: Gains = Gains(0.3, 0.01, None)
     state_size: int = 0
 
+    @property
+    def jacobian_columns(self) -> int:
+        return self.n
+
     def evaluate(self, u: dict[str, np.ndarray], state: np.ndarray):
-        """Returns (defined, phi, grad (m), J (m x n)) for inputs `u`."""
+        """Returns (defined, phi, grad (m), J (m x jacobian_columns)) for inputs `u`."""
         raise NotImplementedError
 
     def initial_state(self) -> np.ndarray:
@@ -133,7 +146,7 @@ class ReachLaw(ControlLaw):
     """
 
     def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
-                 gains: Gains = Gains(0.3, 0.03, 0.06), target_offset=(0.0, 0.0, 0.0)):
+                 gains: Gains = Gains(0.15, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0)):
         self.name = f"reach(sigma={sigma}, tau={tau})"
         self.n, self.m = n, 3
         self.inputs = {"sigma": perception.STEREO_SIZE, "hand_pose": 12, "hand_jacobian": 6 * n}
@@ -169,7 +182,7 @@ class TrackLaw(ControlLaw):
     """
 
     def __init__(self, n: int, camera: perception.CameraModel, sigma: str = "red", tau: str = "head",
-                 gains: Gains = Gains(0.4, 20.0, 0.05), nominal_depth: float = 1.0):
+                 gains: Gains = Gains(0.2, 20.0, 0.1), nominal_depth: float = 1.0):
         self.name = f"track(sigma=left_image.{sigma}+right_image.{sigma}, tau={tau})"
         self.n, self.m = n, 2
         self.camera = camera
@@ -218,24 +231,41 @@ class TouchLaw(ControlLaw):
     """touch: the contact potential on the fingertip force magnitudes.
 
     Inputs: `sigma` (fingertip forces, 3 per fingertip, N, world frame) and
-    `tip{i}_jacobian` (6 x n) for each fingertip i = 1..fingers.
+    `tip{i}_jacobian` (6 x n) for each fingertip i = 1..fingers; with
+    `n_base` > 0 also `tip{i}_base_jacobian` (6 x n_base: the fingertips'
+    Jacobians with respect to the arm carrying the hand). The increment acts
+    on the hand only; the reported task Jacobian covers hand and arm, so
+    reach ◁ touch projects the reach out of the fingertip forces.
     """
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
                  tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
-                 gains: Gains = Gains(0.3, 5.0, 0.03)):
+                 gains: Gains = Gains(0.15, 5.0, 0.03), n_base: int = 0):
         self.name = f"touch(sigma={sigma}, tau={tau})"
         self.fingers = len(closing_joints)
         self.n, self.m = n, self.fingers
+        self.n_base = n_base
         self.closing_joints = list(closing_joints)
         self.params = params
         self.inputs = {"sigma": 3 * self.fingers}
         self.inputs.update({f"tip{i + 1}_jacobian": 6 * n for i in range(self.fingers)})
+        if n_base:
+            self.inputs.update({f"tip{i + 1}_base_jacobian": 6 * n_base for i in range(self.fingers)})
         self.gains = gains
 
+    @property
+    def jacobian_columns(self) -> int:
+        return self.n + self.n_base
+
     def evaluate(self, u, state):
-        tips = np.vstack([u[f"tip{i + 1}_jacobian"].reshape(6, self.n)[3:6, :] for i in range(self.fingers)])
-        defined, phi, grad, J = potentials.touch_task(u["sigma"], tips, self.closing_joints, self.params)
+        rows = []
+        for i in range(self.fingers):
+            J_hand = u[f"tip{i + 1}_jacobian"].reshape(6, self.n)[3:6, :]
+            if self.n_base:
+                J_hand = np.hstack([J_hand, u[f"tip{i + 1}_base_jacobian"].reshape(6, self.n_base)[3:6, :]])
+            rows.append(J_hand)
+        defined, phi, grad, J = potentials.touch_task(u["sigma"], np.vstack(rows), self.closing_joints,
+                                                      self.params)
         if not defined:
             return False, None, None, None
         return True, phi, grad, J
@@ -253,7 +283,7 @@ class SaccadeLaw(ControlLaw):
 
     def __init__(self, n: int, pan_tilt: tuple[int, int] = (0, 1), tau: str = "head",
                  grid: potentials.SaccadeGrid = potentials.SaccadeGrid(),
-                 gains: Gains = Gains(0.35, 1e-3, 0.06), arrive: float = 0.03, retarget: bool = True,
+                 gains: Gains = Gains(0.2, 1e-3, 0.15), arrive: float = 0.03, retarget: bool = True,
                  target: Sequence[float] | None = None):
         self.name = f"saccade(sigma=head_joints, tau={tau})"
         self.n, self.m = n, 2
@@ -359,7 +389,8 @@ def Controller_(T):
             self.DeclareVectorOutputPort("delta_tau", law.n, self._calc_delta_tau)
             self.DeclareVectorOutputPort("phi", 1, self._calc_phi)
             self.DeclareVectorOutputPort("defined", 1, self._calc_defined)
-            self.DeclareVectorOutputPort("task_jacobian", law.m * law.n, self._calc_task_jacobian)
+            self.DeclareVectorOutputPort("task_jacobian", law.m * law.jacobian_columns,
+                                         self._calc_task_jacobian)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other._law, other._period, converter=converter)
@@ -395,13 +426,14 @@ def Controller_(T):
 
         def _calc_result(self, context, abstract):
             law = self._law
-            result = _Result(False, 0.0, np.zeros(law.n), np.zeros((law.m, law.n)))
+            result = _Result(False, 0.0, np.zeros(law.n), np.zeros((law.m, law.jacobian_columns)))
             u = self._read(context) if self._running(context) else None
             if u is not None:
                 defined, phi, grad, J = law.evaluate(u, self._law_state(context))
                 if defined and _finite(grad) and _finite(J) and _finite([phi]):
                     g = law.gains
-                    delta = control_basis.controller_increment(J, grad, g.gain, g.damping, g.max_step)
+                    delta = control_basis.controller_increment(J[:, :law.n], grad, g.gain, g.damping,
+                                                               g.max_step)
                     if _finite(delta):
                         result = _Result(True, phi, delta, J)
             abstract.set_value(result)
@@ -475,7 +507,8 @@ def ResourceKinematics_(T):
         `{point}_pose` (12: p_W, R_WF row-major) and `{point}_jacobian`
         (6 x n row-major: angular rows, then translational; world frame) with
         respect to the resource's joints (couplings folded in by the chain
-        rule). Joints outside the resource keep their default positions.
+        rule), and with base joints `{point}_base_jacobian` (6 x n_base).
+        Joints outside the resource keep their default positions.
         """
 
         def _construct(self, plant, joints: Sequence[str], points: Sequence[FramePoint],
@@ -515,6 +548,10 @@ def ResourceKinematics_(T):
                                              lambda c, o, f=frame, p=pt: self._calc_pose(c, o, f, p))
                 self.DeclareVectorOutputPort(f"{pt.name}_jacobian", 6 * n,
                                              lambda c, o, f=frame, p=pt: self._calc_jacobian(c, o, f, p))
+                if base_joints:
+                    self.DeclareVectorOutputPort(
+                        f"{pt.name}_base_jacobian", 6 * len(base_joints),
+                        lambda c, o, f=frame, p=pt: self._calc_jacobian(c, o, f, p, base=True))
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other._args, converter=converter)
@@ -535,12 +572,18 @@ def ResourceKinematics_(T):
             p = X.multiply(np.asarray(pt.offset, dtype=float))
             output.SetFromVector(np.concatenate([np.asarray(p), np.asarray(X.rotation().matrix()).ravel()]))
 
-        def _calc_jacobian(self, context, output, frame, pt):
+        def _calc_jacobian(self, context, output, frame, pt, base: bool = False):
             self._set(context)
             plant = self._plant
             world = plant.world_frame()
             Jfull = plant.CalcJacobianSpatialVelocity(self._context, JacobianWrtVariable.kV, frame,
                                                       np.asarray(pt.offset, dtype=float), world, world)
+            if base:
+                J = np.zeros((6, len(self._base_joints)), dtype=Jfull.dtype)
+                for k, joint in enumerate(self._base_joints):
+                    J[:, k] = Jfull[:, joint.velocity_start()]
+                output.SetFromVector(J.ravel())
+                return
             J = np.zeros((6, self._n), dtype=Jfull.dtype)
             for k, joint in enumerate(self._joints):
                 J[:, k] = Jfull[:, joint.velocity_start()]
@@ -565,14 +608,21 @@ class LevelSpec:
     Attributes:
         name: input prefix (`{name}_delta_tau`, `{name}_task_jacobian`, `{name}_defined`).
         m: task dimension of that level's controller.
-        columns: for each of that controller's motor variables, its index in the
-            composite's motor variables (so controllers on different resources,
-            e.g. reach on the arm and touch on the hand, compose).
+        columns: for each column of that controller's task Jacobian, its index
+            in the composite's motor variables (so controllers on different
+            resources, e.g. reach on the arm and touch on the hand, compose).
+        delta_size: how many of those columns its increment covers (the first
+            ones); None: all.
     """
 
     name: str
     m: int
     columns: tuple[int, ...]
+    delta_size: int | None = None
+
+    @property
+    def n_delta(self) -> int:
+        return len(self.columns) if self.delta_size is None else self.delta_size
 
 
 @TemplateSystem.define("PrioritizedComposite_", T_list=_SCALARS)
@@ -594,7 +644,7 @@ def PrioritizedComposite_(T):
             self._ports = []
             for lv in levels:
                 k = len(lv.columns)
-                self._ports.append((self.DeclareVectorInputPort(f"{lv.name}_delta_tau", k),
+                self._ports.append((self.DeclareVectorInputPort(f"{lv.name}_delta_tau", lv.n_delta),
                                     self.DeclareVectorInputPort(f"{lv.name}_task_jacobian", lv.m * k),
                                     self.DeclareVectorInputPort(f"{lv.name}_defined", 1)))
             self.DeclareVectorOutputPort("delta_tau", n, self._calc_delta_tau)
@@ -610,7 +660,7 @@ def PrioritizedComposite_(T):
                 Jk = np.asarray(pj.Eval(context)).reshape(lv.m, k)
                 delta = np.zeros(self._n, dtype=d.dtype)
                 J = np.zeros((lv.m, self._n), dtype=Jk.dtype)
-                delta[list(lv.columns)] = d
+                delta[list(lv.columns[:lv.n_delta])] = d
                 J[:, list(lv.columns)] = Jk
                 defined = _value(pdef.Eval(context)[0]) > 0.5 and _finite(d) and _finite(Jk)
                 levels.append(control_basis.Level(delta, J, defined))
