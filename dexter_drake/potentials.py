@@ -115,23 +115,32 @@ class TouchParameters:
 
 
 def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: list[int],
-               params: TouchParameters):
+               params: TouchParameters, q=None, closed=None):
     """The contact potential (touch) and its task Jacobian.
 
-    The task variable is each fingertip's force magnitude y_i = |f_i|, and
+    The task variable is one number per fingertip, y_i, and
     phi = 1/2 sum_i (y_i - f_ref)^2 (N^2), minimal when every fingertip presses
-    with the reference force. For a fingertip in contact, the contact normal is
-    sensed as n_i = f_i / |f_i| (f_i is the force on the fingertip, pointing
-    out of the surface), and pushing the tip against it raises the force:
-    d y_i / dq = -k n_i^T J_i. A fingertip not yet in contact has y_i = 0 and
-    closes along its own flexion joint (row k * lever at that joint).
+    with the reference force. For a fingertip in contact, y_i = |f_i| and the
+    contact normal is sensed as n_i = f_i / |f_i| (f_i is the force on the
+    fingertip, pointing out of the surface): pushing the tip against the
+    surface raises the force, d y_i / dq = -k n_i^T J_i. A fingertip not yet in
+    contact makes a guarded move along its own flexion joint: y_i =
+    -k lever (closed_i - q_i) <= 0, the force it would have if the surface were
+    at the fully closed position. y_i rises as the finger closes (so phi
+    falls, and the predicate sees a transient, not quiescence), d y_i / d q_i =
+    k lever, and a finger that closes fully without meeting anything comes to
+    rest with y_i = 0: touch then quiesces short of its reference, as the
+    paper's REACHTOUCH does when nothing is in reach.
 
     Args:
         forces: fingertip forces, 3 per fingertip, stacked (N, world frame).
         tip_jacobians: translational Jacobians of the fingertips, stacked,
-            (3 * fingers) x n (m/rad).
+            (3 * fingers) x n (m/rad); extra columns after the hand's own (e.g.
+            the arm's) are allowed and reported in J.
         closing_joints: for each fingertip, the column of its flexion joint.
         params: reference force, threshold, stiffness, lever.
+        q: the hand's joint positions (for the guarded move); None gives y_i = 0.
+        closed: the flexion joints' fully closed positions (rad), one per fingertip.
 
     Returns:
         (defined, phi, grad, J): defined is False when no fingertip is in
@@ -141,7 +150,8 @@ def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: li
     Jt = np.asarray(tip_jacobians)
     fingers = f.shape[0]
     n = Jt.shape[1]
-    dtype = object if (f.dtype == object or Jt.dtype == object) else float
+    dtype = object if (f.dtype == object or Jt.dtype == object or (q is not None and np.asarray(q).dtype == object)) \
+        else float
     y = np.zeros(fingers, dtype=dtype)
     J = np.zeros((fingers, n), dtype=dtype)
     contact = False
@@ -155,7 +165,11 @@ def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: li
             y[i] = magnitude
             J[i, :] = -params.stiffness * (normal @ Jt[3 * i:3 * i + 3, :])
         else:
-            J[i, closing_joints[i]] = params.stiffness * params.closing_lever
+            slope = params.stiffness * params.closing_lever
+            if q is not None and closed is not None:
+                gap = closed[i] - q[closing_joints[i]]
+                y[i] = -slope * gap if _value(gap) > 0.0 else gap * 0.0
+            J[i, closing_joints[i]] = slope
     phi, grad = quadratic_potential(y, np.full(fingers, params.reference_force))
     return contact, phi, grad, J
 

@@ -598,12 +598,15 @@ def analyse_touch(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
         contact = builder.AddSystem(SphereContactModel(3, BALL_IN_HAND, BALL_RADIUS, TIP_RADIUS, CONTACT_STIFFNESS))
         builder.Connect(builder.AddSystem(ConstantVectorSource([1.0])).get_output_port(), ctrl.GetInputPort("enable"))
         _wire_touch(builder, kin, ctrl, contact)
-        return kin, ctrl, contact
+        fan = builder.AddSystem(_Fanout(len(HAND_JOINTS)))
+        builder.Connect(fan.get_output_port(), kin.get_input_port())
+        builder.Connect(fan.get_output_port(), ctrl.GetInputPort("position"))
+        return fan, ctrl, contact
 
     builder = DiagramBuilder()
-    kin, ctrl, contact = build(builder)
+    fan, ctrl, contact = build(builder)
     motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
-    builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
+    builder.Connect(motor.GetOutputPort("position_measured"), fan.get_input_port())
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
     builder.ExportOutput(contact.get_output_port(), "forces")
     diagram = builder.Build()
@@ -706,11 +709,10 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
     rho = float(np.max(np.abs(modes)))
 
     def build_open(b, tgt):
-        from pydrake.systems.primitives import Multiplexer  # noqa: F401  (q fans out below)
         kin, c_track, c_sacc, comp = build(b, tgt)
         fan = b.AddSystem(_Fanout(2))
-        b.Connect(fan.get_output_port(0), kin.get_input_port())
-        b.Connect(fan.get_output_port(1), c_sacc.GetInputPort("sigma"))
+        b.Connect(fan.get_output_port(), kin.get_input_port())
+        b.Connect(fan.get_output_port(), c_sacc.GetInputPort("sigma"))
         return _CompositeHandle(fan, c_track, comp)
 
     worst, used = -math.inf, 0
@@ -770,6 +772,7 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
         builder.Connect(split.get_output_port(0), arm_kin.get_input_port())
         builder.Connect(split.get_output_port(0), hand_kin.GetInputPort("base_position"))
         builder.Connect(split.get_output_port(1), hand_kin.GetInputPort("position"))
+        builder.Connect(split.get_output_port(1), c_touch.GetInputPort("position"))
         return split, c_touch, comp, contact
 
     builder = DiagramBuilder()
@@ -869,18 +872,10 @@ def _open_loop_composite(build: Callable):
 
 
 def _Fanout(n: int):
-    """A pass-through with two copies of its input (so q can reach two systems)."""
-    from pydrake.systems.primitives import Demultiplexer, Multiplexer  # noqa: F401
-    from pydrake.systems.framework import LeafSystem
+    """The entry point of q: a PassThrough (scalar-convertible), fanned out by its one output port."""
+    from pydrake.systems.primitives import PassThrough
 
-    class Fanout(LeafSystem):
-        def __init__(self):
-            super().__init__()
-            port = self.DeclareVectorInputPort("q", n)
-            for k in range(2):
-                self.DeclareVectorOutputPort(f"q{k}", n, lambda c, o, p=port: o.SetFromVector(p.Eval(c)))
-
-    return Fanout()
+    return PassThrough(n)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -230,7 +230,9 @@ class TrackLaw(ControlLaw):
 class TouchLaw(ControlLaw):
     """touch: the contact potential on the fingertip force magnitudes.
 
-    Inputs: `sigma` (fingertip forces, 3 per fingertip, N, world frame) and
+    Inputs: `sigma` (fingertip forces, 3 per fingertip, N, world frame),
+    `position` (the hand's joints, for the guarded move of fingers not yet in
+    contact; `closed` are their fully closed positions) and
     `tip{i}_jacobian` (6 x n) for each fingertip i = 1..fingers; with
     `n_base` > 0 also `tip{i}_base_jacobian` (6 x n_base: the fingertips'
     Jacobians with respect to the arm carrying the hand). The increment acts
@@ -240,14 +242,16 @@ class TouchLaw(ControlLaw):
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
                  tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
-                 gains: Gains = Gains(0.15, 5.0, 0.03), n_base: int = 0):
+                 gains: Gains = Gains(0.15, 0.5, 0.03), n_base: int = 0,
+                 closed: Sequence[float] = (2.44, 2.44, 2.44)):
         self.name = f"touch(sigma={sigma}, tau={tau})"
+        self.closed = np.asarray(closed, dtype=float)
         self.fingers = len(closing_joints)
         self.n, self.m = n, self.fingers
         self.n_base = n_base
         self.closing_joints = list(closing_joints)
         self.params = params
-        self.inputs = {"sigma": 3 * self.fingers}
+        self.inputs = {"sigma": 3 * self.fingers, "position": n}
         self.inputs.update({f"tip{i + 1}_jacobian": 6 * n for i in range(self.fingers)})
         if n_base:
             self.inputs.update({f"tip{i + 1}_base_jacobian": 6 * n_base for i in range(self.fingers)})
@@ -265,7 +269,7 @@ class TouchLaw(ControlLaw):
                 J_hand = np.hstack([J_hand, u[f"tip{i + 1}_base_jacobian"].reshape(6, self.n_base)[3:6, :]])
             rows.append(J_hand)
         defined, phi, grad, J = potentials.touch_task(u["sigma"], np.vstack(rows), self.closing_joints,
-                                                      self.params)
+                                                      self.params, u["position"], self.closed)
         if not defined:
             return False, None, None, None
         return True, phi, grad, J
@@ -368,16 +372,18 @@ def Controller_(T):
     class Impl(LeafSystem_[T]):
         """A primitive controller c(phi, sigma, tau) around a `ControlLaw`."""
 
-        def _construct(self, law: ControlLaw, period: float = DEFAULT_CONTROL_PERIOD, converter=None):
+        def _construct(self, law: ControlLaw, period: float = DEFAULT_CONTROL_PERIOD, offset: float = 0.0,
+                       converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._law = law
             self._period = period
+            self._offset = offset
             self.set_name(law.name)
             self._enable = self.DeclareVectorInputPort("enable", 1)
             self._inputs = {name: self.DeclareVectorInputPort(name, size) for name, size in law.inputs.items()}
             if law.state_size:
                 self._state = self.DeclareDiscreteState(law.initial_state())
-                self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0,
+                self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset,
                                                         update=self._update_law_state)
             else:
                 self._state = None
@@ -393,7 +399,7 @@ def Controller_(T):
                                          self._calc_task_jacobian)
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other._law, other._period, converter=converter)
+            Impl._construct(self, other._law, other._period, other._offset, converter=converter)
 
         @property
         def law(self) -> ControlLaw:
@@ -686,18 +692,22 @@ def ReferenceIntegrator_(T):
         """
 
         def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, lower=None, upper=None,
-                       max_lead: float = 0.3, converter=None):
+                       max_lead: float = 0.3, offset: float = 0.0, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self._args = (n, period, lower, upper, max_lead)
+            self._args = (n, period, lower, upper, max_lead, offset)
             self._lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
             self._upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
             self._max_lead = max_lead
             self._delta = self.DeclareVectorInputPort("delta_tau", n)
             self._measured = self.DeclareVectorInputPort("position_measured", n)
             self._q = self.DeclareDiscreteState(n)
-            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._integrate)
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._integrate)
             self.DeclareInitializationDiscreteUpdateEvent(update=self._initialise)
             self.DeclareStateOutputPort("position", self._q)
+
+        def set_reference(self, context, q) -> None:
+            """Sets q_ref (rad) in this system's context, e.g. after moving the robot."""
+            context.SetDiscreteState(np.asarray(q, dtype=float))
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other._args, converter=converter)

@@ -43,10 +43,14 @@ class StereoBlobPerception(LeafSystem):
         min_area: fewer matching pixels than this is "no stimulus", px^2.
         velocity_time_constant: low-pass time constant of u-dot and x-dot, s.
         max_gap: rays further apart than this are not one object, m.
+        offset: update time offset, s: a little after the cameras sample, so
+            each update segments the image just taken, with the pose it was
+            taken from.
     """
 
     def __init__(self, colour: ColourClass, camera: P.CameraModel, period: float = 0.1,
-                 min_area: float = 12.0, velocity_time_constant: float = 0.1, max_gap: float = 0.05):
+                 min_area: float = 12.0, velocity_time_constant: float = 0.1, max_gap: float = 0.05,
+                 offset: float = 0.0):
         super().__init__()
         self.set_name(f"perception.{colour.name}")
         self._colour, self._camera, self._period = colour, camera, period
@@ -56,7 +60,7 @@ class StereoBlobPerception(LeafSystem):
         self._poses = {s: self.DeclareVectorInputPort(f"{s}_camera_pose", 12) for s in ("left", "right")}
         self._features = self.DeclareDiscreteState(2 * P.BLOB_SIZE + P.STEREO_SIZE)
         self._filters = self.DeclareDiscreteState(2 * _VL + _VS)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._update)
         ticket = {self.xd_ticket()}
         self.DeclareVectorOutputPort("left_blob", P.BLOB_SIZE,
                                      lambda c, o: o.SetFromVector(self._slice(c, 0, P.BLOB_SIZE)),

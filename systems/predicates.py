@@ -38,9 +38,11 @@ class PredicateEvaluator(LeafSystem):
         config: epsilon_phi (phi units per second), filter time constant and
             hold/release times (s).
         period: update period, s.
+        offset: update time offset, s.
     """
 
-    def __init__(self, name: str, config: QuiescenceConfig, period: float = DEFAULT_PREDICATE_PERIOD):
+    def __init__(self, name: str, config: QuiescenceConfig, period: float = DEFAULT_PREDICATE_PERIOD,
+                 offset: float = 0.0):
         super().__init__()
         self.set_name(f"p[{name}]")
         self._config = config
@@ -49,7 +51,7 @@ class PredicateEvaluator(LeafSystem):
         self._defined = self.DeclareVectorInputPort("defined", 1)
         self._enable = self.DeclareVectorInputPort("enable", 1)
         self._state = self.DeclareDiscreteState(predicate.initial_state())
-        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._update)
         self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("phi_dot", 1, self._calc_phi_dot,
