@@ -388,7 +388,7 @@ def set_object_position(plant: "MultibodyPlant", plant_context: "Context", name:
         raise ValueError(f"position of {name!r} must be 3 finite numbers, got {position!r}")
     body = _ball_body(plant, name)
     plant.SetFloatingBaseBodyPoseInWorldFrame(plant_context, body, RigidTransform(p))
-    plant.SetFreeBodySpatialVelocity(body, _zero_velocity(), plant_context)
+    plant.SetFreeBodySpatialVelocity(plant_context, body, _zero_velocity())
 
 
 def _zero_velocity():

@@ -328,33 +328,42 @@ def pd_gains(resource: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(kp), np.array(kd)
 
 
-def reference_filter(home: Sequence[float], time_constant: float, period: float):
+def reference_filter(home: Sequence[float], bandwidth: float, period: float):
     """Matrices of the motor unit's discrete reference filter (an affine system).
 
-    The commanded position u (rad) is low-pass filtered with time constant
-    `time_constant` (s), sampled every `period` (s), and the filter puts out a
-    consistent desired state [q_d; v_d]: q_d the filtered position and v_d its
-    exact discrete rate, so a step command becomes a smooth reference instead
-    of an unbounded velocity spike. The state is the deviation of q_d from
-    `home`, so the default (zero) state is the home posture.
+    The commanded position u (rad) drives a critically damped second-order
+    reference, sampled every `period` (s) and discretised exactly:
 
-        x[k+1] = a x[k] + (1 - a)(u - home),       a = exp(-period / time_constant)
-        q_d    = x + home
-        v_d    = (x[k+1] - x[k]) / period = ((a - 1) x + (1 - a)(u - home)) / period
+        q_d'' = w^2 (u - q_d) - 2 w q_d',      w = `bandwidth` (rad/s)
+
+    The filter's output is the PD actuators' desired state [q_d; v_d], with
+    v_d = q_d' the reference's own rate. A step command so becomes a smooth
+    reference whose velocity starts at zero and peaks at w * step / e, instead
+    of the unbounded spike a finite difference of the step would give; the
+    reference reaches 1 % of the step after 6.64 / w s. The state is
+    [q_d - home; v_d], so the default (zero) state is the home posture at rest.
+    Nothing passes straight through (D = 0), so the filter breaks algebraic
+    loops between controllers and the plant.
 
     Returns:
-        (A, B, f0, C, D, y0) for pydrake's AffineSystem.
+        (A, B, f0, C, D, y0) for pydrake's AffineSystem (state size 2n).
     """
+    from scipy.linalg import expm
+
     home = np.asarray(home, dtype=float)
     n = home.size
-    if not (time_constant > 0.0 and period > 0.0):
-        raise ValueError("time_constant and period must be > 0")
-    a = float(np.exp(-period / time_constant))
+    if not (bandwidth > 0.0 and period > 0.0):
+        raise ValueError("bandwidth and period must be > 0")
+    w = float(bandwidth)
+    Ac = np.array([[0.0, 1.0], [-w * w, -2.0 * w]])
+    Bc = np.array([[0.0], [w * w]])
+    Ad = expm(Ac * period)
+    Bd = np.linalg.solve(Ac, (Ad - np.eye(2)) @ Bc)  # exact zero-order-hold input
     eye = np.eye(n)
-    A = a * eye
-    B = (1.0 - a) * eye
-    f0 = -(1.0 - a) * home
-    C = np.vstack([eye, (a - 1.0) / period * eye])
-    D = np.vstack([np.zeros((n, n)), (1.0 - a) / period * eye])
-    y0 = np.concatenate([home, -(1.0 - a) / period * home])
+    A = np.kron(Ad, eye)
+    B = np.kron(Bd, eye)
+    f0 = -B @ home
+    C = np.eye(2 * n)
+    D = np.zeros((2 * n, n))
+    y0 = np.concatenate([home, np.zeros(n)])
     return A, B, f0, C, D, y0

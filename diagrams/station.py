@@ -231,7 +231,7 @@ def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, C
 
 def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
                  cameras: bool = True, contact_visualizer: bool = False,
-                 reference_time_constant: float | None = None) -> Station:
+                 reference_bandwidth: float | None = None) -> Station:
     """Builds the Dexter station Diagram for a scenario.
 
     Args:
@@ -242,8 +242,8 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
             torques on an `actuation` input.
         cameras: add the two head RgbdSensors (rendered at scenario.cameras.rate).
         contact_visualizer: with `meshcat`, also draw contact forces.
-        reference_time_constant: the motor units' reference filter time
-            constant, s (default systems.motor_units.DEFAULT_REFERENCE_TIME_CONSTANT).
+        reference_bandwidth: the motor units' reference filter bandwidth,
+            rad/s (default systems.motor_units.DEFAULT_REFERENCE_BANDWIDTH).
 
     Returns:
         A Station (diagram, plant, scene_graph, info).
@@ -261,11 +261,11 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     nx = plant.num_multibody_states()
 
     if motor_units:
-        from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_TIME_CONSTANT, MotorUnits
+        from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH, MotorUnits
 
         units = builder.AddSystem(MotorUnits(
             plant, resources, period=scenario.time_step,
-            time_constant=reference_time_constant or DEFAULT_REFERENCE_TIME_CONSTANT))
+            bandwidth=reference_bandwidth or DEFAULT_REFERENCE_BANDWIDTH))
         builder.Connect(plant.get_state_output_port(), units.GetInputPort("plant_state"))
         builder.Connect(units.GetOutputPort("actuation"), plant.get_actuation_input_port())
         for name, res in resources.items():

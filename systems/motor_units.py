@@ -6,9 +6,9 @@ units "that guarantee stable performance at the hardware level". Here:
 * H: joint-level position and velocity tracking by the plant's own implicit PD
   actuators (`PdControllerGains`, set by `dexter_drake.dexter_model`). This
   subsystem produces each resource's desired state [q_d; v_d]: the command is
-  clipped to the joint limits and passed through a discrete first-order
-  reference filter (`dexter_drake.resources.reference_filter`), so v_d is the
-  exact rate of q_d.
+  clipped to the joint limits and passed through a discrete, critically damped
+  second-order reference filter (`dexter_drake.resources.reference_filter`),
+  so a step command becomes a smooth [q_d; v_d] with v_d the rate of q_d.
 * G: gravity compensation fed forward through the plant's actuation input,
   computed by `InverseDynamics` in gravity-compensation mode and mapped onto
   the actuators by the transpose of the plant's actuation matrix.
@@ -27,8 +27,9 @@ from pydrake.systems.primitives import AffineSystem, MatrixGain, Saturation
 
 from dexter_drake.resources import Resource, reference_filter
 
-# Time constant of the reference filter, s: a 5 cm step reaches 1 % in ~0.5 s.
-DEFAULT_REFERENCE_TIME_CONSTANT = 0.1
+# Bandwidth of the reference filter, rad/s: a step's reference is within 1 %
+# after 6.64 / 10 = 0.66 s, and a 0.1 rad step peaks at 0.37 rad/s.
+DEFAULT_REFERENCE_BANDWIDTH = 10.0
 
 
 class MotorUnits(Diagram):
@@ -46,17 +47,17 @@ class MotorUnits(Diagram):
         plant: the finalised station plant (used as the gravity model).
         resources: {name: Resource} from `dexter_drake.resources.make_resources`.
         period: sampling period of the reference filters, s (the plant's step).
-        time_constant: reference filter time constant, s.
+        bandwidth: reference filter bandwidth, rad/s.
     """
 
     def __init__(self, plant, resources: Mapping[str, Resource], *, period: float,
-                 time_constant: float = DEFAULT_REFERENCE_TIME_CONSTANT):
+                 bandwidth: float = DEFAULT_REFERENCE_BANDWIDTH):
         super().__init__()
         builder = DiagramBuilder()
         for name, res in resources.items():
             limits = builder.AddNamedSystem(
                 f"{name}_limits", Saturation(res.position_lower, res.position_upper))
-            A, B, f0, C, D, y0 = reference_filter(res.home, time_constant, period)
+            A, B, f0, C, D, y0 = reference_filter(res.home, bandwidth, period)
             ref = builder.AddNamedSystem(
                 f"{name}_reference", AffineSystem(A, B, f0, C, D, y0, time_period=period))
             builder.Connect(limits.get_output_port(), ref.get_input_port())
@@ -76,7 +77,7 @@ class MotorUnits(Diagram):
         self._references = {name: f"{name}_reference" for name in resources}
 
     def set_reference(self, context, resource: Resource, q) -> None:
-        """Sets a resource's filtered reference to q (rad), e.g. after teleporting the arm.
+        """Sets a resource's reference to q (rad) at rest, e.g. after teleporting the arm.
 
         Args:
             context: this subsystem's context (from GetMutableSubsystemContext).
@@ -85,4 +86,5 @@ class MotorUnits(Diagram):
         """
         system = self.GetSubsystemByName(self._references[resource.name])
         sub = self.GetMutableSubsystemContext(system, context)
-        sub.SetDiscreteState(np.asarray(q, dtype=float) - resource.home)
+        q = np.asarray(q, dtype=float)
+        sub.SetDiscreteState(np.concatenate([q - resource.home, np.zeros_like(q)]))

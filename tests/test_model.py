@@ -250,25 +250,29 @@ def test_frame_jacobian_matches_finite_differences(station_plant):
         resources.frame_jacobian(plant, context, res["head"], "palm")
 
 
-def test_reference_filter_is_smooth_and_consistent():
+def test_reference_filter_is_a_smooth_critically_damped_reference():
     home = np.array([0.1, -0.2])
-    A, B, f0, C, D, y0 = resources.reference_filter(home, time_constant=0.1, period=0.001)
-    x = np.zeros(2)
-    y = C @ x + D @ home + y0
-    np.testing.assert_allclose(y, [0.1, -0.2, 0.0, 0.0], atol=1e-15)  # zero state = home, at rest
-    u = home + np.array([0.05, -0.05])
-    q_prev = home.copy()
-    peak_v = 0.0
-    for k in range(3000):
-        y = C @ x + D @ u + y0
-        x_next = A @ x + B @ u + f0
-        np.testing.assert_allclose(y[2:], (x_next - x) / 0.001, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(y[:2], x + home, atol=1e-15)
-        peak_v = max(peak_v, float(np.max(np.abs(y[2:]))))
-        x = x_next
-    np.testing.assert_allclose(x + home, u, atol=1e-9)
-    # A 5 cm step becomes at most 0.05 / tau = 0.5 rad/s, not a 50 rad/s spike.
-    assert peak_v <= 0.5 + 1e-9
+    w, h, step = 10.0, 0.001, np.array([0.05, -0.1])
+    A, B, f0, C, D, y0 = resources.reference_filter(home, bandwidth=w, period=h)
+    x = np.zeros(4)
+    np.testing.assert_allclose(C @ x + D @ home + y0, [0.1, -0.2, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_array_equal(D, 0.0)  # no feedthrough
+    u = home + step
+    peak_v = np.zeros(2)
+    for k in range(1, 1501):
+        x = A @ x + B @ u + f0
+        y = C @ x + y0
+        t = k * h
+        # Exact samples of q(t) = home + step (1 - (1 + w t) e^{-w t}).
+        np.testing.assert_allclose(y[:2], home + step * (1 - (1 + w * t) * math.exp(-w * t)),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(y[2:], step * w * w * t * math.exp(-w * t), rtol=0, atol=1e-12)
+        peak_v = np.maximum(peak_v, np.abs(y[2:]))
+    np.testing.assert_allclose(y[:2], u, atol=1e-4)
+    # The velocity of a step's reference peaks at w * step / e, not a spike.
+    np.testing.assert_allclose(peak_v, np.abs(step) * w / math.e, rtol=1e-4)
+    with pytest.raises(ValueError):
+        resources.reference_filter(home, bandwidth=0.0, period=h)
 
 
 def test_fingertip_forces_sum_and_sign():
