@@ -237,9 +237,15 @@ def stop_execution(spec: SchemaSpec, run: RunState, t: float) -> RunState:
 
 
 def choose_action(spec: SchemaSpec, learner: Learner, key: str, *, explore: bool, epsilon: float,
-                  seed: int, episode: int, decision: int) -> int:
-    """Epsilon-greedy on Q when exploring (ties at random), else `Learner.greedy`."""
+                  seed: int, episode: int, decision: int, current: int = -1) -> int:
+    """Epsilon-greedy on Q when exploring (ties at random), else `Learner.greedy`.
+
+    Executing (not exploring) in a state the learner never tried anything in,
+    the running action `current` continues: there is no experience to change it.
+    """
     if not explore:
+        if current >= 0 and not np.any(learner.visits.get(key, 0.0)):
+            return current
         return learner.greedy(key)
     rng = rng_stream(seed, episode, decision, PURPOSE_ACTION)
     return epsilon_greedy(learner.q.q(key), epsilon, rng)
@@ -359,7 +365,7 @@ def schema_step(spec: SchemaSpec, learner: Learner, run: RunState, key: str, t: 
                                    history=run.history + (step,))
     decision = run.decision + 1
     action = choose_action(spec, learner, key, explore=explore, epsilon=params.epsilon, seed=seed,
-                           episode=run.episode, decision=decision)
+                           episode=run.episode, decision=decision, current=run.action)
     commands, invocation = _commands(spec, run, action)
     return dataclasses.replace(run, decision=decision, key=key, action=action, decided_at=float(t),
                                mmi_reward=total, stimulus_seen=seen, commands=commands,
@@ -549,3 +555,18 @@ def plot_learning_curve(curves: dict[str, Sequence[float]], path, title: str = "
     with atomic_path(path) as tmp:
         fig.savefig(tmp)
     plt.close(fig)
+
+
+def reference_learner(spec: SchemaSpec) -> Learner:
+    """Fig. 2's policy written as a Q table (1 for Fig. 2's action, 0 for the others).
+
+    Not learned: for running a schema's wiring before a policy is learned, and as a
+    yardstick in tests and benchmarks.
+    """
+    learner = Learner(QTable(spec.action_names, initial=0.0))
+    for state, action in spec.reference_policy.items():
+        row = np.zeros(len(spec.actions))
+        row[spec.action_index(action)] = 1.0
+        learner.q.values[state] = row
+        learner.visits[state] = np.ones(len(spec.actions))
+    return learner

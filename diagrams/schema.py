@@ -14,6 +14,8 @@ import dataclasses
 import time
 from typing import Callable
 
+import numpy as np
+
 from dexter_drake.schema import Outcome
 from dexter_drake.schema_learning import RunState, Transition
 from dexter_drake.systems.schema_policy import SchemaPolicy
@@ -118,3 +120,312 @@ class SchemaExecutor:
                                duration_s=end - run.started_at, wall_s=time.perf_counter() - wall,
                                episode=episode, arm=arm() if arm else "", features=features or [],
                                transitions=list(run.history))
+
+
+# ---------------------------------------------------------------------------
+# The schemas on the station: perception, controllers, predicates, policies.
+
+@dataclasses.dataclass(frozen=True)
+class PredicateSettings:
+    """Quiescence detectors of the schema's controllers (epsilon_phi in phi units per s).
+
+    Attributes:
+        saccade, track, reach, touch: `dexter_drake.predicate.QuiescenceConfig`
+            of each controller's predicate. phi units: saccade rad^2, track
+            px^2, reach m^2, touch N^2 (all 1/2 |error|^2).
+    """
+
+    saccade: object = None
+    track: object = None
+    reach: object = None
+    touch: object = None
+
+    @staticmethod
+    def default() -> "PredicateSettings":
+        from dexter_drake.predicate import QuiescenceConfig
+
+        return PredicateSettings(
+            saccade=QuiescenceConfig(epsilon=2e-3, filter_time_constant=0.08, hold=0.12, release=0.08),
+            track=QuiescenceConfig(epsilon=30.0, filter_time_constant=0.1, hold=0.3, release=0.1),
+            reach=QuiescenceConfig(epsilon=2e-4, filter_time_constant=0.1, hold=0.4, release=0.1),
+            touch=QuiescenceConfig(epsilon=0.5, filter_time_constant=0.1, hold=0.3, release=0.1))
+
+
+#: Reach radius of an arm from its shoulder centre, m (WAM: 0.91 m shoulder to
+#: flange, plus the hand to its palm face; a little less, to leave a margin).
+REACH_RADIUS = 0.95
+
+
+@dataclasses.dataclass
+class SchemaStation:
+    """A station with a schema (and its sub-schemas) wired onto the control layer.
+
+    Attributes:
+        diagram: the Diagram; input `run` starts/stops the top-level schema.
+        station: the Station inside it.
+        policy: the top-level SchemaPolicy.
+        sub_policies: sub-schema policies by name (REACHTOUCH: {"SEARCHTRACK": ...}).
+        perception: the StereoBlobPerception of the schema's colour.
+        binding: the ArmBinding (REACHTOUCH) or None.
+        colour: the colour class.
+    """
+
+    diagram: object
+    station: object
+    policy: SchemaPolicy
+    sub_policies: dict
+    perception: object
+    binding: object
+    colour: str
+
+    def features(self, context) -> list[float]:
+        """The paper's f on sigma now: f_s = [u, v, u_dot, v_dot, gamma_u] (left image) for
+        SEARCHTRACK, f_r = [x, y, z, x_dot, y_dot, z_dot, gamma_x] for REACHTOUCH; [] if the
+        stimulus is not in view."""
+        from dexter_drake import perception as P
+
+        sub = self.perception.GetMyContextFromRoot(context)
+        if self.policy.spec.name == "SEARCHTRACK":
+            b = np.asarray(self.perception.GetOutputPort("left_blob").Eval(sub))
+            if b[P.BLOB_FOUND] < 0.5:
+                return []
+            return [float(x) for x in (b[P.BLOB_U], b[P.BLOB_V], b[P.BLOB_UDOT], b[P.BLOB_VDOT], b[P.BLOB_AREA])]
+        s = np.asarray(self.perception.GetOutputPort("stereo").Eval(sub))
+        if s[P.STEREO_FOUND] < 0.5:
+            return []
+        return [float(x) for x in (*s[P.STEREO_X], *s[P.STEREO_XDOT], s[P.STEREO_VOLUME])]
+
+    def set_positions(self, context, resource: str, q) -> None:
+        """Puts a resource at q (rad) at rest, with its motor unit's reference (root context)."""
+        from dexter_drake.resources import set_positions
+
+        res = self.station.info.resources[resource]
+        set_positions(self.station.plant, self.station.plant.GetMyMutableContextFromRoot(context), res, q)
+        units = self.station.diagram.GetSubsystemByName("motor_units")
+        units.set_reference(units.GetMyMutableContextFromRoot(context), res, q)
+
+    def set_object_position(self, context, name: str, position) -> None:
+        """Places a ball at rest at `position` (m, world; root context)."""
+        from dexter_drake.dexter_model import set_object_position
+
+        set_object_position(self.station.plant, self.station.plant.GetMyMutableContextFromRoot(context),
+                            name, position)
+
+    def park_object(self, context, name: str) -> None:
+        """Puts a ball out of every camera's view (root context)."""
+        self.set_object_position(context, name, self.station.info.scene.park_positions[name])
+
+    def arm(self, context) -> str:
+        """The arm REACHTOUCH bound ("" if none, or for SEARCHTRACK)."""
+        if self.binding is None:
+            return ""
+        return self.binding.bound_arm(self.binding.GetMyContextFromRoot(context))
+
+
+def _kinematics(builder, station, resource: str, points, couplings=()):
+    from dexter_drake.systems.controllers import FramePoint, ResourceKinematics
+
+    plant = station.plant
+    res = station.info.resources[resource]
+    instance = plant.GetModelInstanceName(res.model_instance)
+    frame_points = [FramePoint(name, res.frames[name][1], res.frames[name][0]) for name in points]
+    kin = builder.AddNamedSystem(f"{resource}_kinematics", ResourceKinematics(
+        plant, list(res.joint_names), frame_points, list(couplings), instance))
+    builder.Connect(station.diagram.GetOutputPort(f"{resource}.position_measured"), kin.GetInputPort("position"))
+    return kin
+
+
+def _integrator(builder, station, sd, resource: str):
+    from dexter_drake.systems.controllers import ReferenceIntegrator
+
+    res = station.info.resources[resource]
+    integ = builder.AddNamedSystem(f"{resource}_reference", ReferenceIntegrator(
+        res.size, lower=res.position_lower, upper=res.position_upper))
+    builder.Connect(sd.GetOutputPort(f"{resource}.position_measured"), integ.GetInputPort("position_measured"))
+    builder.Connect(integ.GetOutputPort("position"), sd.GetInputPort(f"{resource}.position"))
+    return integ
+
+
+def _predicate(builder, controller, config, enable_source):
+    from dexter_drake.systems.predicates import PredicateEvaluator
+
+    p = builder.AddSystem(PredicateEvaluator(controller.controller_name, config))
+    builder.Connect(controller.GetOutputPort("phi"), p.GetInputPort("phi"))
+    builder.Connect(controller.GetOutputPort("defined"), p.GetInputPort("defined"))
+    builder.Connect(enable_source, p.GetInputPort("enable"))
+    builder.Connect(enable_source, controller.GetInputPort("enable"))
+    return p
+
+
+def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSettings,
+                     learner, params, *, learn: bool, seed: int, name: str = "SEARCHTRACK"):
+    """Head layer (perception, c_saccade, c_track, c_saccade ◁ c_track) and its policy."""
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer
+
+    from dexter_drake import perception as P
+    from dexter_drake.colours import colour as colour_class
+    from dexter_drake.schema import SEARCHTRACK
+    from dexter_drake.systems.controllers import (Controller, LevelSpec, PrioritizedComposite, SaccadeLaw,
+                                                  TrackLaw)
+    from dexter_drake.systems.perception import StereoBlobPerception
+
+    cam = station.info.cameras["left_camera"]
+    camera = P.CameraModel(cam.width, cam.height, cam.fov_y)
+    head = station.info.resources["head"]
+    kin = _kinematics(builder, station, "head", ["left_camera", "right_camera"])
+    seen = builder.AddSystem(StereoBlobPerception(colour_class(colour), camera, period=1.0 / cam.rate))
+    for side in ("left", "right"):
+        builder.Connect(sd.GetOutputPort(f"{side}_camera.rgb_image"), seen.GetInputPort(f"{side}_image"))
+        builder.Connect(kin.GetOutputPort(f"{side}_camera_pose"), seen.GetInputPort(f"{side}_camera_pose"))
+    saccade = builder.AddSystem(Controller(SaccadeLaw(head.size)))
+    builder.Connect(sd.GetOutputPort("head.position_measured"), saccade.GetInputPort("sigma"))
+    track = builder.AddSystem(Controller(TrackLaw(head.size, camera, sigma=colour)))
+    for side in ("left", "right"):
+        builder.Connect(seen.GetOutputPort(f"{side}_blob"), track.GetInputPort(f"{side}_sigma"))
+        builder.Connect(kin.GetOutputPort(f"{side}_camera_pose"), track.GetInputPort(f"{side}_camera_pose"))
+        builder.Connect(kin.GetOutputPort(f"{side}_camera_jacobian"),
+                        track.GetInputPort(f"{side}_camera_jacobian"))
+    builder.Connect(seen.GetOutputPort("stereo"), track.GetInputPort("stereo_sigma"))
+    cols = tuple(range(head.size))
+    composite = builder.AddNamedSystem("c_saccade◁c_track", PrioritizedComposite(
+        head.size, [LevelSpec("track", 2, cols), LevelSpec("saccade", 2, cols)]))
+    for lv, ctrl in (("track", track), ("saccade", saccade)):
+        builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))
+        builder.Connect(ctrl.GetOutputPort("task_jacobian"), composite.GetInputPort(f"{lv}_task_jacobian"))
+        builder.Connect(ctrl.GetOutputPort("defined"), composite.GetInputPort(f"{lv}_defined"))
+    integ = _integrator(builder, station, sd, "head")
+    builder.Connect(composite.GetOutputPort("delta_tau"), integ.GetInputPort("delta_tau"))
+
+    policy = builder.AddSystem(SchemaPolicy(SEARCHTRACK, learner, params, learn=learn, seed=seed, name=name))
+    split = builder.AddNamedSystem(f"{name}_commands", Demultiplexer(2))
+    builder.Connect(policy.GetOutputPort("component_commands"), split.get_input_port())
+    p_saccade = _predicate(builder, saccade, settings.saccade, split.get_output_port(0))
+    p_track = _predicate(builder, track, settings.track, split.get_output_port(1))
+    mux = builder.AddNamedSystem(f"{name}_predicates", Multiplexer(2))
+    builder.Connect(p_saccade.GetOutputPort("predicate"), mux.get_input_port(0))
+    builder.Connect(p_track.GetOutputPort("predicate"), mux.get_input_port(1))
+    builder.Connect(mux.get_output_port(), policy.GetInputPort("predicates"))
+    return policy, seen
+
+
+def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings: PredicateSettings,
+                   enable_reach, enable_touch):
+    """c_reach ◁ c_touch on one side: reach on the arm, touch on the hand; returns predicates."""
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer
+
+    from dexter_drake.resources import HAND_COUPLERS
+    from dexter_drake.systems.controllers import (Controller, Coupling, LevelSpec, PrioritizedComposite,
+                                                  ReachLaw, TouchLaw)
+
+    arm, hand = f"{side}_arm", f"{side}_hand"
+    na, nh = station.info.resources[arm].size, station.info.resources[hand].size
+    arm_kin = _kinematics(builder, station, arm, ["palm"])
+    tips = ["finger1_tip", "finger2_tip", "finger3_tip"]
+    hand_kin = _kinematics(builder, station, hand, tips,
+                           [Coupling(f, l, g, o) for f, l, g, o in HAND_COUPLERS])
+    reach = builder.AddSystem(Controller(ReachLaw(na, sigma=f"stereo.{colour}", tau=arm)))
+    builder.Connect(seen.GetOutputPort("stereo"), reach.GetInputPort("sigma"))
+    builder.Connect(arm_kin.GetOutputPort("palm_pose"), reach.GetInputPort("hand_pose"))
+    builder.Connect(arm_kin.GetOutputPort("palm_jacobian"), reach.GetInputPort("hand_jacobian"))
+    joints = station.info.resources[hand].joint_names
+    closing = [joints.index(j) for j in ("f1_inner", "f2_inner", "f3_inner")]
+    touch = builder.AddSystem(Controller(TouchLaw(nh, closing, sigma=f"fingertips.{side}", tau=hand)))
+    builder.Connect(sd.GetOutputPort(f"{hand}.fingertip_forces"), touch.GetInputPort("sigma"))
+    for i, tip in enumerate(tips):
+        builder.Connect(hand_kin.GetOutputPort(f"{tip}_jacobian"), touch.GetInputPort(f"tip{i + 1}_jacobian"))
+    composite = builder.AddNamedSystem(f"c_reach◁c_touch[{side}]", PrioritizedComposite(
+        na + nh, [LevelSpec("touch", len(tips), tuple(range(na, na + nh))),
+                  LevelSpec("reach", 3, tuple(range(na)))]))
+    for lv, ctrl in (("touch", touch), ("reach", reach)):
+        builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))
+        builder.Connect(ctrl.GetOutputPort("task_jacobian"), composite.GetInputPort(f"{lv}_task_jacobian"))
+        builder.Connect(ctrl.GetOutputPort("defined"), composite.GetInputPort(f"{lv}_defined"))
+    split = builder.AddNamedSystem(f"{side}_split_delta", Demultiplexer([na, nh]))
+    builder.Connect(composite.GetOutputPort("delta_tau"), split.get_input_port())
+    for k, res in enumerate((arm, hand)):
+        integ = _integrator(builder, station, sd, res)
+        builder.Connect(split.get_output_port(k), integ.GetInputPort("delta_tau"))
+    p_reach = _predicate(builder, reach, settings.reach, enable_reach)
+    p_touch = _predicate(builder, touch, settings.touch, enable_touch)
+    mux = builder.AddNamedSystem(f"{side}_predicates", Multiplexer(2))
+    builder.Connect(p_reach.GetOutputPort("predicate"), mux.get_input_port(0))
+    builder.Connect(p_touch.GetOutputPort("predicate"), mux.get_input_port(1))
+    return mux.get_output_port()
+
+
+def make_schema_station(scenario, schema: str, colour: str, learner=None, params=None, *,
+                        learn: bool = False, seed: int = 0, sub_learners: dict | None = None,
+                        settings: PredicateSettings | None = None, meshcat=None) -> SchemaStation:
+    """Builds the station with `schema` (SEARCHTRACK or REACHTOUCH) of `colour` wired on.
+
+    Args:
+        scenario: a validated Scenario.
+        schema: "SEARCHTRACK" or "REACHTOUCH".
+        colour: the colour class of its visual sigma.
+        learner: the top-level policy's learner (None: from scratch).
+        params: LearningParams of the top-level policy.
+        learn: the top-level policy learns (Q updates in its events).
+        seed: seed of the top-level policy's draws.
+        sub_learners: {"SEARCHTRACK": Learner} for REACHTOUCH's sub-schema
+            (default: the shipped SEARCHTRACK policy); sub-schemas run greedily.
+        settings: the controllers' quiescence detectors.
+        meshcat: optional Meshcat for the station.
+    """
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
+
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.schema import REACHTOUCH, get_schema
+    from dexter_drake.systems.schema_policy import ArmBinding
+
+    spec = get_schema(schema)
+    settings = settings or PredicateSettings.default()
+    station = make_station(scenario, meshcat)
+    builder = DiagramBuilder()
+    sd = builder.AddSystem(station.diagram)
+    binding = None
+    subs = {}
+    if spec.name == "SEARCHTRACK":
+        policy, seen = _add_searchtrack(builder, station, sd, colour, settings, learner, params,
+                                        learn=learn, seed=seed)
+        for res in ("left_arm", "right_arm", "left_hand", "right_hand"):
+            hold = builder.AddNamedSystem(f"{res}_hold", ConstantVectorSource(station.info.resources[res].home))
+            builder.Connect(hold.get_output_port(), sd.GetInputPort(f"{res}.position"))
+    else:
+        st_learner = (sub_learners or {}).get("SEARCHTRACK")
+        if st_learner is None:
+            from dexter_drake.policy_io import load_shipped_policy
+
+            st_learner = load_shipped_policy("SEARCHTRACK").learner
+        st, seen = _add_searchtrack(builder, station, sd, colour, settings, st_learner, None,
+                                    learn=False, seed=seed, name="SEARCHTRACK")
+        subs["SEARCHTRACK"] = st
+        policy = builder.AddSystem(SchemaPolicy(REACHTOUCH, learner, params, learn=learn, seed=seed))
+        plant = station.plant
+        context = plant.CreateDefaultContext()
+        shoulders = {a: plant.GetFrameByName("dh_base", station.info.resources[a].model_instance)
+                     .CalcPoseInWorld(context).translation() for a in ("left_arm", "right_arm")}
+        binding = builder.AddSystem(ArmBinding(shoulders, REACH_RADIUS))
+        builder.Connect(policy.GetOutputPort("component_commands"), binding.GetInputPort("commands"))
+        builder.Connect(seen.GetOutputPort("stereo"), binding.GetInputPort("stereo"))
+        split = builder.AddNamedSystem("REACHTOUCH_commands", Demultiplexer(3))
+        builder.Connect(policy.GetOutputPort("component_commands"), split.get_input_port())
+        builder.Connect(split.get_output_port(0), st.GetInputPort("run"))
+        enables = builder.AddNamedSystem("arm_enables", Demultiplexer(4))
+        builder.Connect(binding.GetOutputPort("enables"), enables.get_input_port())
+        for k, side in enumerate(("left", "right")):
+            preds = _add_arm_layer(builder, station, sd, side, seen, colour, settings,
+                                   enables.get_output_port(2 * k), enables.get_output_port(2 * k + 1))
+            builder.Connect(preds, binding.GetInputPort(f"{side}_predicates"))
+        rt_preds = builder.AddNamedSystem("REACHTOUCH_predicates", Multiplexer([1, 2]))
+        builder.Connect(st.GetOutputPort("predicate"), rt_preds.get_input_port(0))
+        builder.Connect(binding.GetOutputPort("predicates"), rt_preds.get_input_port(1))
+        builder.Connect(rt_preds.get_output_port(), policy.GetInputPort("predicates"))
+    builder.ExportInput(policy.GetInputPort("run"), "run")
+    for port in ("predicate", "outcome", "mmi_reward", "action"):
+        builder.ExportOutput(policy.GetOutputPort(port), f"{spec.name.lower()}.{port}")
+    builder.ExportOutput(sd.GetOutputPort("object_poses"), "object_poses")
+    diagram = builder.Build()
+    diagram.set_name(f"{spec.name}({colour})")
+    return SchemaStation(diagram=diagram, station=station, policy=policy, sub_policies=subs,
+                         perception=seen, binding=binding, colour=colour)

@@ -171,3 +171,92 @@ class SchemaPolicy(LeafSystem):
 
     def _calc_mmi_reward(self, context, output) -> None:
         output.SetAtIndex(0, float(self.run_state(context).mmi_reward))
+
+
+class ArmBinding(LeafSystem):
+    """Resource binding for REACHTOUCH: runs c_reach ◁ c_touch on the arm that can reach.
+
+    When REACHTOUCH first commands its reach or touch component, the binding
+    latches the arm whose shoulder is nearest the triangulated target
+    (`dexter_drake.schema.bind_arm`) and enables that side's reach and touch
+    controllers only; it releases the binding when neither is commanded. Until
+    bound (no target triangulated yet) nothing runs and p_reach reads "-" (no
+    stimulus) when commanded, X otherwise.
+
+    Inputs: `commands` (REACHTOUCH's component commands: [st, reach, touch]),
+    `stereo` (the target's stereo sigma, `dexter_drake.perception` layout),
+    `left_predicates`, `right_predicates` (2 each: p_reach, p_touch of that side).
+    Outputs: `enables` (4: left reach, left touch, right reach, right touch),
+    `predicates` (2: p_reach, p_touch of the bound side), `arm` (1: -1 none,
+    0 left_arm, 1 right_arm). State: discrete [bound arm index, reachable].
+
+    Args:
+        shoulders: {"left_arm": p, "right_arm": p}, shoulder centres, m (world).
+        reach_radius: how far from its shoulder an arm can put its palm, m.
+        period: update period, s.
+    """
+
+    ARMS = ("left_arm", "right_arm")
+
+    def __init__(self, shoulders, reach_radius: float, period: float = DEFAULT_DECISION_PERIOD):
+        super().__init__()
+        from dexter_drake import perception
+
+        self.set_name("arm_binding")
+        self._shoulders = {a: np.asarray(shoulders[a], dtype=float) for a in self.ARMS}
+        self._radius = float(reach_radius)
+        self._found, self._x = perception.STEREO_FOUND, perception.STEREO_X
+        self._commands = self.DeclareVectorInputPort("commands", 3)
+        self._stereo = self.DeclareVectorInputPort("stereo", perception.STEREO_SIZE)
+        self._side = {a: self.DeclareVectorInputPort(f"{a.split('_')[0]}_predicates", 2) for a in self.ARMS}
+        self._state = self.DeclareDiscreteState(np.array([-1.0, 0.0]))
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._bind)
+        ticket = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("enables", 4, self._calc_enables, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("predicates", 2, self._calc_predicates,
+                                     prerequisites_of_calc={self.xd_ticket(), self.all_input_ports_ticket()})
+        self.DeclareStateOutputPort("arm", self._state)
+
+    def bound_arm(self, context) -> str:
+        """"left_arm", "right_arm" or "" (not bound)."""
+        index = int(context.get_discrete_state(self._state).get_value()[0])
+        return self.ARMS[index] if index >= 0 else ""
+
+    def _commanded(self, context) -> np.ndarray:
+        c = np.asarray(self._commands.Eval(context), dtype=float)
+        return np.nan_to_num(c, nan=0.0)[1:3] > 0.5
+
+    def _bind(self, context, discrete_state):
+        from dexter_drake.schema import bind_arm
+
+        state = np.array(context.get_discrete_state(self._state).get_value(), copy=True)
+        if not self._commanded(context).any():
+            state[:] = [-1.0, 0.0]
+        elif state[0] < 0:
+            stereo = np.asarray(self._stereo.Eval(context), dtype=float)
+            x = stereo[self._x]
+            if stereo[self._found] > 0.5 and np.all(np.isfinite(x)):
+                arm, reachable = bind_arm(x, self._shoulders, self._radius)
+                state[:] = [float(self.ARMS.index(arm)), float(reachable)]
+        discrete_state.set_value(self._state, state)
+
+    def _calc_enables(self, context, output):
+        index = int(context.get_discrete_state(self._state).get_value()[0])
+        out = np.zeros(4)
+        if index >= 0:
+            commanded = self._commanded(context)
+            out[2 * index:2 * index + 2] = commanded.astype(float)
+        output.SetFromVector(out)
+
+    def _calc_predicates(self, context, output):
+        from dexter_drake.predicate import Predicate
+
+        index = int(context.get_discrete_state(self._state).get_value()[0])
+        if index >= 0:
+            p = np.asarray(self._side[self.ARMS[index]].Eval(context), dtype=float)
+            output.SetFromVector(np.where(np.isfinite(p), p, float(Predicate.UNKNOWN)))
+            return
+        commanded = self._commanded(context)
+        reach = Predicate.UNDEFINED if commanded[0] else Predicate.UNKNOWN
+        touch = Predicate.UNDEFINED if commanded[1] else Predicate.UNKNOWN
+        output.SetFromVector([float(reach), float(touch)])
