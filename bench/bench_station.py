@@ -1,0 +1,121 @@
+"""Station benchmark: real-time factor with and without motor units and cameras.
+
+Cases, each simulated from the home posture at the scenario's default time
+step on one core (the process is pinned to one CPU; Mesa renders with one
+thread):
+
+    (a) the plant alone: no motor units, no cameras; the actuators get the
+        constant gravity torques of the home posture (open loop, so the arms
+        stay near home and the contact load matches the other cases);
+    (b) with the motor units (implicit PD + reference filters + gravity
+        compensation);
+    (c) with the motor units and both head cameras rendering at
+        scenario.cameras.rate (10 Hz), colour and depth.
+
+Reported: the real-time factor of each, the cost ratios (b)/(a) and (c)/(a)
+(wall time per simulated second; targets <= 1.3 and <= 2), the render time
+per camera frame (colour + depth, measured directly on the sensor), the build
+time, and the process's peak resident memory.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+
+import numpy as np
+
+# Before anything loads Mesa: one rendering thread (see diagrams/station.py).
+os.environ.setdefault("LP_NUM_THREADS", "1")
+
+
+def _pin_one_core() -> None:
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[-1]})
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        pass
+
+
+def _wall_per_sim_second(motor_units: bool, cameras: bool, duration: float, repeats: int):
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.scenario import resolve_scenario
+
+    best = float("inf")
+    for _ in range(repeats):
+        station = make_station(resolve_scenario("station"), motor_units=motor_units, cameras=cameras)
+        context = station.diagram.CreateDefaultContext()
+        if motor_units:
+            station.hold(context)
+        else:
+            plant_context = station.plant_context(context)
+            tau_g = station.plant.CalcGravityGeneralizedForces(plant_context)
+            B = station.plant.MakeActuationMatrix()
+            station.diagram.GetInputPort("actuation").FixValue(context, -(B.T @ tau_g))
+        simulator = Simulator(station.diagram, context)
+        simulator.Initialize()
+        simulator.AdvanceTo(0.05)  # warm up (first render, caches)
+        start = time.perf_counter()
+        simulator.AdvanceTo(0.05 + duration)
+        best = min(best, (time.perf_counter() - start) / duration)
+    return best
+
+
+def _render_ms(frames: int):
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.resources import set_positions
+    from dexter_drake.scenario import resolve_scenario
+
+    station = make_station(resolve_scenario("station"))
+    context = station.diagram.CreateDefaultContext()
+    station.hold(context)
+    sensor = station.diagram.GetSubsystemByName("left_camera").GetSubsystemByName("rgbd_sensor")
+    sensor_context = sensor.GetMyContextFromRoot(context)
+    plant_context = station.plant_context(context)
+    head = station.info.resources["head"]
+    colour, depth = [], []
+    for k in range(frames + 1):
+        set_positions(station.plant, plant_context, head, head.home + [0.002 * k, 0.0])
+        t0 = time.perf_counter()
+        sensor.color_image_output_port().Eval(sensor_context)
+        t1 = time.perf_counter()
+        sensor.depth_image_32F_output_port().Eval(sensor_context)
+        t2 = time.perf_counter()
+        if k:  # the first render builds the pipeline
+            colour.append(t1 - t0)
+            depth.append(t2 - t1)
+    return 1e3 * float(np.median(colour)), 1e3 * float(np.median(depth))
+
+
+def run(quick: bool) -> list[dict]:
+    """Measures the station; returns benchmark rows (see bench/run.py)."""
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.scenario import resolve_scenario
+
+    _pin_one_core()
+    duration, repeats, frames = (0.5, 1, 10) if quick else (2.0, 2, 40)
+    start = time.perf_counter()
+    make_station(resolve_scenario("station"))
+    build_s = time.perf_counter() - start
+    a = _wall_per_sim_second(False, False, duration, repeats)
+    b = _wall_per_sim_second(True, False, duration, repeats)
+    c = _wall_per_sim_second(True, True, duration, repeats)
+    colour_ms, depth_ms = _render_ms(frames)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return [
+        {"name": "rtf (a) plant alone", "value": 1.0 / a, "unit": "x real time"},
+        {"name": "rtf (b) + motor units", "value": 1.0 / b, "unit": "x real time"},
+        {"name": "rtf (c) + cameras at 10 Hz", "value": 1.0 / c, "unit": "x real time"},
+        {"name": "cost (b)/(a)", "value": b / a, "unit": "ratio", "baseline": a, "ratio": b / a,
+         "target": "<= 1.3"},
+        {"name": "cost (c)/(a)", "value": c / a, "unit": "ratio", "baseline": a, "ratio": c / a,
+         "target": "<= 2"},
+        {"name": "render colour per camera frame", "value": colour_ms, "unit": "ms"},
+        {"name": "render depth per camera frame", "value": depth_ms, "unit": "ms"},
+        {"name": "render per camera frame (colour + depth)", "value": colour_ms + depth_ms, "unit": "ms"},
+        {"name": "build station", "value": build_s, "unit": "s"},
+        {"name": "peak memory (max RSS)", "value": peak_mb, "unit": "MB"},
+    ]
