@@ -39,9 +39,9 @@ import numpy as np
 from dexter_drake import control_basis, perception, potentials
 from dexter_drake.resources import ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS, HEAD_JOINTS
 
-# The motor units' reference filter (systems.motor_units, first order) dominates
-# their lag; the 1 kHz PD under it settles much faster and is lumped into it.
-MOTOR_TIME_CONSTANT = 0.1  # s
+# The motor units' reference filter (systems.motor_units: critically damped,
+# second order) dominates their lag; the 1 kHz PD under it is lumped into it.
+from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH as MOTOR_BANDWIDTH  # noqa: E402
 DEFAULT_SAMPLES = 400
 RATIO = 0.5
 
@@ -126,13 +126,12 @@ def _eig_list(modes: np.ndarray) -> list[list[float]]:
 
 def _plant(models: Sequence[tuple[str, str, str | None]], welds: Callable):
     """A kinematic MultibodyPlant of Dexter parts: (sdf file, instance name, poses)."""
-    from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
 
-    from dexter_drake.dexter_model import sdf_text
+    from dexter_drake.dexter_model import make_parser, sdf_text
 
     plant = MultibodyPlant(0.0)
-    parser = Parser(plant)
+    parser = make_parser(plant)
     for filename, name, poses in models:
         parser.AddModelsFromString(sdf_text(filename, name, poses), "sdf")
     welds(plant)
@@ -245,7 +244,7 @@ def sos_descent(law, target: np.ndarray, eps: float = 1e-6) -> tuple[bool, str]:
     g = law.gains
     delta = control_basis.controller_increment(J, grad, g.gain, g.damping, None)
     phi_next = potentials.saccade_potential(q + delta, target)[0]
-    prog.AddSosConstraint((-(phi_next - phi) - eps * e.dot(e)).Expand())
+    prog.AddSosConstraint((-(phi_next - phi) - eps * sum(v * v for v in e)).Expand())
     for solver in (ClarabelSolver(), ScsSolver(), CsdpSolver()):
         if solver.available() and solver.enabled():
             result = solver.Solve(prog)
@@ -253,8 +252,8 @@ def sos_descent(law, target: np.ndarray, eps: float = 1e-6) -> tuple[bool, str]:
     return False, "none"
 
 
-def analyse_saccade(gains=None) -> StabilityResult:
-    """saccade(sigma=head_joints, tau=head): Linearize + explicit SOS."""
+def analyse_saccade(gains=None, samples: int | None = None) -> StabilityResult:
+    """saccade(sigma=head_joints, tau=head): Linearize + explicit SOS (`samples` is unused)."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
@@ -265,7 +264,7 @@ def analyse_saccade(gains=None) -> StabilityResult:
     law = saccade_law(gains, target)
     builder = DiagramBuilder()
     ctrl = builder.AddSystem(Controller(law, CONTROL_PERIOD))
-    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(builder.AddSystem(ConstantVectorSource([1.0])).get_output_port(), ctrl.GetInputPort("enable"))
     builder.Connect(motor.GetOutputPort("position_measured"), ctrl.GetInputPort("sigma"))
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
@@ -276,7 +275,8 @@ def analyse_saccade(gains=None) -> StabilityResult:
     _, modes = _linearise(diagram, context, 0)
     rho = float(np.max(np.abs(modes)))
     proved, solver = sos_descent(law, target)
-    step = law.gains.max_step / (law.gains.gain / (1.0 + law.gains.damping ** 2))
+    g = law.gains
+    step = math.inf if g.max_step is None else g.max_step / (g.gain / (1.0 + g.damping ** 2))
     return StabilityResult(
         controller=law.name, method=f"Linearize + SOS ({solver})", stable=_verdict(rho, proved) == "stable",
         verdict=_verdict(rho, proved), margin=1.0 - rho,
@@ -398,7 +398,7 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
 
     builder = DiagramBuilder()
     kin, ctrl, proj = build(builder, target, True)
-    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
     builder.ExportOutput(proj.GetOutputPort("left_blob"), "left_blob")
@@ -505,7 +505,7 @@ def analyse_reach(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
 
     builder = DiagramBuilder()
     kin, ctrl = build(builder, target)
-    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
     builder.ExportOutput(kin.GetOutputPort("hand_pose"), "hand_pose")
@@ -605,7 +605,7 @@ def analyse_touch(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
 
     builder = DiagramBuilder()
     fan, ctrl, contact = build(builder)
-    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), fan.get_input_port())
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
     builder.ExportOutput(contact.get_output_port(), "forces")
@@ -697,7 +697,7 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
     target = _centred_target(plant, q_a, 1.0)
     builder = DiagramBuilder()
     kin, c_track, c_sacc, comp = build(builder, target)
-    motor = builder.AddSystem(MotorUnitModel(2, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    motor = builder.AddSystem(MotorUnitModel(2, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(motor.GetOutputPort("position_measured"), c_sacc.GetInputPort("sigma"))
     builder.Connect(comp.get_output_port(), motor.GetInputPort("delta_tau"))
@@ -777,7 +777,7 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
 
     builder = DiagramBuilder()
     split, c_touch, comp, contact = build(builder)
-    motor = builder.AddSystem(MotorUnitModel(11, CONTROL_PERIOD, MOTOR_TIME_CONSTANT))
+    motor = builder.AddSystem(MotorUnitModel(11, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), split.get_input_port())
     builder.Connect(comp.get_output_port(), motor.GetInputPort("delta_tau"))
     builder.ExportOutput(contact.get_output_port(), "forces")

@@ -146,7 +146,7 @@ class ReachLaw(ControlLaw):
     """
 
     def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
-                 gains: Gains = Gains(0.15, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0)):
+                 gains: Gains = Gains(0.08, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0)):
         self.name = f"reach(sigma={sigma}, tau={tau})"
         self.n, self.m = n, 3
         self.inputs = {"sigma": perception.STEREO_SIZE, "hand_pose": 12, "hand_jacobian": 6 * n}
@@ -182,7 +182,7 @@ class TrackLaw(ControlLaw):
     """
 
     def __init__(self, n: int, camera: perception.CameraModel, sigma: str = "red", tau: str = "head",
-                 gains: Gains = Gains(0.2, 20.0, 0.1), nominal_depth: float = 1.0):
+                 gains: Gains = Gains(0.13, 20.0, 0.1), nominal_depth: float = 1.0):
         self.name = f"track(sigma=left_image.{sigma}+right_image.{sigma}, tau={tau})"
         self.n, self.m = n, 2
         self.camera = camera
@@ -242,7 +242,7 @@ class TouchLaw(ControlLaw):
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
                  tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
-                 gains: Gains = Gains(0.15, 0.5, 0.03), n_base: int = 0,
+                 gains: Gains = Gains(0.08, 0.5, 0.03), n_base: int = 0,
                  closed: Sequence[float] = (2.44, 2.44, 2.44)):
         self.name = f"touch(sigma={sigma}, tau={tau})"
         self.closed = np.asarray(closed, dtype=float)
@@ -287,7 +287,7 @@ class SaccadeLaw(ControlLaw):
 
     def __init__(self, n: int, pan_tilt: tuple[int, int] = (0, 1), tau: str = "head",
                  grid: potentials.SaccadeGrid = potentials.SaccadeGrid(),
-                 gains: Gains = Gains(0.2, 1e-3, 0.15), arrive: float = 0.03, retarget: bool = True,
+                 gains: Gains = Gains(0.13, 1e-3, 0.15), arrive: float = 0.03, retarget: bool = True,
                  target: Sequence[float] | None = None):
         self.name = f"saccade(sigma=head_joints, tau={tau})"
         self.n, self.m = n, 2
@@ -746,28 +746,45 @@ ReferenceIntegrator = ReferenceIntegrator_[None]
 def MotorUnitModel_(T):
 
     class Impl(LeafSystem_[T]):
-        """Reference integration and a first-order model of the motor units, for analysis.
+        """Reference integration and a model of the motor units, for analysis.
 
-        One discrete state group [q_ref, q] (so Drake's `Linearize` accepts the
-        closed loop as a difference-equation system), updated per control period:
+        One discrete state group [q_ref, q, qdot] (so Drake's `Linearize` accepts
+        the closed loop as a difference-equation system), updated per control
+        period:
 
-            q_ref[k+1] = q_ref[k] + delta_tau[k]            (as ReferenceIntegrator)
-            q[k+1]     = q[k] + alpha (q_ref[k] - q[k])       (the 1 kHz PD, lumped)
+            q_ref[k+1] = q_ref[k] + delta_tau[k]           (as ReferenceIntegrator)
+            [q; qdot][k+1] = Ad [q; qdot][k] + Bd q_ref[k]  (the motor units)
 
-        with alpha = 1 - exp(-period / time_constant). Input `delta_tau` (n);
-        outputs `position` (q_ref) and `position_measured` (q). Joint limits and
-        the lead clamp of ReferenceIntegrator are left out: they are inactive
-        near an attractor.
+        where (Ad, Bd) discretise exactly, with q_ref held over the period, the
+        station's critically damped reference filter q'' = w^2 (q_ref - q) - 2 w q'
+        (systems.motor_units; the 1 kHz PD under it tracks that reference much
+        faster and is lumped into it). Input `delta_tau` (n); outputs `position`
+        (q_ref) and `position_measured` (q). Joint limits and the lead clamp of
+        ReferenceIntegrator are left out: they are inactive near an attractor.
+
+        Args:
+            n: number of joints.
+            period: control period, s.
+            bandwidth: w, rad/s (0 or None: ideal motor units, q[k+1] = q_ref[k]).
         """
 
-        def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, time_constant: float = 0.02,
+        def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, bandwidth: float | None = 10.0,
                        converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self._args = (n, period, time_constant)
+            self._args = (n, period, bandwidth)
             self._n = n
-            self._alpha = 1.0 - math.exp(-period / time_constant) if time_constant > 0 else 1.0
+            if bandwidth:
+                from scipy.linalg import expm
+
+                w = float(bandwidth)
+                Ac = np.array([[0.0, 1.0], [-w * w, -2.0 * w]])
+                Bc = np.array([[0.0], [w * w]])
+                self._Ad = expm(Ac * period)
+                self._Bd = np.linalg.solve(Ac, (self._Ad - np.eye(2)) @ Bc)[:, 0]
+            else:
+                self._Ad, self._Bd = np.zeros((2, 2)), np.array([1.0, 0.0])
             self._delta = self.DeclareVectorInputPort("delta_tau", n)
-            self._x = self.DeclareDiscreteState(2 * n)
+            self._x = self.DeclareDiscreteState(3 * n)
             self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._step)
             self.DeclareVectorOutputPort("position", n, self._calc_reference,
                                          prerequisites_of_calc={self.xd_ticket()})
@@ -777,25 +794,27 @@ def MotorUnitModel_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other._args, converter=converter)
 
-        @property
-        def alpha(self) -> float:
-            return self._alpha
-
         def set_positions(self, context, q) -> None:
-            """Sets q_ref = q_measured = q in this system's context."""
-            context.SetDiscreteState(np.concatenate([q, q]))
+            """Sets q_ref = q_measured = q at rest in this system's context."""
+            q = np.asarray(q, dtype=float)
+            context.SetDiscreteState(np.concatenate([q, q, np.zeros_like(q)]))
 
         def _calc_reference(self, context, output):
             output.SetFromVector(np.asarray(context.get_discrete_state(self._x).CopyToVector())[:self._n])
 
         def _calc_measured(self, context, output):
-            output.SetFromVector(np.asarray(context.get_discrete_state(self._x).CopyToVector())[self._n:])
+            x = np.asarray(context.get_discrete_state(self._x).CopyToVector())
+            output.SetFromVector(x[self._n:2 * self._n])
 
         def _step(self, context, discrete_state):
+            n = self._n
             x = np.asarray(context.get_discrete_state(self._x).CopyToVector())
-            q_ref, q = x[:self._n], x[self._n:]
+            q_ref, q, v = x[:n], x[n:2 * n], x[2 * n:]
             delta = np.asarray(self._delta.Eval(context))
-            discrete_state.set_value(self._x, np.concatenate([q_ref + delta, q + self._alpha * (q_ref - q)]))
+            Ad, Bd = self._Ad, self._Bd
+            q_next = Ad[0, 0] * q + Ad[0, 1] * v + Bd[0] * q_ref
+            v_next = Ad[1, 0] * q + Ad[1, 1] * v + Bd[1] * q_ref
+            discrete_state.set_value(self._x, np.concatenate([q_ref + delta, q_next, v_next]))
 
     return Impl
 

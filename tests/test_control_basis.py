@@ -1,0 +1,104 @@
+"""The control basis's linear algebra: damped pseudo-inverse, null space, composition."""
+
+import numpy as np
+import pytest
+
+from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff, ExtractGradient, ExtractValue
+
+from dexter_drake import control_basis as cb
+
+
+def _random_jacobian(rng, m, n):
+    return rng.normal(size=(m, n))
+
+
+def test_damped_pinv_matches_moore_penrose_when_undamped():
+    rng = np.random.default_rng(1)
+    J = _random_jacobian(rng, 3, 7)
+    dut = cb.damped_pinv(J, 0.0)
+    np.testing.assert_allclose(dut, np.linalg.pinv(J), atol=1e-10)
+
+
+def test_damped_pinv_stays_bounded_at_a_singularity():
+    J = np.array([[1.0, 0.0], [1.0, 1e-9]])  # rank 1 to machine precision
+    dut = cb.damped_pinv(J, 0.05)
+    assert np.all(np.isfinite(dut))
+    # Along the singular direction the gain is s / (s^2 + lambda^2) <= 1 / (2 lambda).
+    assert np.linalg.norm(dut, 2) <= 1.0 / (2 * 0.05) + 1e-9
+    assert np.linalg.norm(np.linalg.pinv(J, rcond=0.0), 2) > 1e6  # the undamped inverse explodes
+
+
+def test_nullspace_projector_removes_the_task_motion():
+    rng = np.random.default_rng(2)
+    J = _random_jacobian(rng, 3, 7)
+    dut = cb.nullspace_projector(J, 1e-9)
+    v = rng.normal(size=7)
+    np.testing.assert_allclose(J @ (dut @ v), np.zeros(3), atol=1e-9)
+    np.testing.assert_allclose(dut @ dut, dut, atol=1e-9)  # idempotent
+
+
+def test_controller_increment_is_a_gauss_newton_step_and_saturates():
+    rng = np.random.default_rng(3)
+    J = _random_jacobian(rng, 3, 7)
+    e = np.array([0.01, -0.02, 0.005])
+    dut = cb.controller_increment(J, e, gain=0.5, damping=0.0)
+    np.testing.assert_allclose(J @ dut, -0.5 * e, atol=1e-12)  # the task error shrinks by the gain
+    big = cb.controller_increment(J, 100 * e, gain=0.5, damping=0.0, max_step=0.01)
+    assert np.max(np.abs(big)) == pytest.approx(0.01)
+    unsat = cb.controller_increment(J, 100 * e, gain=0.5, damping=0.0)
+    np.testing.assert_allclose(big / np.linalg.norm(big), unsat / np.linalg.norm(unsat), atol=1e-12)
+
+
+def test_compose_keeps_the_superior_task_and_bounds_the_inferior():
+    rng = np.random.default_rng(4)
+    J_sup, J_inf = _random_jacobian(rng, 3, 7), _random_jacobian(rng, 2, 7)
+    d_sup = cb.controller_increment(J_sup, np.array([0.01, 0.0, -0.01]), 0.5, 0.0)
+    d_inf = rng.normal(size=7)  # much larger than the superior's increment
+    dut = cb.compose([cb.Level(d_sup, J_sup), cb.Level(d_inf, J_inf)], ratio=1.0)
+    # The superior's task sees exactly its own increment ...
+    np.testing.assert_allclose(J_sup @ dut, J_sup @ d_sup, atol=1e-8)
+    # ... and the inferior's share is bounded relative to the superior's.
+    assert np.linalg.norm(dut - d_sup) <= np.linalg.norm(d_sup) + 1e-12
+    assert np.linalg.norm(dut - d_sup) > 0.0
+
+
+def test_compose_three_levels_respects_every_superior():
+    rng = np.random.default_rng(5)
+    Js = [_random_jacobian(rng, 2, 7) for _ in range(3)]
+    ds = [rng.normal(size=7) * s for s in (1.0, 1.0, 1.0)]
+    dut = cb.compose([cb.Level(d, J) for d, J in zip(ds, Js)], ratio=10.0)
+    np.testing.assert_allclose(Js[0] @ dut, Js[0] @ ds[0], atol=1e-7)
+    # The second level's task sees its own projected step and nothing from the third.
+    two = cb.compose([cb.Level(d, J) for d, J in zip(ds[:2], Js[:2])], ratio=10.0)
+    np.testing.assert_allclose(Js[1] @ dut, Js[1] @ two, atol=1e-7)
+
+
+def test_undefined_superior_leaves_the_inferior_free():
+    rng = np.random.default_rng(6)
+    J_sup, J_inf = _random_jacobian(rng, 2, 4), _random_jacobian(rng, 2, 4)
+    d_inf = rng.normal(size=4)
+    dut = cb.compose([cb.Level(np.zeros(4), J_sup, defined=False), cb.Level(d_inf, J_inf)])
+    np.testing.assert_allclose(dut, d_inf)
+
+
+def test_compose_and_pinv_differentiate_with_autodiff():
+    J0 = np.array([[1.0, 0.2, 0.0], [0.0, 1.0, 0.3]])
+    x = InitializeAutoDiff(np.array([0.5, -0.2]))
+    J = J0.astype(object) * 1.0
+    J[0, 0] = J[0, 0] + x[0, 0]
+    grad = np.array([x[1, 0], x[0, 0] * 0.0 + 0.1], dtype=object)
+    delta = cb.controller_increment(J, grad, 0.5, 0.01, max_step=1.0)
+    value = ExtractValue(delta).ravel()
+    J_float = J0.copy()
+    J_float[0, 0] += 0.5
+    expected = cb.controller_increment(J_float, np.array([-0.2, 0.1]), 0.5, 0.01)
+    np.testing.assert_allclose(value, expected, atol=1e-12)
+    # Finite-difference check of the derivative with respect to x[1].
+    h = 1e-6
+    fd = (cb.controller_increment(J_float, np.array([-0.2 + h, 0.1]), 0.5, 0.01) - expected) / h
+    np.testing.assert_allclose(ExtractGradient(delta)[:, 1], fd, atol=1e-5)
+
+
+def test_compose_rejects_no_levels():
+    with pytest.raises(ValueError):
+        cb.compose([])

@@ -1,0 +1,207 @@
+"""Perception: colour segmentation, blobs, stereo triangulation, volume and velocity.
+
+Synthetic images are ray-cast spheres seen by two pinhole cameras with the
+head's intrinsics and baseline; the physics/render tests check the same
+against the station's rendered images and ground truth.
+"""
+
+import colorsys
+import math
+
+import numpy as np
+import pytest
+
+from dexter_drake import perception as P
+from dexter_drake.colours import COLOURS, FLOOR_RGBA, ROBOT_RGBA
+
+CAMERA = P.CameraModel(320, 240, 0.9)
+BASELINE = 0.22
+
+
+def _camera_poses(yaw: float = 0.0, pitch: float = -0.3, origin=(0.0, 0.0, 1.5)):
+    """Left/right camera poses X_WC (Drake convention: z forward, x right, y down)."""
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    forward = np.array([cy * cp, sy * cp, sp])
+    left = np.array([-sy, cy, 0.0])
+    up = np.cross(forward, left)
+    R = np.column_stack([-left, -up, forward])
+    poses = []
+    for sign in (1.0, -1.0):
+        X = np.eye(4)
+        X[:3, :3] = R
+        X[:3, 3] = np.asarray(origin) + sign * 0.5 * BASELINE * left
+        poses.append(X)
+    return poses
+
+
+def _render(X_WC, centre, radius, rgba=COLOURS["red"].rgba, background=FLOOR_RGBA):
+    """Ray-casts a sphere into an RGBA image (uint8)."""
+    v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
+    c = CAMERA.principal_point
+    rays = np.stack([(u - c[0]) / CAMERA.focal, (v - c[1]) / CAMERA.focal, np.ones_like(u, dtype=float)], -1)
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    c_C = X_WC[:3, :3].T @ (np.asarray(centre) - X_WC[:3, 3])
+    along = rays @ c_C
+    miss = np.linalg.norm(c_C) ** 2 - along ** 2
+    hit = (miss <= radius ** 2) & (along > 0)
+    img = np.empty((CAMERA.height, CAMERA.width, 4), dtype=np.uint8)
+    img[:] = (np.asarray(background) * 255).astype(np.uint8)
+    img[hit] = (np.asarray(rgba) * 255).astype(np.uint8)
+    return img
+
+
+def _blob_vector(found, uv, area, vel=(0.0, 0.0)):
+    b = np.zeros(P.BLOB_SIZE)
+    if found:
+        b[P.BLOB_FOUND], b[P.BLOB_U:P.BLOB_V + 1], b[P.BLOB_AREA] = 1.0, uv, area
+        b[P.BLOB_UDOT:P.BLOB_VDOT + 1] = vel
+    return b
+
+
+def test_hsv_matches_colorsys():
+    rng = np.random.default_rng(0)
+    pixels = rng.integers(0, 256, size=(50, 1, 3), dtype=np.uint8)
+    h, s, v = P.rgb_to_hsv(pixels)
+    for k in range(50):
+        eh, es, ev = colorsys.rgb_to_hsv(*(pixels[k, 0] / 255.0))
+        assert s[k, 0] == pytest.approx(es, abs=1e-6) and v[k, 0] == pytest.approx(ev, abs=1e-6)
+        if es > 0:
+            assert h[k, 0] == pytest.approx(eh * 360.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(COLOURS))
+def test_each_colour_class_segments_itself_only(name):
+    img = np.zeros((4, 6, 4), dtype=np.uint8)
+    for k, rgba in enumerate([c.rgba for c in COLOURS.values()] + [ROBOT_RGBA, FLOOR_RGBA]):
+        img[:, k] = (np.asarray(rgba) * 255).astype(np.uint8)
+    mask = P.segment(img, COLOURS[name])
+    columns = np.nonzero(mask.any(axis=0))[0].tolist()
+    assert columns == [list(COLOURS).index(name)]
+
+
+def test_blank_or_malformed_image_is_no_stimulus():
+    for img in (np.zeros((240, 320, 4), dtype=np.uint8), np.zeros((0, 0, 4), dtype=np.uint8), np.zeros((5,))):
+        found, uv, area = P.blob_features(img, COLOURS["red"], 10)
+        assert not found and np.all(np.isfinite(uv)) and np.all(uv == 0)
+
+
+def test_centroids_and_triangulation_match_ground_truth_at_1m():
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        yaw, pitch = rng.uniform(-0.5, 0.5), rng.uniform(-0.6, 0.0)
+        X_WL, X_WR = _camera_poses(yaw, pitch)
+        # A 4 cm ball about 1 m ahead of the cameras, off-centre.
+        mid = 0.5 * (X_WL[:3, 3] + X_WR[:3, 3])
+        centre = mid + X_WL[:3, :3] @ (CAMERA.ray(rng.uniform([90, 50], [230, 190])) * rng.uniform(0.9, 1.1))
+        blobs = []
+        for X in (X_WL, X_WR):
+            found, uv, area = P.blob_features(_render(X, centre, 0.04), COLOURS["red"], 10)
+            assert found
+            truth = CAMERA.project(X[:3, :3].T @ (centre - X[:3, 3]))
+            assert np.linalg.norm(uv - truth) < 1.0  # px
+            blobs.append(_blob_vector(found, uv, area))
+        found, x, volume = P.stereo_features(blobs[0], blobs[1], X_WL, X_WR, CAMERA)
+        assert found
+        assert np.linalg.norm(x - centre) < 0.01  # 1 cm at 1 m
+        assert volume == pytest.approx(4 / 3 * math.pi * 0.04 ** 3, rel=0.2)
+
+
+def test_velocity_of_a_moving_ball_within_10_percent():
+    X_WL, X_WR = _camera_poses(0.0, -0.3)
+    velocity = np.array([0.0, 0.2, 0.0])  # m/s, across the view (world +y: image left)
+    dt = 0.1
+    mid = 0.5 * (X_WL[:3, 3] + X_WR[:3, 3])
+    start = mid + X_WL[:3, :3] @ np.array([0.12, 0.05, 1.0])
+    filters = [np.zeros(P.velocity_filter_size(2)) for _ in range(2)] + [np.zeros(P.velocity_filter_size(3))]
+    for k in range(12):
+        centre = start + velocity * k * dt
+        blobs = []
+        for side, X in enumerate((X_WL, X_WR)):
+            found, uv, area = P.blob_features(_render(X, centre, 0.04), COLOURS["red"], 10)
+            filters[side] = P.velocity_filter_step(filters[side], uv, dt, 0.1)
+            blobs.append(_blob_vector(found, uv, area))
+        found, x, _ = P.stereo_features(blobs[0], blobs[1], X_WL, X_WR, CAMERA)
+        filters[2] = P.velocity_filter_step(filters[2], x, dt, 0.1)
+    measured = P.velocity_of(filters[2])
+    assert np.linalg.norm(measured - velocity) <= 0.1 * np.linalg.norm(velocity)
+    # Image velocity against the projection's finite difference.
+    X = X_WL
+    uv_dot = (CAMERA.project(X[:3, :3].T @ (centre - X[:3, 3]))
+              - CAMERA.project(X[:3, :3].T @ (centre - velocity * dt - X[:3, 3]))) / dt
+    assert np.linalg.norm(P.velocity_of(filters[0]) - uv_dot) <= 0.1 * np.linalg.norm(uv_dot)
+
+
+def test_velocity_filter_resets_when_the_stimulus_disappears():
+    state = np.zeros(P.velocity_filter_size(2))
+    for k in range(5):
+        state = P.velocity_filter_step(state, np.array([10.0 * k, 0.0]), 0.1, 0.0)
+    assert P.velocity_of(state)[0] == pytest.approx(100.0)
+    state = P.velocity_filter_step(state, None, 0.1, 0.0)
+    assert np.all(P.velocity_of(state) == 0.0)
+    state = P.velocity_filter_step(state, np.array([500.0, 0.0]), 0.1, 0.0)
+    assert np.all(P.velocity_of(state) == 0.0)  # no jump from the old position
+
+
+def test_stereo_rejects_mismatched_blobs_and_nan_poses():
+    X_WL, X_WR = _camera_poses()
+    left = _blob_vector(True, np.array([100.0, 100.0]), 50)
+    right = _blob_vector(True, np.array([300.0, 20.0]), 50)  # not the same point
+    assert not P.stereo_features(left, right, X_WL, X_WR, CAMERA)[0]
+    bad = X_WL.copy()
+    bad[0, 3] = np.nan
+    found, x, volume = P.stereo_features(left, left, bad, X_WR, CAMERA)
+    assert not found and np.all(np.isfinite(x)) and np.isfinite(volume)
+
+
+def test_image_jacobian_matches_finite_differences():
+    p = np.array([0.1, -0.05, 0.9])
+    J = CAMERA.image_jacobian(p)
+    h = 1e-7
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        np.testing.assert_allclose(J[:, i], (CAMERA.project(p + d) - CAMERA.project(p - d)) / (2 * h), rtol=1e-5)
+
+
+def test_perception_system_blank_images_and_nan_poses_give_no_nan():
+    from pydrake.systems.sensors import ImageRgba8U
+
+    from dexter_drake.systems.perception import StereoBlobPerception
+
+    dut = StereoBlobPerception(COLOURS["red"], CAMERA, 0.1)
+    context = dut.CreateDefaultContext()
+    X_WL, X_WR = _camera_poses()
+    blank = ImageRgba8U(CAMERA.width, CAMERA.height)
+    for side in ("left", "right"):
+        dut.GetInputPort(f"{side}_image").FixValue(context, blank)
+    nan_pose = np.full(12, np.nan)
+    dut.GetInputPort("left_camera_pose").FixValue(context, nan_pose)
+    dut.GetInputPort("right_camera_pose").FixValue(context, nan_pose)
+    state = dut.EvalUniquePeriodicDiscreteUpdate(context)
+    context.SetDiscreteState(state)
+    for port in ("left_blob", "right_blob", "stereo"):
+        value = dut.GetOutputPort(port).Eval(context)
+        assert np.all(np.isfinite(value)) and np.all(value == 0.0)
+
+
+def test_perception_system_finds_a_rendered_ball():
+    from pydrake.systems.sensors import ImageRgba8U
+
+    from dexter_drake.systems.controllers import pose_vector
+    from dexter_drake.systems.perception import StereoBlobPerception
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    dut = StereoBlobPerception(COLOURS["red"], CAMERA, 0.1)
+    context = dut.CreateDefaultContext()
+    X_WL, X_WR = _camera_poses()
+    centre = X_WL[:3, 3] + X_WL[:3, :3] @ np.array([0.05, 0.02, 1.0])
+    for side, X in (("left", X_WL), ("right", X_WR)):
+        image = ImageRgba8U(CAMERA.width, CAMERA.height)
+        image.mutable_data[:] = _render(X, centre, 0.04)
+        dut.GetInputPort(f"{side}_image").FixValue(context, image)
+        dut.GetInputPort(f"{side}_camera_pose").FixValue(
+            context, pose_vector(RigidTransform(RotationMatrix(X[:3, :3]), X[:3, 3])))
+    context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
+    stereo = dut.GetOutputPort("stereo").Eval(context)
+    assert stereo[P.STEREO_FOUND] == 1.0
+    assert np.linalg.norm(stereo[P.STEREO_X] - centre) < 0.01
