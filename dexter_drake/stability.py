@@ -239,11 +239,13 @@ def sos_descent(law, target: np.ndarray, eps: float = 1e-6) -> tuple[bool, str]:
 
     prog = MathematicalProgram()
     e = prog.NewIndeterminates(len(target), "e")
-    q = target + e
-    defined, phi, grad, J = law.evaluate({"sigma": q}, np.zeros(0))
-    g = law.gains
-    delta = control_basis.controller_increment(J, grad, g.gain, g.damping, None)
-    phi_next = potentials.saccade_potential(q + delta, target)[0]
+    # numpy warns spuriously when its ufuncs meet symbolic objects; the algebra is exact.
+    with np.errstate(invalid="ignore"):
+        q = target + e
+        defined, phi, grad, J = law.evaluate({"sigma": q}, np.zeros(0))
+        g = law.gains
+        delta = control_basis.controller_increment(J, grad, g.gain, g.damping, None)
+        phi_next = potentials.saccade_potential(q + delta, target)[0]
     prog.AddSosConstraint((-(phi_next - phi) - eps * sum(v * v for v in e)).Expand())
     for solver in (ClarabelSolver(), ScsSolver(), CsdpSolver()):
         if solver.available() and solver.enabled():
