@@ -52,7 +52,7 @@ register_graph_target("station", _station_diagram)
 
 def diagram_graph_bytes(diagram, suffix: str, depth: int | None = None) -> bytes:
     """The diagram's graph in the format named by `suffix` (".svg", ".png", ".dot")."""
-    dot = diagram.GetGraphvizString(max_depth=-1 if depth is None else depth)
+    dot = diagram.GetGraphvizString() if depth is None else diagram.GetGraphvizString(max_depth=depth)
     if suffix == ".dot":
         return dot.encode("utf-8")
     import pydot

@@ -45,6 +45,9 @@ def test_graph_writes_dot_and_png(tmp_path):
     dot = tmp_path / "station.dot"
     assert cli.main(["graph", "station", "--out", str(dot), "--depth", "0"]) == 0
     assert dot.read_text().startswith("digraph")
+    full = tmp_path / "full.dot"  # no --depth: every nested diagram drawn
+    assert cli.main(["graph", "station", "--out", str(full)]) == 0
+    assert "rgbd_sensor" in full.read_text() and "rgbd_sensor" not in dot.read_text()
     png = tmp_path / "station.png"
     assert cli.main(["graph", "station", "--out", str(png), "--depth", "1"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
