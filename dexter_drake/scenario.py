@@ -120,6 +120,15 @@ class Exploration:
         epsilon_m: model-variance quiescence threshold (paper: 0.1).
         learning_rate: Q-learning step size alpha (not given in the paper).
         discount: Q-learning discount gamma (not given in the paper).
+        reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
+        normalisation: what |Sigma-dot| is divided by: "running_max",
+            "running_max_data" or "none" (dexter_drake.exploration).
+        surprise: whether a perceived context that would change a quiescent
+            model turns its predicate back to 0 (docs/interpretation.md).
+        hold: consecutive quiet executions before a model's predicate is 1.
+        prior: how the unit-variance prior enters: "replace" or "pseudo".
+        magnitude: Sigma(M) of a covariance: "trace", "geometric",
+            "frobenius" or "std_sum" (dexter_drake.affordance).
     """
 
     epsilon: float = 0.05
@@ -127,6 +136,12 @@ class Exploration:
     epsilon_m: float = 0.1
     learning_rate: float = 0.5
     discount: float = 0.0
+    reward: str = "r_aff"
+    normalisation: str = "running_max"
+    surprise: bool = True
+    hold: int = 1
+    prior: str = "replace"
+    magnitude: str = "trace"
 
 
 @dataclasses.dataclass

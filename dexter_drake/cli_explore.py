@@ -1,0 +1,88 @@
+"""`dexter-drake reproduce` and `dexter-drake explore`: the paper's experiments and user scenarios.
+
+    dexter-drake reproduce [--experiment table|three-objects|novel-surprise|all] [--mode sampled]
+                           [--trials 25] [--actions 100] [--seed S] [--jobs N] [--out DIR]
+    dexter-drake explore --scenario FILE [same options]
+
+Results go to DIR/<experiment>/ (summary.json, trials.npz, fig_*.png); see
+`dexter_drake.reproduce`. A bad scenario prints one line and exits 2 before
+anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
+MODE_CHOICES = ("sampled", "physics", "paper")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", default="sampled", choices=MODE_CHOICES,
+                   help="world the explorer acts in (only 'sampled' is implemented)")
+    p.add_argument("--trials", type=int, default=25, help="trials per experiment (default 25)")
+    p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default 0)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: print only)")
+    p.add_argument("--calibration", default=None, help="sampled-world calibration YAML "
+                   "(default: the shipped paper calibration)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override an exploration field, e.g. --set normalisation=none (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _overrides(items: list[str]) -> dict[str, str]:
+    from dexter_drake.errors import ConfigError
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError("--set", item, "expected FIELD=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _report(summaries: dict) -> None:
+    for name, s in summaries.items():
+        line = {"experiment": name, "habituation_step": s["habituation_step"],
+                "actions_before_quiescence": s["actions_before_quiescence"], "headline": s["headline"]}
+        print(json.dumps(line, sort_keys=True))
+
+
+def _reproduce(args) -> int:
+    from dexter_drake.reproduce import EXPERIMENTS, reproduce
+
+    names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
+    summaries = reproduce(names, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
+                          args.calibration, _overrides(args.overrides), show_progress=not args.quiet)
+    _report(summaries)
+    return 0
+
+
+def _explore(args) -> int:
+    from dexter_drake.reproduce import explore
+
+    s = explore(args.scenario, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
+                args.calibration, _overrides(args.overrides), show_progress=not args.quiet)
+    _report({s["experiment"]: s})
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("reproduce", help="run the paper's three experiments",
+                              description="Reproduce Hart (2009) Sec. IV: table, three-objects, novel-surprise.")
+    p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES)
+    _common(p)
+    p.set_defaults(func=_reproduce)
+    p = subparsers.add_parser("explore", help="run a model exploration program on a scenario file",
+                              description="Explore a user scenario (YAML) like the paper's experiments.")
+    p.add_argument("--scenario", required=True, help="scenario YAML file")
+    _common(p)
+    p.set_defaults(func=_explore)
+
+
