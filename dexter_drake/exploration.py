@@ -58,7 +58,7 @@ class ExplorerConfig:
         epsilon: epsilon-greedy rate (paper: 0.05).
         rho: cost of each non-NOOP action (paper: 0.05).
         epsilon_m: quiescence threshold on the normalised |Sigma-dot| (paper: 0.1).
-        learning_rate: Q-learning alpha (paper: not given; default 0.5).
+        learning_rate: Q-learning alpha (paper: not given; default 0.2).
         discount: Q-learning gamma (paper: not given; default 0: the reward is
             non-stationary and the paper wants greedy information gathering).
         normalisation: one of `NORMALISATIONS`.
@@ -77,7 +77,7 @@ class ExplorerConfig:
     epsilon: float = 0.05
     rho: float = 0.05
     epsilon_m: float = 0.1
-    learning_rate: float = 0.5
+    learning_rate: float = 0.2
     discount: float = 0.0
     normalisation: str = "running_max"
     hold: int = 1
@@ -265,10 +265,11 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
-    if config.surprise and predicted is not None and new.normaliser > 0.0:
+    scale = 1.0 if config.normalisation == "none" else new.normaliser
+    if config.surprise and predicted is not None and scale > 0.0:
         for i, p in enumerate(preds):
             c = float(predicted[i])
-            if p == Predicate.QUIESCENT and math.isfinite(c) and abs(c) / new.normaliser > config.epsilon_m:
+            if p == Predicate.QUIESCENT and math.isfinite(c) and abs(c) / scale > config.epsilon_m:
                 preds[i] = Predicate.TRANSIENT
     new.state_key = state_symbol(preds)
     new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)

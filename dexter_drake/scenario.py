@@ -118,8 +118,11 @@ class Exploration:
         epsilon: epsilon-greedy exploration rate (paper: 0.05).
         rho: cost of each non-NOOP action (paper: 0.05).
         epsilon_m: model-variance quiescence threshold (paper: 0.1).
-        learning_rate: Q-learning step size alpha (not given in the paper).
-        discount: Q-learning discount gamma (not given in the paper).
+        learning_rate: Q-learning step size alpha (not given in the paper;
+            0.2, chosen by the ablation in docs/interpretation.md).
+        discount: Q-learning discount gamma (not given in the paper; 0: the
+            reward is non-stationary and the paper wants greedy information
+            gathering, Sec. III-A).
         reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
         normalisation: what |Sigma-dot| is divided by: "running_max",
             "running_max_data" or "none" (dexter_drake.exploration).
@@ -134,7 +137,7 @@ class Exploration:
     epsilon: float = 0.05
     rho: float = 0.05
     epsilon_m: float = 0.1
-    learning_rate: float = 0.5
+    learning_rate: float = 0.2
     discount: float = 0.0
     reward: str = "r_aff"
     normalisation: str = "running_max"

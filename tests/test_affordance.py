@@ -1,0 +1,121 @@
+"""Gaussian affordance models: estimates against numpy, the change-in-variance estimator on
+analytic cases, numerical stability, and the memory file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from dexter_drake.affordance import (GaussianAffordanceModel, ModelConfig, load_memory, save_memory,
+                                     variance_magnitude)
+from dexter_drake.errors import ConfigError
+
+
+def _fit(data, **config):
+    dut = GaussianAffordanceModel(data.shape[1], ModelConfig(**config))
+    changes = [dut.update(x) for x in data]
+    return dut, changes
+
+
+def test_mean_and_covariance_equal_numpy_on_random_data():
+    rng = np.random.default_rng(3)
+    data = rng.normal(size=(40, 5)) @ rng.normal(size=(5, 5)) + rng.normal(size=5) * 10
+    dut, _ = _fit(data)
+    np.testing.assert_allclose(dut.mean(), data.mean(axis=0), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(dut.covariance(), np.cov(data.T, ddof=1), rtol=1e-10, atol=1e-12)
+
+
+def test_pseudo_prior_equals_pooling_with_the_unit_prior():
+    rng = np.random.default_rng(4)
+    data = rng.normal(size=(12, 3)) + [1.0, -2.0, 0.5]
+    w = 2.0
+    dut, _ = _fit(data, prior="pseudo", prior_weight=w)
+    n, m = len(data), data.mean(axis=0)
+    scatter = (data - m).T @ (data - m)
+    pooled = (w * np.eye(3) + scatter + w * n / (w + n) * np.outer(m, m)) / (w + n)
+    np.testing.assert_allclose(dut.mean(), n * m / (n + w), rtol=1e-12)
+    np.testing.assert_allclose(dut.covariance(), pooled, rtol=1e-10)
+    # Before any data the model is the prior: zero mean, unit variance.
+    fresh = GaussianAffordanceModel(3, ModelConfig(prior="pseudo"))
+    np.testing.assert_array_equal(fresh.mean(), np.zeros(3))
+    np.testing.assert_array_equal(fresh.covariance(), np.eye(3))
+
+
+def test_constant_data_drops_the_prior_then_never_changes():
+    dut, changes = _fit(np.full((6, 4), 0.3))
+    assert changes[0] == 0.0  # one sample: the unit prior still stands
+    assert changes[1] == pytest.approx(-4.0)  # trace I = 4 -> 0
+    assert changes[2:] == pytest.approx([0.0] * 4, abs=1e-15)
+
+
+def test_two_point_data_by_hand():
+    dut, changes = _fit(np.array([[0.0], [2.0]]))
+    # unbiased variance of {0, 2} is 2: the magnitude goes 1 -> 2.
+    assert dut.magnitude == pytest.approx(2.0)
+    assert changes == pytest.approx([0.0, 1.0])
+
+
+def test_stream_of_known_variance_converges_and_its_change_shrinks():
+    rng = np.random.default_rng(5)
+    sigma2 = np.array([0.5, 2.0, 4.0])
+    data = rng.normal(size=(4000, 3)) * np.sqrt(sigma2)
+    dut, changes = _fit(data)
+    assert dut.magnitude == pytest.approx(sigma2.sum(), rel=0.08)
+    # |Sigma-dot| of a stationary stream falls like 1/n.
+    early, late = np.mean(np.abs(changes[10:60])), np.mean(np.abs(changes[-500:]))
+    assert late < early / 20
+
+
+def test_welford_is_stable_far_from_the_origin():
+    rng = np.random.default_rng(6)
+    data = 1e8 + rng.normal(scale=1e-3, size=(200, 2))
+    dut, _ = _fit(data)
+    np.testing.assert_allclose(np.diag(dut.covariance()), np.var(data - 1e8, axis=0, ddof=1), rtol=1e-4)
+    naive = (data ** 2).mean(axis=0) - data.mean(axis=0) ** 2  # what raw sums would give
+    assert np.max(np.abs(naive - 1e-6)) > 1e-3
+
+
+def test_feature_scale_divides_each_dimension():
+    dut = GaussianAffordanceModel(2, ModelConfig(feature_scale=(10.0, 0.1)))
+    for x in ([0.0, 0.0], [10.0, 0.1]):
+        dut.update(x)
+    np.testing.assert_allclose(np.diag(dut.covariance()), [0.5, 0.5])
+
+
+@pytest.mark.parametrize("kind, expected", [("trace", 6.0), ("frobenius", np.sqrt(1 + 4 + 9)),
+                                            ("geometric", 6.0 ** (1 / 3)),
+                                            ("std_sum", 1 + np.sqrt(2) + np.sqrt(3))])
+def test_variance_magnitudes(kind, expected):
+    assert variance_magnitude(np.diag([1.0, 2.0, 3.0]), kind) == pytest.approx(expected)
+
+
+def test_nan_never_enters_and_prediction_leaves_the_model_alone():
+    dut = GaussianAffordanceModel(2)
+    dut.update([1.0, 2.0])
+    with pytest.raises(ValueError, match="non-finite"):
+        dut.update([np.nan, 0.0])
+    before = dut.to_json()
+    assert np.isnan(dut.predicted_change([np.nan, 1.0]))
+    # {[1, 2], [3, 4]} has covariance diag(2, 2): trace I = 2 -> 4.
+    assert dut.predicted_change([3.0, 4.0]) == pytest.approx(2.0)
+    assert dut.to_json() == before
+
+
+def test_memory_round_trip_and_corrupt_files(tmp_path):
+    rng = np.random.default_rng(7)
+    model, _ = _fit(rng.normal(size=(9, 3)), magnitude="geometric")
+    path = tmp_path / "memory.json"
+    save_memory(path, {"REACHTOUCH(red)": model})
+    dut = load_memory(path)["REACHTOUCH(red)"]
+    np.testing.assert_allclose(dut.covariance(), model.covariance())
+    assert dut.count == 9 and dut.config.magnitude == "geometric"
+    assert dut.update([0.1, 0.2, 0.3]) == pytest.approx(model.copy().update([0.1, 0.2, 0.3]))
+
+    data = json.loads(path.read_text())
+    data["models"]["REACHTOUCH(red)"]["scatter"] = [[1.0, 2.0]]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match=r"models\.REACHTOUCH\(red\)\.scatter"):
+        load_memory(path)
+    path.write_text("{not json")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_memory(path)
