@@ -30,14 +30,19 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
 from dexter_drake.dexter_model import SceneModel, add_station_plant, set_object_position
 from dexter_drake.resources import (
-    FINGERTIP_BODIES, HANDS, RESOURCE_NAMES, Resource, make_resources, set_positions)
+    FINGERTIP_BODIES, HANDS, Resource, make_resources, set_positions)
 from dexter_drake.scenario import Scenario
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from pydrake.geometry import SceneGraph
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.systems.framework import Context, Diagram
 
 CAMERA_NAMES = ("left_camera", "right_camera")
 RENDERER = "dexter_vtk"
@@ -117,16 +122,16 @@ class Station:
         info: StationInfo.
     """
 
-    diagram: object
-    plant: object
-    scene_graph: object
+    diagram: "Diagram"
+    plant: "MultibodyPlant"
+    scene_graph: "SceneGraph"
     info: StationInfo
 
-    def plant_context(self, context):
+    def plant_context(self, context: "Context") -> "Context":
         """The plant's (mutable) subcontext of a station context."""
         return self.plant.GetMyMutableContextFromRoot(context)
 
-    def hold(self, context, positions: Mapping[str, Sequence[float]] | None = None) -> None:
+    def hold(self, context: "Context", positions: Mapping[str, Sequence[float]] | None = None) -> None:
         """Fixes every `{r}.position` input (default: the home posture).
 
         Without motor units, fixes `actuation` to zero instead.
@@ -140,7 +145,7 @@ class Station:
             q = np.asarray(positions.get(name, res.home), dtype=float)
             self.diagram.GetInputPort(f"{name}.position").FixValue(context, q)
 
-    def set_positions(self, context, resource: str, q: Sequence[float]) -> None:
+    def set_positions(self, context: "Context", resource: str, q: Sequence[float]) -> None:
         """Puts a resource at q (rad) at rest, and its motor unit's reference with it."""
         res = self.info.resources[resource]
         set_positions(self.plant, self.plant_context(context), res, q)
@@ -149,11 +154,11 @@ class Station:
             sub = motor_units.GetMyMutableContextFromRoot(context)
             motor_units.set_reference(sub, res, q)
 
-    def set_object_position(self, context, name: str, position: Sequence[float]) -> None:
+    def set_object_position(self, context: "Context", name: str, position: Sequence[float]) -> None:
         """Places a ball at rest at `position` (m, world)."""
         set_object_position(self.plant, self.plant_context(context), name, position)
 
-    def park_object(self, context, name: str) -> None:
+    def park_object(self, context: "Context", name: str) -> None:
         """Puts a ball at rest out of the cameras' view."""
         self.set_object_position(context, name, self.info.scene.park_positions[name])
 

@@ -265,3 +265,18 @@ def test_fingertip_pressed_on_table_reads_force_and_free_space_reads_zero():
     assert np.all(np.isfinite(dut_forces))
     np.testing.assert_array_equal(
         dut.diagram.GetOutputPort("left_hand.fingertip_forces").Eval(context), np.zeros(9))
+
+
+@pytest.mark.physics
+def test_set_positions_moves_the_motor_units_reference_too():
+    dut = _station(cameras=False)
+    context = dut.diagram.CreateDefaultContext()
+    res = dut.info.resources["left_arm"]
+    q = res.home + np.array([0.2, -0.1, 0.1, -0.2, 0.1, 0.1, 0.3])
+    dut.set_positions(context, "left_arm", q)
+    dut.hold(context, {"left_arm": q})
+    _simulator(dut, context).AdvanceTo(0.5)
+    # Held where it was put: the reference did not start from home.
+    np.testing.assert_allclose(
+        dut.diagram.GetOutputPort("left_arm.position_measured").Eval(context), q, atol=1e-3)
+    assert np.max(np.abs(dut.diagram.GetOutputPort("left_arm.velocity_estimated").Eval(context))) < 1e-2
