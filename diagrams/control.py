@@ -47,8 +47,8 @@ from dexter_drake.resources import ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS, HEAD_
 PREDICATE_CONFIGS: dict[str, QuiescenceConfig] = {
     "track": QuiescenceConfig(epsilon=30.0, filter_time_constant=0.15, hold=0.3, release=0.2),
     "saccade": QuiescenceConfig(epsilon=2e-3, filter_time_constant=0.15, hold=0.3, release=0.2),
-    "reach": QuiescenceConfig(epsilon=5e-4, filter_time_constant=0.1, hold=0.3, release=0.2),
-    "touch": QuiescenceConfig(epsilon=0.5, filter_time_constant=0.1, hold=0.3, release=0.2),
+    "reach": QuiescenceConfig(epsilon=1.5e-4, filter_time_constant=0.1, hold=0.3, release=0.2),
+    "touch": QuiescenceConfig(epsilon=0.2, filter_time_constant=0.1, hold=0.3, release=0.2),
 }
 PERCEPTION_OFFSET = 0.001  # s after each camera sample
 HEAD_OFFSET = 0.002  # s after each camera sample
@@ -56,6 +56,25 @@ HEAD_OFFSET = 0.002  # s after each camera sample
 # above it, so the open fingers hang around the object and touch can close them.
 REACH_TARGET_OFFSET = (0.0, 0.0, 0.10)
 COMPOSITION_RATIO = 1.0
+# How far a reference may lead the measured position, rad. The hand's PD is soft
+# (kp 0.8 N m/rad), so pressing with the reference force needs a lead of ~0.25 rad.
+ARM_MAX_LEAD = 0.3
+HAND_MAX_LEAD = 0.6
+FINGER_LEVER = 0.1  # m: finger length from the inner joint to the fingertip (inner + distal)
+
+
+def touch_parameters(hand: str):
+    """Touch's parameters on the station: the stiffness estimate is the PD servo's.
+
+    A fingertip pressed against a rigid surface is held by the finger's PD
+    servo, a spring of kp / lever^2 at the fingertip (the contact itself is far
+    stiffer), so that is the k of d|f|/dq = -k n^T J.
+    """
+    from dexter_drake.potentials import TouchParameters
+    from dexter_drake.resources import pd_gains
+
+    kp = float(pd_gains(hand)[0][1])
+    return TouchParameters(stiffness=kp / FINGER_LEVER ** 2, closing_lever=0.05)
 
 
 @dataclasses.dataclass
@@ -194,8 +213,10 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
         builder.Connect(arm_kin.GetOutputPort("palm_pose"), ctrl.GetInputPort("hand_pose"))
         builder.Connect(arm_kin.GetOutputPort("palm_jacobian"), ctrl.GetInputPort("hand_jacobian"))
     closed = tuple(float(v) for v in res[hand].position_upper[1:4])
+    touch_params = touch_parameters(hand)
     ctrl = add("touch", TouchLaw(len(HAND_JOINTS), closing_joints=[1, 2, 3], sigma=f"fingertips.{side}", tau=hand,
-                                 n_base=len(ARM_JOINTS), closed=closed), arm_period, 0.0, hand, "touch")
+                                 n_base=len(ARM_JOINTS), closed=closed, params=touch_params),
+               arm_period, 0.0, hand, "touch")
     builder.Connect(sta.GetOutputPort(f"{hand}.fingertip_forces"), ctrl.GetInputPort("sigma"))
     builder.Connect(sta.GetOutputPort(f"{hand}.position_measured"), ctrl.GetInputPort("position"))
     for i in (1, 2, 3):
@@ -229,7 +250,8 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     builder.Connect(limb_comp.get_output_port(), split.get_input_port())
     for k, r in enumerate((arm, hand)):
         integ = builder.AddNamedSystem(f"reference.{r}", ReferenceIntegrator(
-            res[r].size, arm_period, res[r].position_lower, res[r].position_upper))
+            res[r].size, arm_period, res[r].position_lower, res[r].position_upper,
+            max_lead=HAND_MAX_LEAD if r == hand else ARM_MAX_LEAD))
         builder.Connect(split.get_output_port(k), integ.GetInputPort("delta_tau"))
         integrators[r] = integ
     for r, integ in integrators.items():
@@ -291,8 +313,16 @@ class ControlledStation:
 
 
 def make_controlled_station(scenario, meshcat=None, *, colours: Sequence[str] | None = None,
-                            side: str = "right", **station_kwargs) -> ControlledStation:
-    """Builds the station (with cameras) and its control layer as one exported Diagram."""
+                            side: str = "right", reach_target_offset=REACH_TARGET_OFFSET,
+                            **station_kwargs) -> ControlledStation:
+    """Builds the station (with cameras) and its control layer as one exported Diagram.
+
+    Args:
+        scenario: a validated Scenario.
+        meshcat: optional Meshcat for the station.
+        colours, side, reach_target_offset: see `add_control_layer`.
+        station_kwargs: passed to `make_station`.
+    """
     from pydrake.systems.framework import DiagramBuilder
 
     from dexter_drake.diagrams.station import make_station
@@ -300,7 +330,8 @@ def make_controlled_station(scenario, meshcat=None, *, colours: Sequence[str] | 
     station = make_station(scenario, meshcat, cameras=True, **station_kwargs)
     builder = DiagramBuilder()
     sta = builder.AddSystem(station.diagram)
-    layer = add_control_layer(builder, station, sta, colours=colours, side=side)
+    layer = add_control_layer(builder, station, sta, colours=colours, side=side,
+                              reach_target_offset=reach_target_offset)
     for key, h in layer.controllers.items():
         builder.ExportInput(h.controller.GetInputPort("enable"), f"{key}.enable")
         builder.ConnectInput(f"{key}.enable", h.predicate.GetInputPort("enable"))
