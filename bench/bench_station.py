@@ -13,9 +13,16 @@ thread):
         scenario.cameras.rate (10 Hz), colour and depth.
 
 Reported: the real-time factor of each, the cost ratios (b)/(a) and (c)/(a)
-(wall time per simulated second; targets <= 1.3 and <= 2), the render time
-per camera frame (colour + depth, measured directly on the sensor), the build
-time, and the process's peak resident memory.
+(targets <= 1.3 and <= 2), the render time per camera frame (colour + depth,
+measured directly on the sensor), the build time, and the process's peak
+resident memory.
+
+Cost is CPU time of this process (all its threads) per simulated second, and
+the real-time factors are simulated seconds per CPU second: on a machine
+shared with other jobs, wall time also counts the time the process waited for
+a core, which says nothing about the station. The wall-time factors are
+reported too. The cases are interleaved and each is timed `repeats` times;
+the fastest run counts.
 """
 
 from __future__ import annotations
@@ -38,29 +45,38 @@ def _pin_one_core() -> None:
         pass
 
 
-def _wall_per_sim_second(motor_units: bool, cameras: bool, duration: float, repeats: int):
+def _station_case(motor_units: bool, cameras: bool):
     from pydrake.systems.analysis import Simulator
 
     from dexter_drake.diagrams.station import make_station
     from dexter_drake.scenario import resolve_scenario
 
-    best = float("inf")
+    station = make_station(resolve_scenario("station"), motor_units=motor_units, cameras=cameras)
+    context = station.diagram.CreateDefaultContext()
+    if motor_units:
+        station.hold(context)
+    else:
+        plant_context = station.plant_context(context)
+        tau_g = station.plant.CalcGravityGeneralizedForces(plant_context)
+        B = station.plant.MakeActuationMatrix()
+        station.diagram.GetInputPort("actuation").FixValue(context, -(B.T @ tau_g))
+    simulator = Simulator(station.diagram, context)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.05)  # warm up (first render, caches)
+    return station, simulator
+
+
+def _cost_per_sim_second(cases, duration: float, repeats: int) -> dict:
+    """{case: (cpu s, wall s) per simulated second}, fastest of `repeats`, interleaved."""
+    best = {case: (float("inf"), float("inf")) for case in cases}
     for _ in range(repeats):
-        station = make_station(resolve_scenario("station"), motor_units=motor_units, cameras=cameras)
-        context = station.diagram.CreateDefaultContext()
-        if motor_units:
-            station.hold(context)
-        else:
-            plant_context = station.plant_context(context)
-            tau_g = station.plant.CalcGravityGeneralizedForces(plant_context)
-            B = station.plant.MakeActuationMatrix()
-            station.diagram.GetInputPort("actuation").FixValue(context, -(B.T @ tau_g))
-        simulator = Simulator(station.diagram, context)
-        simulator.Initialize()
-        simulator.AdvanceTo(0.05)  # warm up (first render, caches)
-        start = time.perf_counter()
-        simulator.AdvanceTo(0.05 + duration)
-        best = min(best, (time.perf_counter() - start) / duration)
+        for case in cases:
+            _, simulator = _station_case(*case)
+            t = simulator.get_context().get_time()
+            cpu0, wall0 = time.process_time(), time.perf_counter()
+            simulator.AdvanceTo(t + duration)
+            cpu, wall = (time.process_time() - cpu0) / duration, (time.perf_counter() - wall0) / duration
+            best[case] = (min(best[case][0], cpu), min(best[case][1], wall))
     return best
 
 
@@ -79,11 +95,11 @@ def _render_ms(frames: int):
     colour, depth = [], []
     for k in range(frames + 1):
         set_positions(station.plant, plant_context, head, head.home + [0.002 * k, 0.0])
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         sensor.color_image_output_port().Eval(sensor_context)
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         sensor.depth_image_32F_output_port().Eval(sensor_context)
-        t2 = time.perf_counter()
+        t2 = time.process_time()
         if k:  # the first render builds the pipeline
             colour.append(t1 - t0)
             depth.append(t2 - t1)
@@ -96,26 +112,29 @@ def run(quick: bool) -> list[dict]:
     from dexter_drake.scenario import resolve_scenario
 
     _pin_one_core()
-    duration, repeats, frames = (0.5, 1, 10) if quick else (2.0, 2, 40)
+    duration, repeats, frames = (0.5, 1, 10) if quick else (1.5, 3, 40)
     start = time.perf_counter()
     make_station(resolve_scenario("station"))
     build_s = time.perf_counter() - start
-    a = _wall_per_sim_second(False, False, duration, repeats)
-    b = _wall_per_sim_second(True, False, duration, repeats)
-    c = _wall_per_sim_second(True, True, duration, repeats)
+    cases = ((False, False), (True, False), (True, True))
+    cost = _cost_per_sim_second(cases, duration, repeats)
+    (a, a_wall), (b, b_wall), (c, c_wall) = (cost[case] for case in cases)
     colour_ms, depth_ms = _render_ms(frames)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return [
-        {"name": "rtf (a) plant alone", "value": 1.0 / a, "unit": "x real time"},
-        {"name": "rtf (b) + motor units", "value": 1.0 / b, "unit": "x real time"},
-        {"name": "rtf (c) + cameras at 10 Hz", "value": 1.0 / c, "unit": "x real time"},
+        {"name": "rtf (a) plant alone", "value": 1.0 / a, "unit": "sim s / cpu s"},
+        {"name": "rtf (b) + motor units", "value": 1.0 / b, "unit": "sim s / cpu s"},
+        {"name": "rtf (c) + cameras at 10 Hz", "value": 1.0 / c, "unit": "sim s / cpu s"},
+        {"name": "wall rtf (a) plant alone", "value": 1.0 / a_wall, "unit": "sim s / wall s"},
+        {"name": "wall rtf (b) + motor units", "value": 1.0 / b_wall, "unit": "sim s / wall s"},
+        {"name": "wall rtf (c) + cameras at 10 Hz", "value": 1.0 / c_wall, "unit": "sim s / wall s"},
         {"name": "cost (b)/(a)", "value": b / a, "unit": "ratio", "baseline": a, "ratio": b / a,
          "target": "<= 1.3"},
         {"name": "cost (c)/(a)", "value": c / a, "unit": "ratio", "baseline": a, "ratio": c / a,
          "target": "<= 2"},
-        {"name": "render colour per camera frame", "value": colour_ms, "unit": "ms"},
-        {"name": "render depth per camera frame", "value": depth_ms, "unit": "ms"},
-        {"name": "render per camera frame (colour + depth)", "value": colour_ms + depth_ms, "unit": "ms"},
+        {"name": "render colour per camera frame", "value": colour_ms, "unit": "cpu ms"},
+        {"name": "render depth per camera frame", "value": depth_ms, "unit": "cpu ms"},
+        {"name": "render per camera frame (colour + depth)", "value": colour_ms + depth_ms, "unit": "cpu ms"},
         {"name": "build station", "value": build_s, "unit": "s"},
         {"name": "peak memory (max RSS)", "value": peak_mb, "unit": "MB"},
     ]

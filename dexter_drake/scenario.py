@@ -100,6 +100,10 @@ class Cameras:
         fov_y: vertical field of view, rad.
         rate: image rate, Hz.
         near, far: clipping and depth range, m.
+        sample_depth: sample the depth images at `rate` like the colour
+            images (true), or render them only when a consumer reads them
+            (false: saves a render per camera frame when nothing uses depth;
+            the paper's perception uses colour only).
     """
 
     width: int = 320
@@ -108,6 +112,7 @@ class Cameras:
     rate: float = 10.0
     near: float = 0.05
     far: float = 5.0
+    sample_depth: bool = True
 
 
 @dataclasses.dataclass

@@ -174,9 +174,10 @@ def camera_models(scenario: Scenario) -> dict[str, CameraModel]:
             for name in CAMERA_NAMES}
 
 
-def _camera_unit(name: str, model: CameraModel, parent_id, X_PB):
-    """One head camera as a small Diagram: an RgbdSensor whose colour and depth
-    images are sampled by zero-order holds at the camera rate.
+def _camera_unit(name: str, model: CameraModel, parent_id, X_PB, sample_depth: bool = True):
+    """One head camera as a small Diagram: an RgbdSensor whose colour (and, with
+    `sample_depth`, depth) images are sampled by zero-order holds at the camera
+    rate; without `sample_depth` the depth image is rendered when read.
 
     (Drake's RgbdSensorDiscrete also samples a 16-bit depth image, a third
     render per frame that nobody here reads; docs/robot_model.md.)
@@ -198,13 +199,16 @@ def _camera_unit(name: str, model: CameraModel, parent_id, X_PB):
     period = 1.0 / model.rate
     colour = builder.AddNamedSystem("rgb_sample", ZeroOrderHold(
         period, AbstractValue.Make(ImageRgba8U(model.width, model.height))))
-    depth = builder.AddNamedSystem("depth_sample", ZeroOrderHold(
-        period, AbstractValue.Make(ImageDepth32F(model.width, model.height))))
     builder.Connect(sensor.color_image_output_port(), colour.get_input_port())
-    builder.Connect(sensor.depth_image_32F_output_port(), depth.get_input_port())
     builder.ExportInput(sensor.query_object_input_port(), "query_object")
     builder.ExportOutput(colour.get_output_port(), "rgb_image")
-    builder.ExportOutput(depth.get_output_port(), "depth_image")
+    if sample_depth:
+        depth = builder.AddNamedSystem("depth_sample", ZeroOrderHold(
+            period, AbstractValue.Make(ImageDepth32F(model.width, model.height))))
+        builder.Connect(sensor.depth_image_32F_output_port(), depth.get_input_port())
+        builder.ExportOutput(depth.get_output_port(), "depth_image")
+    else:
+        builder.ExportOutput(sensor.depth_image_32F_output_port(), "depth_image")
     builder.ExportOutput(sensor.body_pose_in_world_output_port(), "pose")
     diagram = builder.Build()
     diagram.set_name(name)
@@ -227,7 +231,8 @@ def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, C
     for name, model in models.items():
         frame = plant.GetFrameByName(model.frame, head)
         unit = builder.AddSystem(_camera_unit(
-            name, model, body_frames[int(frame.body().index())], frame.GetFixedPoseInBodyFrame()))
+            name, model, body_frames[int(frame.body().index())], frame.GetFixedPoseInBodyFrame(),
+            sample_depth=scenario.cameras.sample_depth))
         builder.Connect(camera_scene.get_query_output_port(), unit.GetInputPort("query_object"))
         for port in ("rgb_image", "depth_image", "pose"):
             builder.ExportOutput(unit.GetOutputPort(port), f"{name}.{port}")

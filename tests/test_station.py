@@ -280,3 +280,28 @@ def test_set_positions_moves_the_motor_units_reference_too():
     np.testing.assert_allclose(
         dut.diagram.GetOutputPort("left_arm.position_measured").Eval(context), q, atol=1e-3)
     assert np.max(np.abs(dut.diagram.GetOutputPort("left_arm.velocity_estimated").Eval(context))) < 1e-2
+
+
+@pytest.mark.render
+def test_unsampled_depth_is_rendered_on_read_at_the_current_state():
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake.diagrams.station import make_station
+
+    scenario = resolve_scenario("station")
+    scenario.cameras.sample_depth = False
+    dut = make_station(scenario)
+    assert dut.diagram.GetSubsystemByName("left_camera").HasSubsystemNamed("depth_sample") is False
+    context = dut.diagram.CreateDefaultContext()
+    dut.hold(context)
+    Simulator(dut.diagram, context).AdvanceTo(0.002)
+    camera = dut.info.cameras["left_camera"]
+    X_WC = dut.diagram.GetOutputPort("left_camera.pose").Eval(context)
+    ball = np.array([0.58, 0.0, 0.79])
+    z, u, v = _project(camera, X_WC, ball)
+    depth = np.array(dut.diagram.GetOutputPort("left_camera.depth_image").Eval(context).data)
+    assert depth[int(round(v)), int(round(u)), 0] == pytest.approx(z - 0.04, abs=0.01)
+    # Moved after the last sample: an unsampled depth image sees it at once.
+    dut.park_object(context, "yellow_ball")
+    depth = np.array(dut.diagram.GetOutputPort("left_camera.depth_image").Eval(context).data)
+    assert depth[int(round(v)), int(round(u)), 0] > z + 0.01  # now the table behind it
