@@ -10,7 +10,9 @@ thread):
     (b) with the motor units (implicit PD + reference filters + gravity
         compensation);
     (c) with the motor units and both head cameras rendering at
-        scenario.cameras.rate (10 Hz), colour and depth.
+        scenario.cameras.rate (10 Hz), colour and depth;
+    (c') as (c) with `cameras.sample_depth: false` (colour only: depth is
+        then rendered only when read, and nothing reads it here).
 
 Reported: the real-time factor of each, the cost ratios (b)/(a) and (c)/(a)
 (targets <= 1.3 and <= 2), the render time per camera frame (colour + depth,
@@ -45,13 +47,15 @@ def _pin_one_core() -> None:
         pass
 
 
-def _station_case(motor_units: bool, cameras: bool):
+def _station_case(motor_units: bool, cameras: bool, sample_depth: bool = True):
     from pydrake.systems.analysis import Simulator
 
     from dexter_drake.diagrams.station import make_station
     from dexter_drake.scenario import resolve_scenario
 
-    station = make_station(resolve_scenario("station"), motor_units=motor_units, cameras=cameras)
+    scenario = resolve_scenario("station")
+    scenario.cameras.sample_depth = sample_depth
+    station = make_station(scenario, motor_units=motor_units, cameras=cameras)
     context = station.diagram.CreateDefaultContext()
     if motor_units:
         station.hold(context)
@@ -116,15 +120,17 @@ def run(quick: bool) -> list[dict]:
     start = time.perf_counter()
     make_station(resolve_scenario("station"))
     build_s = time.perf_counter() - start
-    cases = ((False, False), (True, False), (True, True))
+    cases = ((False, False), (True, False), (True, True), (True, True, False))
     cost = _cost_per_sim_second(cases, duration, repeats)
-    (a, a_wall), (b, b_wall), (c, c_wall) = (cost[case] for case in cases)
+    (a, a_wall), (b, b_wall), (c, c_wall), (c2, c2_wall) = (cost[case] for case in cases)
     colour_ms, depth_ms = _render_ms(frames)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return [
         {"name": "rtf (a) plant alone", "value": 1.0 / a, "unit": "sim s / cpu s"},
         {"name": "rtf (b) + motor units", "value": 1.0 / b, "unit": "sim s / cpu s"},
         {"name": "rtf (c) + cameras at 10 Hz", "value": 1.0 / c, "unit": "sim s / cpu s"},
+        {"name": "rtf (c') cameras, colour only (sample_depth: false)", "value": 1.0 / c2,
+         "unit": "sim s / cpu s"},
         {"name": "wall rtf (a) plant alone", "value": 1.0 / a_wall, "unit": "sim s / wall s"},
         {"name": "wall rtf (b) + motor units", "value": 1.0 / b_wall, "unit": "sim s / wall s"},
         {"name": "wall rtf (c) + cameras at 10 Hz", "value": 1.0 / c_wall, "unit": "sim s / wall s"},
@@ -132,6 +138,8 @@ def run(quick: bool) -> list[dict]:
          "target": "<= 1.3"},
         {"name": "cost (c)/(a)", "value": c / a, "unit": "ratio", "baseline": a, "ratio": c / a,
          "target": "<= 2"},
+        {"name": "cost (c')/(a), colour only", "value": c2 / a, "unit": "ratio", "baseline": a,
+         "ratio": c2 / a, "target": "<= 2"},
         {"name": "render colour per camera frame", "value": colour_ms, "unit": "cpu ms"},
         {"name": "render depth per camera frame", "value": depth_ms, "unit": "cpu ms"},
         {"name": "render per camera frame (colour + depth)", "value": colour_ms + depth_ms, "unit": "cpu ms"},
