@@ -34,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="*", default=None, help="benchmark names to run")
     parser.add_argument("--quick", action="store_true", help="smaller problem sizes")
     args = parser.parse_args(argv)
-    names = sorted(m.name[len("bench_"):] for m in pkgutil.iter_modules([str(Path(__file__).parent))
+    here = str(Path(__file__).parent)
+    names = sorted(m.name[len("bench_"):] for m in pkgutil.iter_modules([here])
                    if m.name.startswith("bench_"))
     if args.only:
         names = [n for n in names if n in args.only]
