@@ -151,6 +151,37 @@ class PredicateSettings:
             touch=QuiescenceConfig(epsilon=0.5, filter_time_constant=0.1, hold=0.3, release=0.1))
 
 
+#: REACHTOUCH's reach reference (systems.schema_policy.ApproachReference):
+#: (offset, slope, rise). Over the target the grasp point (`grasp_offset`, the
+#: fingertips' centroid) aims at it, so the fingertips land on the object;
+#: further away the reference is raised by up to 15 cm, so the hand comes down
+#: from above instead of sweeping the object sideways.
+REACH_APPROACH = (0.0, 1.0, 0.15, 0.06)
+
+
+def _reach_gains():
+    from dexter_drake.systems.controllers import Gains
+
+    # Slower than the control layer's default (max 0.06 rad per period): a
+    # gentle approach, about 0.5 rad/s per joint at most.
+    return Gains(0.3, 0.03, 0.02)
+
+
+#: c_reach ◁ c_touch bounds the reach (inferior) to this fraction of the touch's
+#: increment once the touch is defined, so the arm stops pushing on contact.
+REACH_TOUCH_RATIO = 0.25
+
+
+#: The fingertip REACHTOUCH's reach brings to the target (finger 3, the thumb).
+TOUCH_POINT = "finger3_tip"
+
+
+#: The hands' posture when REACHTOUCH starts (f1_spread, f1_inner, f2_inner,
+#: f3_inner; rad): fingers nearly straight, so that the fingertips, where the
+#: load cells are, are the lowest points of the hand and meet the object first.
+HAND_PRESHAPE = (0.0, 0.15, 0.15, 0.15)
+
+
 #: Reach radius of an arm from its shoulder centre, m (WAM: 0.91 m shoulder to
 #: flange, plus the hand to its palm face; a little less, to leave a margin).
 REACH_RADIUS = 0.95
@@ -308,34 +339,67 @@ def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSetti
     return policy, seen
 
 
+def grasp_offset(station, side: str) -> np.ndarray:
+    """The grasp point in the palm-face frame: the centroid of the fingertips at home, m.
+
+    REACHTOUCH's reach drives this point (not the palm face) to the target, so
+    that the fingertips, whose load cells are the touch's sigma, meet the object
+    first and around its centre.
+    """
+    from dexter_drake.resources import get_frame, set_positions
+
+    plant = station.plant
+    context = plant.CreateDefaultContext()
+    for res in station.info.resources.values():
+        set_positions(plant, context, res, HAND_PRESHAPE if res.name.endswith("_hand") else res.home)
+    arm = station.info.resources[f"{side}_arm"]
+    X_WP = get_frame(plant, arm, "palm").CalcPoseInWorld(context)
+    tip = get_frame(plant, arm, TOUCH_POINT).CalcPoseInWorld(context).translation()
+    return np.asarray(X_WP.inverse().multiply(tip), dtype=float)
+
+
 def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings: PredicateSettings,
                    enable_reach, enable_touch):
     """c_reach ◁ c_touch on one side: reach on the arm, touch on the hand; returns predicates."""
     from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
-    from dexter_drake.resources import HAND_COUPLERS
-    from dexter_drake.systems.controllers import (Controller, Coupling, LevelSpec, PrioritizedComposite,
-                                                  ReachLaw, TouchLaw)
+    from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite, ReachLaw, TouchLaw
+    from dexter_drake.systems.schema_policy import ApproachReference, HandTipKinematics
+
+    from dexter_drake.systems.controllers import FramePoint, ResourceKinematics
 
     arm, hand = f"{side}_arm", f"{side}_hand"
-    na, nh = station.info.resources[arm].size, station.info.resources[hand].size
-    arm_kin = _kinematics(builder, station, arm, ["palm"])
+    res = station.info.resources[arm]
+    na, nh = res.size, station.info.resources[hand].size
+    palm_instance, palm_frame = res.frames["palm"]
+    arm_kin = builder.AddNamedSystem(f"{arm}_kinematics", ResourceKinematics(
+        station.plant, list(res.joint_names),
+        [FramePoint("grasp", palm_frame, palm_instance, tuple(grasp_offset(station, side)))],
+        [], station.plant.GetModelInstanceName(res.model_instance)))
+    builder.Connect(sd.GetOutputPort(f"{arm}.position_measured"), arm_kin.GetInputPort("position"))
     tips = ["finger1_tip", "finger2_tip", "finger3_tip"]
-    hand_kin = _kinematics(builder, station, hand, tips,
-                           [Coupling(f, l, g, o) for f, l, g, o in HAND_COUPLERS])
-    reach = builder.AddSystem(Controller(ReachLaw(na, sigma=f"stereo.{colour}", tau=arm)))
-    builder.Connect(seen.GetOutputPort("stereo"), reach.GetInputPort("sigma"))
-    builder.Connect(arm_kin.GetOutputPort("palm_pose"), reach.GetInputPort("hand_pose"))
-    builder.Connect(arm_kin.GetOutputPort("palm_jacobian"), reach.GetInputPort("hand_jacobian"))
+    hand_kin = builder.AddSystem(HandTipKinematics(station.plant, res, station.info.resources[hand]))
+    builder.Connect(sd.GetOutputPort(f"{arm}.position_measured"), hand_kin.GetInputPort("arm_position"))
+    builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), hand_kin.GetInputPort("hand_position"))
+    reach = builder.AddSystem(Controller(ReachLaw(na, sigma=f"stereo.{colour}", tau=arm, gains=_reach_gains())))
+    approach = builder.AddSystem(ApproachReference(*REACH_APPROACH, name=f"approach[{side}]"))
+    builder.Connect(seen.GetOutputPort("stereo"), approach.GetInputPort("stereo"))
+    builder.Connect(arm_kin.GetOutputPort("grasp_pose"), approach.GetInputPort("palm_pose"))
+    builder.Connect(enable_reach, approach.GetInputPort("enable"))
+    builder.Connect(approach.GetOutputPort("stereo"), reach.GetInputPort("sigma"))
+    builder.Connect(arm_kin.GetOutputPort("grasp_pose"), reach.GetInputPort("hand_pose"))
+    builder.Connect(arm_kin.GetOutputPort("grasp_jacobian"), reach.GetInputPort("hand_jacobian"))
     joints = station.info.resources[hand].joint_names
     closing = [joints.index(j) for j in ("f1_inner", "f2_inner", "f3_inner")]
     touch = builder.AddSystem(Controller(TouchLaw(nh, closing, sigma=f"fingertips.{side}", tau=hand)))
     builder.Connect(sd.GetOutputPort(f"{hand}.fingertip_forces"), touch.GetInputPort("sigma"))
+    if touch.HasInputPort("position"):  # the guarded closing move reads the hand's joints
+        builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), touch.GetInputPort("position"))
     for i, tip in enumerate(tips):
-        builder.Connect(hand_kin.GetOutputPort(f"{tip}_jacobian"), touch.GetInputPort(f"tip{i + 1}_jacobian"))
+        builder.Connect(hand_kin.GetOutputPort(f"tip{i + 1}_jacobian"), touch.GetInputPort(f"tip{i + 1}_jacobian"))
     composite = builder.AddNamedSystem(f"c_reach◁c_touch[{side}]", PrioritizedComposite(
         na + nh, [LevelSpec("touch", len(tips), tuple(range(na, na + nh))),
-                  LevelSpec("reach", 3, tuple(range(na)))]))
+                  LevelSpec("reach", 3, tuple(range(na)))], ratio=REACH_TOUCH_RATIO))
     for lv, ctrl in (("touch", touch), ("reach", reach)):
         builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))
         builder.Connect(ctrl.GetOutputPort("task_jacobian"), composite.GetInputPort(f"{lv}_task_jacobian"))

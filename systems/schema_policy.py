@@ -180,8 +180,8 @@ class ArmBinding(LeafSystem):
     latches the arm whose shoulder is nearest the triangulated target
     (`dexter_drake.schema.bind_arm`) and enables that side's reach and touch
     controllers only; it releases the binding when neither is commanded. Until
-    bound (no target triangulated yet) nothing runs and p_reach reads "-" (no
-    stimulus) when commanded, X otherwise.
+    bound nothing runs; p_reach and p_touch read "-" (no stimulus) when
+    commanded with no target triangulated, X otherwise (not running yet).
 
     Inputs: `commands` (REACHTOUCH's component commands: [st, reach, touch]),
     `stereo` (the target's stereo sigma, `dexter_drake.perception` layout),
@@ -257,6 +257,149 @@ class ArmBinding(LeafSystem):
             output.SetFromVector(np.where(np.isfinite(p), p, float(Predicate.UNKNOWN)))
             return
         commanded = self._commanded(context)
+        stereo = np.asarray(self._stereo.Eval(context), dtype=float)
+        if stereo[self._found] > 0.5:
+            commanded[:] = False  # a target is in view: bound at the next update, until then X
         reach = Predicate.UNDEFINED if commanded[0] else Predicate.UNKNOWN
         touch = Predicate.UNDEFINED if commanded[1] else Predicate.UNKNOWN
         output.SetFromVector([float(reach), float(touch)])
+
+
+class ApproachReference(LeafSystem):
+    """REACHTOUCH's reach reference: the target, raised while the hand is far from it.
+
+    c_reach descends its potential along a straight line from the grasp point
+    to its reference. Aimed straight at an object on the table, the hand would
+    sweep it sideways before any fingertip touched it. The reference is the
+    triangulated target x raised by h(d) = offset + min(slope * d, rise), with d
+    the horizontal distance from the grasp point to x: far away the hand
+    travels above the object and comes down onto it as d shrinks. Within
+    `latch` of the target the reference is held (discrete state), because the
+    hand then occludes the object and its triangulated centroid drifts.
+
+    Inputs: `stereo` (the target's stereo sigma), `palm_pose` (12, the grasp
+    point), `enable` (1: the reach runs; when it does not, the latch is released).
+    Output: `stereo` (same layout, x replaced by the reference; unchanged when
+    not found). State: discrete [latched, x_ref (3)].
+
+    Args:
+        offset: height of the reference above x when over it, m.
+        slope: rise per metre of horizontal distance.
+        rise: the largest extra rise, m.
+        latch: horizontal distance under which the reference is held, m.
+        period: update period, s.
+    """
+
+    def __init__(self, offset: float = 0.0, slope: float = 1.0, rise: float = 0.15, latch: float = 0.06,
+                 period: float = DEFAULT_DECISION_PERIOD, name: str = "approach"):
+        super().__init__()
+        from dexter_drake import perception
+
+        self.set_name(name)
+        self._offset, self._slope, self._rise, self._latch = float(offset), float(slope), float(rise), float(latch)
+        self._p = perception
+        self._stereo = self.DeclareVectorInputPort("stereo", perception.STEREO_SIZE)
+        self._palm = self.DeclareVectorInputPort("palm_pose", 12)
+        self._enable = self.DeclareVectorInputPort("enable", 1)
+        self._state = self.DeclareDiscreteState(np.zeros(4))
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
+        self.DeclareVectorOutputPort("stereo", perception.STEREO_SIZE, self._calc_stereo)
+
+    def raised(self, target: np.ndarray, palm: np.ndarray) -> np.ndarray:
+        """x raised by h(d) (m, world)."""
+        d = float(np.linalg.norm(np.asarray(palm[:2], float) - np.asarray(target[:2], float)))
+        out = np.array(target, dtype=float, copy=True)
+        out[2] += self._offset + min(self._slope * d, self._rise)
+        return out
+
+    def _read(self, context):
+        s = np.asarray(self._stereo.Eval(context), dtype=float)
+        palm = np.asarray(self._palm.Eval(context), dtype=float)
+        ok = bool(s[self._p.STEREO_FOUND] > 0.5 and np.all(np.isfinite(s)) and np.all(np.isfinite(palm[:3])))
+        return s, palm, ok
+
+    def _update(self, context, discrete_state):
+        state = np.array(context.get_discrete_state(self._state).get_value(), copy=True)
+        enabled = self._enable.HasValue(context) and float(self._enable.Eval(context)[0]) > 0.5
+        s, palm, ok = self._read(context)
+        if not enabled:
+            state[:] = 0.0
+        elif state[0] < 0.5 and ok:
+            x = s[self._p.STEREO_X]
+            if np.linalg.norm(palm[:2] - x[:2]) < self._latch:
+                state[0], state[1:] = 1.0, self.raised(x, palm[:3])
+        discrete_state.set_value(self._state, state)
+
+    def _calc_stereo(self, context, output):
+        P = self._p
+        state = context.get_discrete_state(self._state).get_value()
+        s, palm, ok = self._read(context)
+        out = np.array(s, copy=True) if np.all(np.isfinite(s)) else np.zeros(P.STEREO_SIZE)
+        if state[0] > 0.5:
+            out[P.STEREO_FOUND] = 1.0  # held: the hand hides the object now
+            out[P.STEREO_X] = state[1:]
+        elif ok:
+            out[P.STEREO_X] = self.raised(s[P.STEREO_X], palm[:3])
+        output.SetFromVector(out)
+
+
+class HandTipKinematics(LeafSystem):
+    """Fingertip Jacobians of a hand with respect to its joints, at the arm's actual pose.
+
+    c_touch relates each fingertip's sensed force (world frame) to the hand's
+    joints through the fingertip's translational Jacobian, which depends on
+    where the arm holds the hand; so this system sets both the arm's and the
+    hand's joints in its plant context. Coupled joints (distal, finger 2
+    spread) are folded into their leaders by the chain rule.
+
+    Inputs: `arm_position` (the arm's joints, rad), `hand_position` (the hand's).
+    Outputs: `tip{i}_jacobian` (6 x n_hand row-major: angular rows, then
+    translational; world frame), i = 1..3.
+
+    Args:
+        plant: the station's MultibodyPlant.
+        arm, hand: the `dexter_drake.resources.Resource` records.
+    """
+
+    def __init__(self, plant, arm, hand):
+        super().__init__()
+        from dexter_drake.resources import FINGERTIP_BODIES, HAND_COUPLERS, get_frame
+
+        self.set_name(f"{hand.name}_tip_kinematics")
+        self._plant, self._arm, self._hand = plant, arm, hand
+        self._context = plant.CreateDefaultContext()
+        instance = hand.model_instance
+        self._joints = {r.name: [plant.GetJointByName(j, r.model_instance) for j in r.joint_names]
+                        for r in (arm, hand)}
+        self._couplings = [(plant.GetJointByName(f, instance), hand.joint_names.index(l), g, o)
+                           for f, l, g, o in HAND_COUPLERS]
+        self._frames = [get_frame(plant, arm, tip) for tip in FINGERTIP_BODIES]
+        self._arm_q = self.DeclareVectorInputPort("arm_position", arm.size)
+        self._hand_q = self.DeclareVectorInputPort("hand_position", hand.size)
+        for i, frame in enumerate(self._frames):
+            self.DeclareVectorOutputPort(f"tip{i + 1}_jacobian", 6 * hand.size,
+                                         lambda c, o, f=frame: self._calc_jacobian(c, o, f))
+
+    def _set(self, context) -> None:
+        for name, port in (("arm", self._arm_q), ("hand", self._hand_q)):
+            res = self._arm if name == "arm" else self._hand
+            q = np.nan_to_num(np.asarray(port.Eval(context), dtype=float))
+            for joint, value in zip(self._joints[res.name], q):
+                joint.set_angle(self._context, value)
+        qh = np.nan_to_num(np.asarray(self._hand_q.Eval(context), dtype=float))
+        for follower, leader, gear, offset in self._couplings:
+            follower.set_angle(self._context, gear * qh[leader] + offset)
+
+    def _calc_jacobian(self, context, output, frame) -> None:
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        self._set(context)
+        world = self._plant.world_frame()
+        full = self._plant.CalcJacobianSpatialVelocity(self._context, JacobianWrtVariable.kV, frame,
+                                                       np.zeros(3), world, world)
+        J = np.zeros((6, self._hand.size))
+        for k, joint in enumerate(self._joints[self._hand.name]):
+            J[:, k] = full[:, joint.velocity_start()]
+        for follower, leader, gear, _ in self._couplings:
+            J[:, leader] += gear * full[:, follower.velocity_start()]
+        output.SetFromVector(J.ravel())
