@@ -42,8 +42,13 @@ system-deps:
 test: system-deps $(STAMP)
 	$(PY) -m pytest -q
 
+DEMO_MODE ?= sampled
+CLI := $(PY) -m dexter_drake.cli
+
 demo: system-deps $(STAMP)
-	$(PY) -m dexter_drake.cli demo --out out --jobs $(JOBS)
+	$(CLI) view station --duration 3 --rate 0 --record out/station.html --images out
+	$(CLI) graph station --out out/station.svg --depth 1
+	$(CLI) reproduce --experiment all --mode $(DEMO_MODE) --trials 25 --actions 100 --jobs $(JOBS) --out out
 
 bench: system-deps $(STAMP)
 	$(PY) -m bench.run
