@@ -102,13 +102,24 @@ class SchemaExecutor:
 
     def run(self, name: str, episode: int | None = None, *, arm: Callable[[], str] | None = None,
             features: list[float] | None = None) -> ExecutionResult:
-        """Runs one execution to its end and returns what happened."""
+        """Runs one execution to its end and returns what happened.
+
+        Args:
+            name: the schema's name for the result, e.g. "REACHTOUCH(red)".
+            episode: the execution number (default: the next one).
+            arm: polled while the execution runs; the last non-empty answer is
+                the bound arm reported.
+            features: the features measured before the start.
+        """
         wall = time.perf_counter()
         episode = self.start(episode)
         t0 = self._simulator.get_context().get_time()
         limit = self._policy.params.limit(self._policy.spec) + self._slack
+        bound = ""
         while True:
             run = self.advance()
+            if arm is not None:
+                bound = arm() or bound  # the binding is released when the execution ends
             if run.episode == episode and not run.running and run.outcome is not None:
                 break
             if self._simulator.get_context().get_time() - t0 > limit:
@@ -118,7 +129,7 @@ class SchemaExecutor:
         end = run.ended_at if run.outcome is not None else self._simulator.get_context().get_time()
         return ExecutionResult(schema=name, outcome=outcome, mmi_reward=run.mmi_reward,
                                duration_s=end - run.started_at, wall_s=time.perf_counter() - wall,
-                               episode=episode, arm=arm() if arm else "", features=features or [],
+                               episode=episode, arm=bound, features=features or [],
                                transitions=list(run.history))
 
 
@@ -382,7 +393,10 @@ def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings:
     builder.Connect(sd.GetOutputPort(f"{arm}.position_measured"), hand_kin.GetInputPort("arm_position"))
     builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), hand_kin.GetInputPort("hand_position"))
     reach = builder.AddSystem(Controller(ReachLaw(na, sigma=f"stereo.{colour}", tau=arm, gains=_reach_gains())))
-    approach = builder.AddSystem(ApproachReference(*REACH_APPROACH, name=f"approach[{side}]"))
+    shoulder = station.plant.GetFrameByName("dh_base", res.model_instance).CalcPoseInWorld(
+        station.plant.CreateDefaultContext()).translation()
+    approach = builder.AddSystem(ApproachReference(*REACH_APPROACH, name=f"approach[{side}]",
+                                                   shoulder=shoulder, radius=REACH_RADIUS))
     builder.Connect(seen.GetOutputPort("stereo"), approach.GetInputPort("stereo"))
     builder.Connect(arm_kin.GetOutputPort("grasp_pose"), approach.GetInputPort("palm_pose"))
     builder.Connect(enable_reach, approach.GetInputPort("enable"))
@@ -493,3 +507,194 @@ def make_schema_station(scenario, schema: str, colour: str, learner=None, params
     diagram.set_name(f"{spec.name}({colour})")
     return SchemaStation(diagram=diagram, station=station, policy=policy, sub_policies=subs,
                          perception=seen, binding=binding, colour=colour)
+
+
+# ---------------------------------------------------------------------------
+# Executions and learning on the simulated robot.
+
+PURPOSE_PLACEMENT = 11  # rng_stream purpose of start poses and placements
+
+#: Head poses from which SEARCHTRACK starts in learning (pan, tilt ranges, rad):
+#: the whole range the head allows, so the stimulus is in view or not.
+HEAD_START = ((-1.2, 1.2), (-0.6, 0.4))
+
+
+@dataclasses.dataclass
+class RobotLearning:
+    """What `learn_on_robot` produced."""
+
+    learner: object
+    curve: list[float]
+    transitions: list[Transition]
+    results: list[ExecutionResult]
+    scenario: str
+
+
+def _scenario(name_or_path, schema: str):
+    from dexter_drake.scenario import resolve_scenario
+
+    default = "table" if schema == "SEARCHTRACK" else "station"
+    return resolve_scenario(name_or_path or default), str(name_or_path or default)
+
+
+def prepare_start(ss: SchemaStation, context, seed: int, episode: int, *, head=None, placement=None) -> None:
+    """Puts the robot at its start: home posture, preshaped hands, and for learning
+    SEARCHTRACK a random head pose; for REACHTOUCH the target object at `placement`."""
+    from dexter_drake.qlearning import rng_stream
+
+    for name, res in ss.station.info.resources.items():
+        q = HAND_PRESHAPE if name.endswith("_hand") and ss.policy.spec.name == "REACHTOUCH" else res.home
+        ss.set_positions(context, name, q)
+    if head is None and ss.policy.spec.name == "SEARCHTRACK":
+        rng = rng_stream(seed, episode, 0, PURPOSE_PLACEMENT)
+        head = [rng.uniform(*HEAD_START[0]), rng.uniform(*HEAD_START[1])]
+    if head is not None:
+        ss.set_positions(context, "head", head)
+    if placement is not None:
+        name = next(o.name for o in ss.station.info.scenario.objects
+                    if o.colour == ss.colour and o.shape == "ball")
+        ss.set_object_position(context, name, placement)
+
+
+def _fresh_simulator(ss: SchemaStation, learner=None):
+    from pydrake.systems.analysis import Simulator
+
+    simulator = Simulator(ss.diagram)
+    simulator.set_target_realtime_rate(0.0)
+    context = simulator.get_mutable_context()
+    if learner is not None:
+        ss.policy.set_learner(ss.policy.GetMyMutableContextFromRoot(context), learner)
+    return simulator, context
+
+
+class RobotSchemaRunner:
+    """Runs greedy executions of a learned schema on the simulated station.
+
+    The diagram is built once; each `run` starts from a fresh Context (home
+    posture, the given head pose and placement) so runs are independent and
+    reproducible.
+
+    Args:
+        policy: a `dexter_drake.policy_io.SchemaPolicy`.
+        colour: the colour class of the schema's sigma.
+        scenario: a shipped scenario name or a YAML path (default: table for
+            SEARCHTRACK, station for REACHTOUCH).
+        sub_learners: learners of sub-schemas (default: shipped policies).
+        meshcat: optional Meshcat (for recordings).
+    """
+
+    def __init__(self, policy, colour: str, scenario=None, *, sub_learners=None, meshcat=None):
+        self.policy = policy
+        self.colour = colour
+        sc, self.scenario = _scenario(scenario, policy.spec.name)
+        self.meshcat = meshcat
+        self.station = make_schema_station(sc, policy.spec.name, colour, policy.learner, policy.params,
+                                           sub_learners=sub_learners, meshcat=meshcat)
+
+    def run(self, *, seed: int = 0, head=None, placement=None) -> ExecutionResult:
+        """One execution from a fresh start; the features are read just before it."""
+        ss = self.station
+        simulator, context = _fresh_simulator(ss)
+        prepare_start(ss, context, seed, 1, head=head, placement=placement)
+        simulator.Initialize()
+        features = _features_before_start(ss, simulator)
+        executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
+        wall = time.perf_counter()
+        result = executor.run(f"{self.policy.spec.name}({self.colour})", 1,
+                              arm=lambda: ss.arm(simulator.get_context()), features=features)
+        result.wall_s = time.perf_counter() - wall
+        self.last_simulator = simulator
+        return result
+
+
+def run_on_robot(policy, colour: str, scenario=None, *, seed: int = 0, record: str | None = None,
+                 head=None, placement=None) -> ExecutionResult:
+    """Runs one greedy execution of a learned schema on the simulated station.
+
+    Args:
+        policy: a `dexter_drake.policy_io.SchemaPolicy`.
+        colour: the colour class of the schema's sigma.
+        scenario: a shipped scenario name or a YAML path.
+        seed: seed of the start pose (SEARCHTRACK: a random head pose).
+        record: write a Meshcat HTML replay here.
+        head: a head pose (pan, tilt; rad) instead of the seeded one.
+        placement: where to put the target ball (m, world), if any.
+    """
+    meshcat = None
+    if record:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+    runner = RobotSchemaRunner(policy, colour, scenario, meshcat=meshcat)
+    if meshcat is not None:
+        meshcat.StartRecording()
+    result = runner.run(seed=seed, head=head, placement=placement)
+    if meshcat is not None:
+        from dexter_drake.atomic_io import write_text
+
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        write_text(record, meshcat.StaticHtml())
+    return result
+
+
+def _features_before_start(ss: SchemaStation, simulator) -> list[float]:
+    """f on sigma just before the schema starts: the robot rests for one camera
+    period first, so perception has seen the scene ([] if the stimulus is not in view)."""
+    executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
+    executor.stop()
+    period = 1.0 / ss.station.info.scenario.cameras.rate
+    simulator.AdvanceTo(simulator.get_context().get_time() + 1.5 * period)
+    return ss.features(simulator.get_context())
+
+
+def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params, *,
+                   progress: bool = False) -> RobotLearning:
+    """Q-learning with the MMI on the simulated station, the updates in Drake events.
+
+    Each episode starts from a fresh Context (the learner carried over into
+    its abstract state) with a seeded random start (SEARCHTRACK: head pose;
+    REACHTOUCH: the target's placement on the table), and runs one execution.
+    """
+    import sys
+
+    from dexter_drake.schema_learning import new_learner
+
+    sc, scenario_name = _scenario(scenario, spec.name)
+    ss = make_schema_station(sc, spec.name, colour, None, params, learn=True, seed=seed)
+    learner = new_learner(spec, params)
+    curve, transitions, results = [], [], []
+    for episode in range(1, episodes + 1):
+        simulator, context = _fresh_simulator(ss, learner)
+        placement = None
+        if spec.name == "REACHTOUCH":
+            placement = random_placement(ss, seed, episode)
+        prepare_start(ss, context, seed, episode, placement=placement)
+        simulator.Initialize()
+        executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
+        result = executor.run(f"{spec.name}({colour})", episode, arm=lambda: ss.arm(simulator.get_context()))
+        learner = ss.policy.learner(ss.policy.GetMyContextFromRoot(context))
+        curve.append(result.mmi_reward)
+        transitions += result.transitions
+        results.append(result)
+        if progress:
+            print(f"\r{spec.name}({colour}) episode {episode}/{episodes}: {result.outcome.value:9s} "
+                  f"mean MMI {np.mean(curve):.2f}", end="", file=sys.stderr, flush=True)
+    if progress:
+        print(file=sys.stderr)
+    return RobotLearning(learner.copy(), curve, transitions, results, scenario_name)
+
+
+#: Where REACHTOUCH targets are placed in learning (x, y ranges on the table, m).
+PLACEMENT_RANGE = ((0.40, 0.62), (-0.35, 0.35))
+
+
+def random_placement(ss: SchemaStation, seed: int, episode: int) -> list[float]:
+    """A seeded random ball placement on the table (resting on its top face)."""
+    from dexter_drake.qlearning import rng_stream
+
+    rng = rng_stream(seed, episode, 1, PURPOSE_PLACEMENT)
+    ball = next(o for o in ss.station.info.scenario.objects if o.colour == ss.colour and o.shape == "ball")
+    table = next(o for o in ss.station.info.scenario.objects if o.shape == "table")
+    radius = ball.size[0] if ball.size else 0.04
+    return [rng.uniform(*PLACEMENT_RANGE[0]), rng.uniform(*PLACEMENT_RANGE[1]), table.position[2] + radius]

@@ -288,14 +288,22 @@ class ApproachReference(LeafSystem):
         rise: the largest extra rise, m.
         latch: horizontal distance under which the reference is held, m.
         period: update period, s.
+        shoulder, radius: the arm's shoulder centre (m, world) and reach: the
+            reference is kept within `radius` of the shoulder, so an arm sent
+            to a target beyond reach stretches towards it in the air and its
+            reach quiesces there without contact (the paper's failure case),
+            instead of sweeping its hand down onto the table.
     """
 
     def __init__(self, offset: float = 0.0, slope: float = 1.0, rise: float = 0.15, latch: float = 0.06,
-                 period: float = DEFAULT_DECISION_PERIOD, name: str = "approach"):
+                 period: float = DEFAULT_DECISION_PERIOD, name: str = "approach",
+                 shoulder=None, radius: float = math.inf):
         super().__init__()
         from dexter_drake import perception
 
         self.set_name(name)
+        self._shoulder = None if shoulder is None else np.asarray(shoulder, dtype=float)
+        self._radius = float(radius)
         self._offset, self._slope, self._rise, self._latch = float(offset), float(slope), float(rise), float(latch)
         self._p = perception
         self._stereo = self.DeclareVectorInputPort("stereo", perception.STEREO_SIZE)
@@ -310,6 +318,11 @@ class ApproachReference(LeafSystem):
         d = float(np.linalg.norm(np.asarray(palm[:2], float) - np.asarray(target[:2], float)))
         out = np.array(target, dtype=float, copy=True)
         out[2] += self._offset + min(self._slope * d, self._rise)
+        if self._shoulder is not None:
+            r = out - self._shoulder
+            n = float(np.linalg.norm(r))
+            if n > self._radius:
+                out = self._shoulder + r * (self._radius / n)
         return out
 
     def _read(self, context):

@@ -1,0 +1,92 @@
+"""Schemas on the simulated station: cameras, controllers, predicates and contact physics."""
+
+import numpy as np
+import pytest
+
+from dexter_drake.policy_io import SchemaPolicy, load_shipped_policy
+from dexter_drake.predicate import Predicate
+from dexter_drake.schema import REACHTOUCH, SEARCHTRACK, Outcome, matches_reference
+
+pytestmark = pytest.mark.physics
+
+
+@pytest.fixture(scope="module")
+def searchtrack_runner():
+    from dexter_drake.diagrams.schema import RobotSchemaRunner
+
+    return RobotSchemaRunner(load_shipped_policy("SEARCHTRACK"), "green", "table")
+
+
+def test_shipped_searchtrack_policy_was_learned_on_the_robot_and_is_fig2():
+    dut = load_shipped_policy("SEARCHTRACK")
+    assert dut.mode == "robot" and dut.colour == "green"
+    assert matches_reference(SEARCHTRACK, dut.greedy), dut.greedy
+    assert len(dut.curve) == dut.episodes
+
+
+def test_searchtrack_finds_and_tracks_the_table_from_10_blind_starts(searchtrack_runner):
+    rng = np.random.default_rng(2009)
+    outcomes = []
+    for _ in range(10):
+        # Looking above the horizon, to either side: the table is out of view.
+        head = [float(rng.uniform(-1.2, 1.2)), float(rng.uniform(0.15, 0.4))]
+        dut = searchtrack_runner.run(head=head)
+        assert dut.features == [], f"the table was in view from {head}"
+        policy = searchtrack_runner.station.policy
+        context = searchtrack_runner.last_simulator.get_context()
+        predicate = policy.GetOutputPort("predicate").Eval(policy.GetMyContextFromRoot(context))[0]
+        outcomes.append((dut.outcome, Predicate.from_value(predicate), dut.mmi_reward))
+    assert outcomes == [(Outcome.SUCCESS, Predicate.QUIESCENT, 1.0)] * 10
+
+
+def test_searchtrack_features_are_f_s_when_in_view(searchtrack_runner):
+    dut = searchtrack_runner.run(head=[0.0, -0.75])  # home: looking down at the table
+    assert dut.outcome == Outcome.SUCCESS
+    assert len(dut.features) == 5  # [u, v, u_dot, v_dot, gamma_u]
+    u, v, _, _, area = dut.features
+    assert 0 <= u < 320 and 0 <= v < 240 and area > 100
+
+
+@pytest.fixture(scope="module")
+def reachtouch_runner():
+    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.schema_learning import reference_learner
+
+    # Fig. 2's REACHTOUCH policy (not learned: see docs/schemas.md) over the learned SEARCHTRACK.
+    policy = SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model")
+    return RobotSchemaRunner(policy, "red", "station")
+
+
+def test_reachtouch_beyond_reach_is_a_failure(reachtouch_runner):
+    dut = reachtouch_runner.run(placement=[0.95, 0.0, 0.79])
+    assert dut.outcome == Outcome.FAILURE
+    assert dut.mmi_reward == 0.0
+    assert dut.transitions[-1].next_state[1] == "1"  # c_reach quiesced ...
+    assert dut.transitions[-1].next_state[2] in "-X"  # ... without contact
+    assert len(dut.features) == 7  # [x, y, z, x_dot, y_dot, z_dot, gamma_x]
+    assert dut.features[0] == pytest.approx(0.95, abs=0.03)
+
+
+def test_reachtouch_without_a_red_object_is_undefined():
+    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.schema_learning import reference_learner
+
+    policy = SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model")
+    dut = RobotSchemaRunner(policy, "red", "table").run()
+    assert dut.outcome == Outcome.UNDEFINED
+    assert dut.features == [] and dut.mmi_reward == 0.0
+    assert [t.action for t in dut.transitions][-1] == REACHTOUCH.action_index("searchtrack")
+
+
+@pytest.mark.xfail(run=False, reason="REACHTOUCH does not yet hold a fingertip contact on a free ball: "
+                                     "the touch becomes defined for 0.1-0.3 s and the ball slides away "
+                                     "(docs/schemas.md, 'Status on the robot')")
+def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runner):
+    rng = np.random.default_rng(4)
+    results = []
+    for _ in range(10):
+        placement = [float(rng.uniform(0.42, 0.6)), float(rng.choice([-1, 1]) * rng.uniform(0.12, 0.3)), 0.79]
+        dut = reachtouch_runner.run(placement=placement)
+        expected = "left_arm" if placement[1] > 0 else "right_arm"
+        results.append(dut.outcome == Outcome.SUCCESS and dut.arm == expected)
+    assert sum(results) >= 9
