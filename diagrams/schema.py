@@ -300,8 +300,13 @@ def _predicate(builder, controller, config, enable_source):
 
 
 def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSettings,
-                     learner, params, *, learn: bool, seed: int, name: str = "SEARCHTRACK"):
-    """Head layer (perception, c_saccade, c_track, c_saccade ◁ c_track) and its policy."""
+                     learner, params, *, learn: bool, seed: int, name: str = "SEARCHTRACK", seen=None):
+    """Head layer (perception, c_saccade, c_track, c_saccade ◁ c_track) and its policy.
+
+    `seen`: an already wired system with `left_blob`, `right_blob`, `stereo`
+    outputs to use as sigma instead of a new perception of `colour` (the
+    exploration diagram's sigma selector, diagrams/exploration.py).
+    """
     from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
     from dexter_drake import perception as P
@@ -315,10 +320,11 @@ def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSetti
     camera = P.CameraModel(cam.width, cam.height, cam.fov_y)
     head = station.info.resources["head"]
     kin = _kinematics(builder, station, "head", ["left_camera", "right_camera"])
-    seen = builder.AddSystem(StereoBlobPerception(colour_class(colour), camera, period=1.0 / cam.rate))
-    for side in ("left", "right"):
-        builder.Connect(sd.GetOutputPort(f"{side}_camera.rgb_image"), seen.GetInputPort(f"{side}_image"))
-        builder.Connect(kin.GetOutputPort(f"{side}_camera_pose"), seen.GetInputPort(f"{side}_camera_pose"))
+    if seen is None:
+        seen = builder.AddSystem(StereoBlobPerception(colour_class(colour), camera, period=1.0 / cam.rate))
+        for side in ("left", "right"):
+            builder.Connect(sd.GetOutputPort(f"{side}_camera.rgb_image"), seen.GetInputPort(f"{side}_image"))
+            builder.Connect(kin.GetOutputPort(f"{side}_camera_pose"), seen.GetInputPort(f"{side}_camera_pose"))
     saccade = builder.AddSystem(Controller(SaccadeLaw(head.size)))
     builder.Connect(sd.GetOutputPort("head.position_measured"), saccade.GetInputPort("sigma"))
     track = builder.AddSystem(Controller(TrackLaw(head.size, camera, sigma=colour)))
