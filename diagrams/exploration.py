@@ -1,0 +1,350 @@
+"""The exploration diagram: model exploration programs driving simulated Dexter.
+
+One Diagram holds the station, perception (one `StereoBlobPerception` per
+colour explored), the control basis and the schema policies (one SEARCHTRACK
+head layer and, when a REACHTOUCH is explored, REACHTOUCH with both arm
+layers), the affordance memories, the model exploration program, the robot
+world and the scenario director:
+
+    station.rgb images --> perception.<c> --> sigma_selector --> schema layer --> station
+                                          \\-> sigma_rows ----> robot_world
+    explorer.action_request --> robot_world --> <schema>_run --> schema policy
+    schema policy.run_state --> robot_world --> colour_index --> sigma_selector
+    robot_world.action_outcome --> memory_i, explorer;  memory_i.report --> explorer
+    robot_world.scene_request --> director.scene_applied --> robot_world
+
+The schemas are parameterised by the sigma they respond to (paper, Fig. 2
+caption): the robot world selects the colour of the behaviour it runs on the
+`sigma_selector`, so one control layer serves REACHTOUCH(red), (yellow),
+(blue). A top-level SEARCHTRACK (the table experiment) shares the head layer
+with REACHTOUCH's SEARCHTRACK sub-schema: its `run` is the sum of the two
+commands, only one of which is ever non-zero (the world runs one behaviour at
+a time, and execution numbers never collide, `robot_world.execution_number`).
+
+`run_physics_trial` advances a Simulator through a trial; the only work done
+outside events is `ScenarioDirector.apply` (see systems/scenario_director.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
+from dexter_drake.director import rest_posture
+from dexter_drake.exploration import ExplorerConfig, StepRecord
+from dexter_drake.robot_world import Behaviours, Phase, WorldParams
+from dexter_drake.sampled_world import Calibration, Outcome, OutcomeRecord, SampledWorld
+from dexter_drake.scenario import Scenario
+
+#: Poll period of the explorer and the memories, s: short, so that little
+#: simulated (and so wall) time passes between an outcome and the next action.
+EXPLORATION_PERIOD = 0.1
+
+
+@dataclasses.dataclass
+class PhysicsExploration:
+    """A built exploration diagram and handles to its parts."""
+
+    diagram: object
+    station: object
+    world: object
+    director: object
+    memories: list
+    explorer: object
+    policies: dict
+    perceptions: dict
+    behaviours: Behaviours
+    policy_source: str
+    period: float
+
+
+def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
+    """The schemas' learners: given, else the shipped learned policies, else Fig. 2's.
+
+    Returns ({schema: Learner}, source) with source "given", "shipped" or
+    "reference" (Fig. 2's policy as a Q table, when no learned policy ships yet).
+    """
+    from dexter_drake.errors import ConfigError
+    from dexter_drake.schema import get_schema
+    from dexter_drake.schema_learning import reference_learner
+
+    if learners:
+        return dict(learners), "given"
+    try:
+        from dexter_drake.policy_io import load_shipped_policy
+
+        return {s: load_shipped_policy(s).learner for s in ("SEARCHTRACK", "REACHTOUCH")}, "shipped"
+    except ConfigError:
+        return {s: reference_learner(get_schema(s)) for s in ("SEARCHTRACK", "REACHTOUCH")}, "reference"
+
+
+def build_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
+                      model_config: ModelConfig, seed: int, trial: int, *, meshcat=None,
+                      period: float = EXPLORATION_PERIOD, world_params: WorldParams | None = None,
+                      learners: dict | None = None, settings=None) -> PhysicsExploration:
+    """Builds the one Diagram of a physics trial.
+
+    Args:
+        scenario: the scene and behaviours.
+        calibration: only the affordance models' feature scales (`model_scale`)
+            are taken from it, as in the sampled world, so models compare.
+        config: the exploration program (its `actions` are the behaviours).
+        model_config: prior and magnitude of the Gaussian models.
+        seed, trial: keys of every random stream (explorer, director).
+        meshcat: optional Meshcat for the station.
+        period: explorer and memory poll period, s.
+        world_params: the robot world's timing (default: schema limits from
+            the policies' LearningParams).
+        learners: {schema: Learner}; default `schema_learners()`.
+        settings: the controllers' quiescence detectors (diagrams.schema.PredicateSettings).
+    """
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Multiplexer
+
+    from dexter_drake import perception as P
+    from dexter_drake.colours import colour as colour_class
+    from dexter_drake.diagrams import schema as S
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.schema import REACHTOUCH, get_schema
+    from dexter_drake.schema_learning import LearningParams
+    from dexter_drake.systems.affordance_memory import AffordanceMemory
+    from dexter_drake.systems.explorer import ModelExplorer
+    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
+    from dexter_drake.systems.scenario_director import ScenarioDirector
+    from dexter_drake.systems.schema_policy import ArmBinding, SchemaPolicy
+
+    behaviours = Behaviours(config.actions)
+    learners, source = schema_learners(learners)
+    settings = settings or S.PredicateSettings.default()
+    station = make_station(scenario, meshcat)
+    builder = DiagramBuilder()
+    sd = builder.AddNamedSystem("station", station.diagram)
+    cam = station.info.cameras["left_camera"]
+    camera = P.CameraModel(cam.width, cam.height, cam.fov_y)
+    selector = builder.AddNamedSystem("sigma_selector", SigmaSelector(behaviours.colours))
+    rows = builder.AddNamedSystem("sigma_rows", SigmaRows(behaviours))
+
+    # The control basis and the schemas, on the selected sigma.
+    st, _ = S._add_searchtrack(builder, station, sd, "selected", settings, learners["SEARCHTRACK"], None,
+                               learn=False, seed=seed, name="SEARCHTRACK", seen=selector)
+    head_kin = builder.GetSubsystemByName("head_kinematics")
+    perceptions = {}
+    for c in behaviours.colours:
+        seen = builder.AddSystem(StereoBlobPerception(colour_class(c), camera, period=1.0 / cam.rate))
+        for side in ("left", "right"):
+            builder.Connect(sd.GetOutputPort(f"{side}_camera.rgb_image"), seen.GetInputPort(f"{side}_image"))
+            builder.Connect(head_kin.GetOutputPort(f"{side}_camera_pose"), seen.GetInputPort(f"{side}_camera_pose"))
+        for name in ("left_blob", "right_blob", "stereo"):
+            builder.Connect(seen.GetOutputPort(name), selector.GetInputPort(f"{c}_{name}"))
+        builder.Connect(seen.GetOutputPort("left_blob"), rows.GetInputPort(f"{c}_left_blob"))
+        builder.Connect(seen.GetOutputPort("stereo"), rows.GetInputPort(f"{c}_stereo"))
+        perceptions[c] = seen
+    policies = {"SEARCHTRACK": st}
+    st_run_sources = []
+    if "REACHTOUCH" in behaviours.schemas:
+        rt = builder.AddSystem(SchemaPolicy(REACHTOUCH, learners["REACHTOUCH"], None, learn=False, seed=seed))
+        policies["REACHTOUCH"] = rt
+        plant_context = station.plant.CreateDefaultContext()
+        shoulders = {a: station.plant.GetFrameByName("dh_base", station.info.resources[a].model_instance)
+                     .CalcPoseInWorld(plant_context).translation() for a in ("left_arm", "right_arm")}
+        binding = builder.AddSystem(ArmBinding(shoulders, S.REACH_RADIUS))
+        builder.Connect(rt.GetOutputPort("component_commands"), binding.GetInputPort("commands"))
+        builder.Connect(selector.GetOutputPort("stereo"), binding.GetInputPort("stereo"))
+        split = builder.AddNamedSystem("REACHTOUCH_commands", Demultiplexer(3))
+        builder.Connect(rt.GetOutputPort("component_commands"), split.get_input_port())
+        st_run_sources.append(split.get_output_port(0))
+        enables = builder.AddNamedSystem("arm_enables", Demultiplexer(4))
+        builder.Connect(binding.GetOutputPort("enables"), enables.get_input_port())
+        for k, side in enumerate(("left", "right")):
+            preds = S._add_arm_layer(builder, station, sd, side, selector, "selected", settings,
+                                     enables.get_output_port(2 * k), enables.get_output_port(2 * k + 1))
+            builder.Connect(preds, binding.GetInputPort(f"{side}_predicates"))
+        rt_preds = builder.AddNamedSystem("REACHTOUCH_predicates", Multiplexer([1, 2]))
+        builder.Connect(st.GetOutputPort("predicate"), rt_preds.get_input_port(0))
+        builder.Connect(binding.GetOutputPort("predicates"), rt_preds.get_input_port(1))
+        builder.Connect(rt_preds.get_output_port(), rt.GetInputPort("predicates"))
+    else:
+        for res in ("left_arm", "right_arm", "left_hand", "right_hand"):
+            hold = builder.AddNamedSystem(f"{res}_hold", ConstantVectorSource(station.info.resources[res].home))
+            builder.Connect(hold.get_output_port(), sd.GetInputPort(f"{res}.position"))
+
+    # The robot world and the director.
+    if world_params is None:
+        lp = LearningParams()
+        world_params = WorldParams(limits=tuple((s, lp.limit(get_schema(s))) for s in behaviours.schemas))
+    world = builder.AddNamedSystem("robot_world", RobotWorld(behaviours, world_params))
+    builder.Connect(world.GetOutputPort("colour_index"), selector.GetInputPort("colour_index"))
+    builder.Connect(rows.GetOutputPort("sigma_rows"), world.GetInputPort("sigma_rows"))
+    for schema, policy in policies.items():
+        if schema in behaviours.schemas:
+            builder.Connect(policy.GetOutputPort("run_state"), world.run_state_port(schema))
+    if "SEARCHTRACK" in behaviours.schemas:
+        st_run_sources.append(world.run_port("SEARCHTRACK"))
+    if "REACHTOUCH" in behaviours.schemas:
+        builder.Connect(world.run_port("REACHTOUCH"), policies["REACHTOUCH"].GetInputPort("run"))
+    if len(st_run_sources) == 1:
+        builder.Connect(st_run_sources[0], st.GetInputPort("run"))
+    else:
+        st_run = builder.AddNamedSystem("SEARCHTRACK_run", Adder(len(st_run_sources), 1))
+        for k, src in enumerate(st_run_sources):
+            builder.Connect(src, st_run.get_input_port(k))
+        builder.Connect(st_run.get_output_port(), st.GetInputPort("run"))
+    rest = rest_posture(station.info.resources,
+                        S.HAND_PRESHAPE if "REACHTOUCH" in behaviours.schemas else None)
+    director = builder.AddNamedSystem("scenario_director", ScenarioDirector(scenario, seed, trial, rest))
+    builder.Connect(world.GetOutputPort("scene_request"), director.GetInputPort("scene_request"))
+    builder.Connect(director.GetOutputPort("scene_applied"), world.GetInputPort("scene_applied"))
+
+    # The affordance memories and the model exploration program.
+    scales = SampledWorld(scenario, calibration, config.actions)
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    memories = []
+    for i, name in enumerate(config.actions):
+        model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
+            model_config, feature_scale=scales.model_scale(i)))
+        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
+            i, model, config.epsilon_m, config.min_samples, period))
+        builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
+        builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
+        builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
+        memories.append(memory)
+    builder.Connect(world.GetOutputPort("action_outcome"), explorer.GetInputPort("action_outcome"))
+    builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))
+    builder.ExportOutput(sd.GetOutputPort("object_poses"), "object_poses")
+    builder.ExportOutput(world.GetOutputPort("phase"), "world_phase")
+    diagram = builder.Build()
+    diagram.set_name(f"exploration_{scenario.name}")
+    integrators = {}
+    for res in station.info.resources:
+        if diagram.HasSubsystemNamed(f"{res}_reference"):
+            integrators[res] = diagram.GetSubsystemByName(f"{res}_reference")
+    director.bind(station, integrators)
+    return PhysicsExploration(diagram, station, world, director, memories, explorer, policies, perceptions,
+                              behaviours, source, period)
+
+
+@dataclasses.dataclass
+class PhysicsTrial:
+    """One physics trial: the step records, the world's outcomes and the costs.
+
+    Attributes:
+        result: per-step arrays, as `diagrams.sampled_exploration.TrialResult`.
+        outcomes: the world's outcomes, in request order.
+        records: the executed behaviours with features, for `fit_calibration`.
+        wall_s: wall-clock time of the trial, s.
+        sim_s: simulated time, s.
+        action_sim_s: per action, simulated time from its request to its outcome, s.
+        policy_source: where the schemas' policies came from.
+    """
+
+    result: object
+    outcomes: list[Outcome]
+    records: list[OutcomeRecord]
+    wall_s: float
+    sim_s: float
+    action_sim_s: list[float]
+    policy_source: str
+
+
+def run_physics_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
+                      model_config: ModelConfig, seed: int, trial: int, actions: int, *,
+                      record: str | None = None, built: PhysicsExploration | None = None,
+                      on_action=None) -> PhysicsTrial:
+    """Simulates one trial of `actions` actions on the simulated robot.
+
+    The Simulator runs until a monitor sees either a scene the director must
+    apply (it stops, the director's hook writes the scene, the run goes on) or
+    the last step's record.
+
+    Args:
+        scenario, calibration, config, model_config, seed, trial: as `build_exploration`.
+        actions: actions in the trial.
+        record: write a Meshcat HTML replay of the trial here.
+        built: an already built diagram (tests), instead of building one.
+        on_action: called with (step, StepRecord) after each step (progress).
+    """
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import EventStatus
+
+    from dexter_drake.diagrams.sampled_exploration import TrialResult
+
+    wall = time.perf_counter()
+    meshcat = None
+    if record:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+    if built is None:
+        built = build_exploration(scenario, calibration, config, model_config, seed, trial, meshcat=meshcat)
+    simulator = Simulator(built.diagram)
+    simulator.set_target_realtime_rate(0.0)
+    context = simulator.get_mutable_context()
+    explorer_context = built.explorer.GetMyContextFromRoot(context)
+    world_context = built.world.GetMyContextFromRoot(context)
+    records: list[StepRecord] = []
+    outcomes: list[Outcome] = []
+    started: dict[int, float] = {}
+    durations: list[float] = []
+
+    def monitor(root_context):
+        s = built.world.world_state(world_context)
+        if s.request_id >= 0 and s.request_id not in started:
+            started[s.request_id] = root_context.get_time()
+        if s.outcome.request_id >= 0 and (not outcomes or outcomes[-1].request_id != s.outcome.request_id):
+            outcomes.append(s.outcome)
+            durations.append(root_context.get_time() - started.get(s.outcome.request_id, 0.0))
+        rec = built.explorer.record(explorer_context)
+        if rec is not None and (not records or rec.step != records[-1].step):
+            records.append(rec)
+            if on_action is not None:
+                on_action(len(records), rec)
+        if len(records) >= actions:
+            return EventStatus.ReachedTermination(built.diagram, "trial done")
+        if built.director.pending(root_context) is not None:
+            return EventStatus.ReachedTermination(built.diagram, "scene change")
+        return EventStatus.DidNothing()
+
+    built.director.apply(context, 0)
+    if meshcat is not None:
+        meshcat.StartRecording()
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    p = built.world.params
+    per_action = max(p.limit(s) for s in built.behaviours.schemas) + p.settle + p.noop_duration + 1.0
+    t_limit = actions * per_action + 1.0
+    while len(records) < actions:
+        simulator.AdvanceTo(t_limit)
+        if len(records) >= actions:
+            break
+        if built.director.pending(context) is not None:
+            built.director.apply(context)
+        elif context.get_time() >= t_limit - 1e-9:
+            raise RuntimeError(f"trial {trial}: {len(records)} of {actions} actions in {t_limit:.0f} s simulated")
+    if meshcat is not None:
+        from dexter_drake.atomic_io import write_text
+
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        write_text(record, meshcat.StaticHtml())
+    records = records[:actions]
+    program = built.explorer.program(explorer_context)
+    models = [m.memory(m.GetMyContextFromRoot(context)).model for m in built.memories]
+    result = TrialResult(
+        action=np.array([r.action for r in records], np.int64),
+        success=np.array([r.success for r in records], bool),
+        reward=np.array([r.reward for r in records]),
+        change=np.array([r.change for r in records]),
+        predicates=np.array([r.predicates for r in records], np.int64),
+        first_quiescence_execution=program.first_quiescence_execution.copy(),
+        first_quiescence_step=program.first_quiescence_step.copy(),
+        executions=program.executions.copy(),
+        models=[m.copy() for m in models])
+    names = built.behaviours.names
+    fit = [OutcomeRecord(names[o.action], bool(o.success), tuple(o.features))
+           for o in outcomes[:actions] if 0 <= o.action < len(names) and len(o.features) == built.behaviours.dim(o.action)]
+    return PhysicsTrial(result, outcomes[:actions], fit, time.perf_counter() - wall, context.get_time(),
+                        durations[:actions], built.policy_source)
