@@ -97,8 +97,21 @@ def saturate(delta: np.ndarray, max_step: float | None) -> np.ndarray:
     return delta * (max_step / biggest)
 
 
+def saturate_each(delta: np.ndarray, max_step: float | None) -> np.ndarray:
+    """Clips each entry of `delta` to [-max_step, max_step] (for decoupled joints, e.g. fingers)."""
+    if max_step is None:
+        return delta
+    out = np.array(delta, copy=True)
+    for i, d in enumerate(out):
+        if _value(d) > max_step:
+            out[i] = d * 0.0 + max_step
+        elif _value(d) < -max_step:
+            out[i] = d * 0.0 - max_step
+    return out
+
+
 def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: float,
-                         max_step: float | None = None) -> np.ndarray:
+                         max_step: float | None = None, per_joint: bool = False) -> np.ndarray:
     """The controller law delta_tau = -gain * J# grad_y phi, saturated to `max_step`.
 
     Args:
@@ -109,12 +122,14 @@ def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: 
             docs/control_basis.md).
         damping: lambda of `damped_pinv`.
         max_step: largest joint increment per control period (rad), or None.
+        per_joint: clip each joint separately instead of scaling the whole
+            increment (keeps decoupled fingers from slowing each other down).
 
     Returns:
         delta_tau, n.
     """
     delta = -gain * (damped_pinv(J, damping) @ np.asarray(grad))
-    return saturate(delta, max_step)
+    return saturate_each(delta, max_step) if per_joint else saturate(delta, max_step)
 
 
 @dataclasses.dataclass

@@ -98,9 +98,13 @@ class TouchParameters:
     Attributes:
         reference_force: the force each fingertip should press with, N.
         contact_threshold: |f| above which a fingertip counts as in contact, N.
-        stiffness: estimated contact stiffness k, N/m, used for the task
-            Jacobian d|f_i|/dq = -k n_i^T J_i. A wrong estimate only rescales
-            the loop gain.
+        stiffness: estimated contact stiffness k_c, N/m.
+        servo_stiffness: stiffness of the finger's position servo, N m/rad
+            (the PD gain kp), or None for an ideal servo. A fingertip pressed
+            along -n through its flexion joint j feels the contact and the
+            servo in series, k = 1 / (1 / k_c + (n^T J_j)^2 / kp), and that k
+            is used in the task Jacobian d|f_i|/dq = -k n_i^T J_i. A wrong
+            estimate only rescales the loop gain.
         closing_lever: for a fingertip not yet in contact, the assumed
             sensitivity of its force to its own flexion joint, m (force grows
             as k * lever per rad of closing), so the finger closes until it
@@ -112,6 +116,7 @@ class TouchParameters:
     contact_threshold: float = 0.3
     stiffness: float = 2000.0
     closing_lever: float = 0.01
+    servo_stiffness: float | None = None
 
 
 def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: list[int],
@@ -123,7 +128,8 @@ def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: li
     with the reference force. For a fingertip in contact, y_i = |f_i| and the
     contact normal is sensed as n_i = f_i / |f_i| (f_i is the force on the
     fingertip, pointing out of the surface): pushing the tip against the
-    surface raises the force, d y_i / dq = -k n_i^T J_i. A fingertip not yet in
+    surface raises the force, d y_i / dq = -k n_i^T J_i (k: the contact in
+    series with the finger's servo, see TouchParameters). A fingertip not yet in
     contact makes a guarded move along its own flexion joint: y_i =
     -k lever (closed_i - q_i) <= 0, the force it would have if the surface were
     at the fully closed position. y_i rises as the finger closes (so phi
@@ -163,7 +169,12 @@ def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: li
             contact = True
             normal = fi / magnitude
             y[i] = magnitude
-            J[i, :] = -params.stiffness * (normal @ Jt[3 * i:3 * i + 3, :])
+            row = normal @ Jt[3 * i:3 * i + 3, :]
+            k = params.stiffness
+            if params.servo_stiffness:
+                lever = row[closing_joints[i]]
+                k = 1.0 / (1.0 / params.stiffness + lever * lever / params.servo_stiffness)
+            J[i, :] = -k * row
         else:
             slope = params.stiffness * params.closing_lever
             if q is not None and closed is not None:

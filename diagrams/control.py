@@ -60,21 +60,21 @@ COMPOSITION_RATIO = 1.0
 # (kp 0.8 N m/rad), so pressing with the reference force needs a lead of ~0.25 rad.
 ARM_MAX_LEAD = 0.3
 HAND_MAX_LEAD = 0.6
-FINGER_LEVER = 0.1  # m: finger length from the inner joint to the fingertip (inner + distal)
+CONTACT_STIFFNESS = 5000.0  # N/m: estimate of the station's fingertip point contact
 
 
 def touch_parameters(hand: str):
     """Touch's parameters on the station: the stiffness estimate is the PD servo's.
 
-    A fingertip pressed against a rigid surface is held by the finger's PD
-    servo, a spring of kp / lever^2 at the fingertip (the contact itself is far
-    stiffer), so that is the k of d|f|/dq = -k n^T J.
+    A fingertip pressed against a surface is held by the finger's PD servo
+    (kp, soft: 0.8 N m/rad) in series with the contact (stiff: the station's
+    point contact gives a few kN/m), so touch is told both.
     """
     from dexter_drake.potentials import TouchParameters
     from dexter_drake.resources import pd_gains
 
     kp = float(pd_gains(hand)[0][1])
-    return TouchParameters(stiffness=kp / FINGER_LEVER ** 2, closing_lever=0.05)
+    return TouchParameters(stiffness=CONTACT_STIFFNESS, servo_stiffness=kp, closing_lever=0.005)
 
 
 @dataclasses.dataclass

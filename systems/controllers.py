@@ -93,11 +93,14 @@ class Gains:
         gain: kappa, fraction of the Gauss-Newton step per control period.
         damping: lambda of the damped pseudo-inverse, in units of J.
         max_step: largest joint increment per control period, rad.
+        per_joint: saturate each joint separately (touch: the fingers are
+            decoupled) rather than scaling the whole increment.
     """
 
     gain: float
     damping: float
     max_step: float | None
+    per_joint: bool = False
 
 
 class ControlLaw:
@@ -242,7 +245,7 @@ class TouchLaw(ControlLaw):
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
                  tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
-                 gains: Gains = Gains(0.08, 0.5, 0.03), n_base: int = 0,
+                 gains: Gains = Gains(0.08, 0.5, 0.03, per_joint=True), n_base: int = 0,
                  closed: Sequence[float] = (2.44, 2.44, 2.44)):
         self.name = f"touch(sigma={sigma}, tau={tau})"
         self.closed = np.asarray(closed, dtype=float)
@@ -439,7 +442,7 @@ def Controller_(T):
                 if defined and _finite(grad) and _finite(J) and _finite([phi]):
                     g = law.gains
                     delta = control_basis.controller_increment(J[:, :law.n], grad, g.gain, g.damping,
-                                                               g.max_step)
+                                                               g.max_step, g.per_joint)
                     if _finite(delta):
                         result = _Result(True, phi, delta, J)
             abstract.set_value(result)
