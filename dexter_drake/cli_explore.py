@@ -22,7 +22,9 @@ MODE_CHOICES = ("sampled", "physics", "paper")
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default="sampled", choices=MODE_CHOICES,
-                   help="world the explorer acts in (only 'sampled' is implemented)")
+                   help="world the explorer acts in: sampled (the paper's simulator), physics "
+                   "(every trial on the simulated robot) or paper (1 physics trial, the rest sampled "
+                   "with a calibration fitted from it)")
     p.add_argument("--trials", type=int, default=25, help="trials per experiment (default 25)")
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default 0)")
@@ -33,6 +35,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an exploration field, e.g. --set normalisation=none (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--record", default=None, metavar="FILE.html",
+                   help="record the first physics trial in Meshcat as HTML (physics/paper modes)")
 
 
 def _overrides(items: list[str]) -> dict[str, str]:
@@ -54,12 +58,25 @@ def _report(summaries: dict) -> None:
         print(json.dumps(line, sort_keys=True))
 
 
+def _check_record(args) -> None:
+    from dexter_drake.errors import ConfigError
+
+    if args.record is None:
+        return
+    if not str(args.record).endswith(".html"):
+        raise ConfigError("<command line>", "--record", "must be an .html file")
+    if args.mode == "sampled":
+        raise ConfigError("<command line>", "--record", "records a physics trial: use --mode physics or paper")
+
+
 def _reproduce(args) -> int:
     from dexter_drake.reproduce import EXPERIMENTS, reproduce
 
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
+    _check_record(args)
     summaries = reproduce(names, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
-                          args.calibration, _overrides(args.overrides), show_progress=not args.quiet)
+                          args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
+                          record=args.record)
     _report(summaries)
     return 0
 
@@ -67,8 +84,10 @@ def _reproduce(args) -> int:
 def _explore(args) -> int:
     from dexter_drake.reproduce import explore
 
+    _check_record(args)
     s = explore(args.scenario, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
-                args.calibration, _overrides(args.overrides), show_progress=not args.quiet)
+                args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
+                record=args.record)
     _report({s["experiment"]: s})
     return 0
 

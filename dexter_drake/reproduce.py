@@ -40,7 +40,7 @@ from dexter_drake.scenario import Scenario, load_scenario, resolve_scenario, shi
 
 EXPERIMENTS = ("table", "three-objects", "novel-surprise")
 MODES = ("sampled", "physics", "paper")
-IMPLEMENTED_MODES = ("sampled",)
+IMPLEMENTED_MODES = ("sampled", "physics", "paper")  # physics, paper: dexter_drake.physics_mode
 HABITUATION_LEVEL = 0.05
 
 #: The paper's reported figures (Hart 2009, Sec. IV-B), for comparison.
@@ -364,8 +364,16 @@ def prepare(experiment: str, scenario: Scenario, file: str, seed: int, actions: 
 
 
 def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | None,
-            show_progress: bool = True) -> dict:
-    """Runs a prepared experiment; writes OUT/<experiment>/ if `out` is given."""
+            show_progress: bool = True, record: str | None = None) -> dict:
+    """Runs a prepared experiment; writes OUT/<experiment>/ if `out` is given.
+
+    `physics` and `paper` modes run in `dexter_drake.physics_mode` (`record`:
+    a Meshcat HTML replay of the first physics trial).
+    """
+    if mode in ("physics", "paper"):
+        from dexter_drake import physics_mode
+
+        return physics_mode.execute(prepared, mode, trials, jobs, out, show_progress, record)
     bar = ProgressBar(trials, f"{prepared.experiment:>15}") if show_progress else None
     results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None)
     if bar:
@@ -384,7 +392,8 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
 
 def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 25, actions: int = 100,
               seed: int = 0, jobs: int = 1, out: Path | None = None, calibration: str | None = None,
-              overrides: Mapping[str, str] | None = None, show_progress: bool = True) -> dict[str, dict]:
+              overrides: Mapping[str, str] | None = None, show_progress: bool = True,
+              record: str | None = None) -> dict[str, dict]:
     """Runs shipped experiments (all checked before any runs or writes)."""
     check_mode(mode)
     if trials < 1:
@@ -396,12 +405,22 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
             raise ConfigError("--experiment", "experiment", f"unknown {name!r}; known: {', '.join(EXPERIMENTS)}")
         prepared.append(prepare(name, resolve_scenario(name), str(shipped_scenario_path(name)), seed,
                                 actions, cal, overrides))
-    return {p.experiment: execute(p, mode, trials, jobs, out, show_progress) for p in prepared}
+    return {p.experiment: execute(p, mode, trials, jobs, out, show_progress,
+                                  _record_path(record, p.experiment, len(prepared)))
+            for p in prepared}
+
+
+def _record_path(record: str | None, experiment: str, count: int) -> str | None:
+    """--record FILE.html; with several experiments, FILE-<experiment>.html each."""
+    if not record or count == 1:
+        return record
+    return str(Path(record).with_name(f"{Path(record).stem}-{experiment}{Path(record).suffix}"))
 
 
 def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions: int = 100, seed: int = 0,
             jobs: int = 1, out: Path | None = None, calibration: str | None = None,
-            overrides: Mapping[str, str] | None = None, show_progress: bool = True) -> dict:
+            overrides: Mapping[str, str] | None = None, show_progress: bool = True,
+            record: str | None = None) -> dict:
     """Runs a user's scenario file; output folder named after the scenario."""
     check_mode(mode)
     if trials < 1:
@@ -409,4 +428,4 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
     scenario = load_scenario(scenario_file)
     cal = load_calibration(calibration) if calibration else None
     p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
-    return execute(p, mode, trials, jobs, out, show_progress)
+    return execute(p, mode, trials, jobs, out, show_progress, record)

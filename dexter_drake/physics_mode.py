@@ -1,0 +1,192 @@
+"""`--mode physics` and `--mode paper`: trials on the simulated robot.
+
+* physics: every trial runs the exploration diagram on the simulated station
+  (`diagrams.exploration.run_physics_trial`): schemas on the MultibodyPlant,
+  features from perception of rendered camera images, MMI from contact.
+* paper: the paper's protocol (Sec. IV: "a single trial was initially performed
+  on the robot Dexter, and twenty-four additional trials ... using a realistic
+  Dexter simulator [that] used the probabilistic models learned in the real
+  trial"). Trial 0 runs on the simulated robot; the sampled world's success
+  likelihoods and feature noise are refitted from its outcomes
+  (`sampled_world.fit_calibration`, starting from the run's calibration); the
+  remaining trials run in the sampled world with that fitted calibration,
+  which is saved beside the results as `calibration_fitted.yaml`.
+
+Trials run in a spawn pool (each worker builds its own Diagram) and are
+gathered in trial order, so `--jobs 2` gives the same results as `--jobs 1`.
+Outputs (OUT/<experiment>/) are those of `dexter_drake.reproduce.execute`,
+plus `physics_outcomes.json` (every physics action's outcome and cost) and, in
+paper mode, `calibration_fitted.yaml`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
+
+#: Arrays a trial returns (as the sampled worker does).
+_ARRAYS = ("action", "success", "reward", "change", "predicates", "first_quiescence_execution",
+           "first_quiescence_step", "executions")
+
+
+def _physics_one(args) -> dict:
+    """Worker: one physics trial; plain data back (picklable)."""
+    spec, trial, record = args
+    from dexter_drake.diagrams.exploration import run_physics_trial
+
+    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, trial,
+                          spec.actions, record=record)
+    r = t.result
+    out = {k: getattr(r, k) for k in _ARRAYS}
+    out["physics"] = {
+        "trial": int(trial), "wall_s": float(t.wall_s), "sim_s": float(t.sim_s),
+        "policy_source": t.policy_source,
+        "action_sim_s": [float(x) for x in t.action_sim_s],
+        "outcomes": [{"request_id": int(o.request_id), "action": int(o.action), "success": bool(o.success),
+                      "features": [float(x) for x in o.features], "defined": [bool(d) for d in o.defined]}
+                     for o in t.outcomes],
+        "records": [(rec.behaviour, bool(rec.success), tuple(float(x) for x in rec.features))
+                    for rec in t.records],
+    }
+    return out
+
+
+def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[], None] | None = None,
+                       record: str | None = None) -> list[dict]:
+    """Runs the given physics trials, in `jobs` spawned processes; results in trial order.
+
+    `record` (an .html path) records the first trial in Meshcat.
+    """
+    tasks = [(spec, t, record if k == 0 else None) for k, t in enumerate(trials)]
+    if jobs <= 1 or len(tasks) <= 1:
+        results = []
+        for task in tasks:
+            results.append(_physics_one(task))
+            if progress:
+                progress()
+        return results
+    ctx = multiprocessing.get_context("spawn")
+    results = []
+    with ctx.Pool(processes=min(jobs, len(tasks))) as pool:
+        for r in pool.imap(_physics_one, tasks, chunksize=1):
+            results.append(r)
+            if progress:
+                progress()
+    return results
+
+
+def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[], None] | None = None) -> list[dict]:
+    """Sampled-world trials with the given trial indices (the same draws as in
+    `--mode sampled` for those indices), in trial order."""
+    from dexter_drake.reproduce import _run_one
+
+    tasks = [(spec, t) for t in trials]
+    results = []
+    if jobs <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            results.append(_run_one(task))
+            if progress:
+                progress()
+        return results
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(processes=min(jobs, len(tasks))) as pool:
+        for r in pool.imap(_run_one, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
+            results.append(r)
+            if progress:
+                progress()
+    return results
+
+
+def fitted_calibration(spec, physics: dict):
+    """The sampled world's calibration refitted from one physics trial's outcomes."""
+    from dexter_drake.sampled_world import fit_calibration
+
+    cal = fit_calibration(physics["records"], base=spec.calibration)
+    return dataclasses.replace(cal, name=f"{spec.calibration.name}-fit-{spec.scenario.name}-trial{physics['trial']}")
+
+
+def calibration_yaml(cal) -> str:
+    """A calibration as YAML, loadable with `sampled_world.load_calibration`."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    return ("# Fitted from a physics trial (dexter_drake.physics_mode, --mode paper).\n"
+            + yaml_dump_typed(cal))
+
+
+def _physics_summary(physics: list[dict], names) -> dict:
+    """Costs and success rates of the physics trials."""
+    n = len(names) - 1
+    wall = sum(p["wall_s"] for p in physics)
+    sim = sum(p["sim_s"] for p in physics)
+    actions = sum(len(p["outcomes"]) for p in physics)
+    rates = {}
+    for i in range(n):
+        runs = [o for p in physics for o in p["outcomes"] if o["action"] == i]
+        rates[names[i]] = {"executions": len(runs),
+                           "mmi_success_rate": (round(float(np.mean([o["success"] for o in runs])), 6)
+                                                if runs else None),
+                           "features_defined_rate": (round(float(np.mean([bool(o["features"]) for o in runs])), 6)
+                                                     if runs else None)}
+    return {"trials": [p["trial"] for p in physics], "policy_source": sorted({p["policy_source"] for p in physics}),
+            "wall_s": round(wall, 3), "sim_s": round(sim, 3),
+            "wall_s_per_action": round(wall / max(actions, 1), 3),
+            "real_time_factor": round(sim / wall, 4) if wall > 0 else None,
+            "behaviours": rates}
+
+
+def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_progress: bool = True,
+            record: str | None = None) -> dict:
+    """Runs a prepared experiment in `physics` or `paper` mode; writes OUT/<experiment>/.
+
+    Args:
+        prepared: `dexter_drake.reproduce.Prepared`.
+        mode: "physics" or "paper".
+        trials: trials in all (paper: 1 physics + trials - 1 sampled).
+        jobs: worker processes.
+        out: output folder (None: nothing written).
+        show_progress: draw a progress bar on stderr.
+        record: record the (first) physics trial in Meshcat to this .html file.
+    """
+    from dexter_drake import reproduce as R
+
+    spec = prepared.spec
+    bar = R.ProgressBar(trials, f"{prepared.experiment:>15} ({mode})") if show_progress else None
+    tick = bar.update if bar else None
+    extra: dict = {}
+    if mode == "physics":
+        physics = run_physics_trials(spec, list(range(trials)), jobs, tick, record)
+        results = physics
+        fitted = None
+    elif mode == "paper":
+        physics = run_physics_trials(spec, [0], 1, tick, record)
+        fitted = fitted_calibration(spec, physics[0])
+        sampled_spec = dataclasses.replace(spec, calibration=fitted)
+        sampled = sampled_trials(sampled_spec, list(range(1, trials)), jobs, tick)
+        results = physics + sampled
+        extra["fitted_calibration"] = dataclasses.asdict(fitted)
+    else:
+        raise ValueError(f"physics_mode.execute: mode {mode!r} is not physics or paper")
+    if bar:
+        bar.close()
+    arrays = [{k: r[k] for k in _ARRAYS} for r in results]
+    summary = R.summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
+    summary["physics"] = _physics_summary([r["physics"] for r in physics], prepared.names)
+    summary.update(extra)
+    if out is not None:
+        folder = Path(out) / prepared.experiment
+        stack = {k: np.stack([r[k] for r in arrays]) for k in _ARRAYS}
+        write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
+        for name, data in R.figures(summary, stack["reward"]).items():
+            write_bytes(folder / name, data)
+        write_json(folder / "physics_outcomes.json",
+                   [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])
+        if fitted is not None:
+            write_text(folder / "calibration_fitted.yaml", calibration_yaml(fitted))
+        write_json(folder / "summary.json", summary)
+    return summary
