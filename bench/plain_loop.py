@@ -42,10 +42,15 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             raw = models[a].update(out.features)
             count = models[a].count
         predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
-                                  model_count=count, predicted=predicted)
+                                  model_count=count, predicted=predicted,
+                                  context_p=context_p)
         act[k], rew[k], chg[k] = rec.action, rec.reward, rec.change
     return {"action": act, "reward": rew, "change": chg,
             "first_quiescence_execution": state.first_quiescence_execution.copy(),
-            "first_quiescence_step": state.first_quiescence_step.copy()}
+            "first_quiescence_step": state.first_quiescence_step.copy(),
+            "last_quiescence_execution": np.where(
+                [p == 1 for p in state.predicates()], state.last_quiescence_execution, -1),
+            "executions": state.executions.copy()}

@@ -200,6 +200,26 @@ class GaussianAffordanceModel:
         trial = self.copy()
         return trial.update(x)
 
+    def context_p_value(self, features: Sequence[float], regulariser: float = 1.0) -> float:
+        """How well perceived `features` fit the model: Pr(d2 >= observed) under it.
+
+        d2 is the squared Mahalanobis distance of the (scaled) features from the
+        model mean under C + regulariser * I (the regulariser, one resolution
+        unit squared, keeps a young model's small covariance from making every
+        context surprising); the p-value is that of a chi-square with d degrees
+        of freedom. NaN when the features are undefined or the model has fewer
+        than two samples (it has no estimate to be surprised by).
+        """
+        x = np.asarray(features, dtype=float).reshape(-1)
+        if x.shape[0] != self.dim or not np.all(np.isfinite(x)) or self.count < 2:
+            return float("nan")
+        from scipy.stats import chi2
+
+        r = self.scale(x) - self.mean()
+        c = self.covariance() + regulariser * np.eye(self.dim)
+        d2 = float(r @ np.linalg.solve(c, r))
+        return float(chi2.sf(d2, self.dim))
+
     def copy(self) -> "GaussianAffordanceModel":
         return GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
                                        self.scatter.copy(), self.magnitude, self.change)

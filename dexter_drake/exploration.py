@@ -44,6 +44,14 @@ NOOP = "NOOP"
 #:   "none": no normalisation (raw model units).
 NORMALISATIONS = ("running_max", "running_max_data", "none")
 
+#: How the perceived context can turn a quiescent model's predicate back to 0
+#: (paper: the robot is "surprised" when the red ball's "location varies from
+#: its estimated model"):
+#:   "likelihood": the context's p-value under the model is below surprise_alpha;
+#:   "change": folding the context in would change Sigma by more than epsilon_m;
+#:   "none": only executions change predicates (the literal reading).
+SURPRISES = ("likelihood", "change", "none")
+
 # Purposes of the random streams drawn by the explorer (see qlearning.rng_stream).
 RNG_CHOICE = 1
 _P_INDEX = 4  # the predicate's slot in a quiescence-detector state (predicate.py layout)
@@ -67,10 +75,13 @@ class ExplorerConfig:
         reward: name of the intrinsic reward (`intrinsic_reward.make_reward`).
         q_initial: value of an unvisited (state, action).
         min_samples: samples a model needs before it can be quiescent.
-        filter_time_constant: low-pass filter on the normalised change before
-            the epsilon_m test, in executions (0: none; the paper's literal test).
-        surprise: let the perceived context turn a quiescent predicate to 0
-            (see `explore_step`'s `predicted`).
+        filter_time_constant: time constant of the low-pass filter on the
+            normalised change before the epsilon_m test, in executions (1: the
+            filtered rate moves halfway to each new change; 0: no filter, the
+            literal single-difference test).
+        surprise: how a perceived context turns a quiescent predicate back
+            to 0 (one of `SURPRISES`; see `explore_step`).
+        surprise_alpha: the "likelihood" test's significance level.
     """
 
     actions: tuple[str, ...]
@@ -84,12 +95,15 @@ class ExplorerConfig:
     reward: str = "r_aff"
     q_initial: float = 0.0
     min_samples: int = 2
-    surprise: bool = True
-    filter_time_constant: float = 0.0
+    surprise: str = "likelihood"
+    surprise_alpha: float = 1e-4
+    filter_time_constant: float = 1.0
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
+        if self.surprise not in SURPRISES:
+            raise ValueError(f"surprise must be one of {SURPRISES}, got {self.surprise!r}")
         if self.hold < 1:
             raise ValueError(f"hold must be >= 1, got {self.hold}")
 
@@ -123,6 +137,9 @@ class ExplorerState:
         first_quiescence_execution: per model, executions of its action when it
             first quiesced (-1: not yet).
         first_quiescence_step: per model, the step index of that event (-1).
+        last_quiescence_execution: per model, executions of its action at its
+            latest transition to 1 (-1: none yet). If the model is quiescent
+            at the end of a trial, this counts the executions it took to settle.
     """
 
     q: QTable
@@ -134,11 +151,13 @@ class ExplorerState:
     executions: np.ndarray
     first_quiescence_execution: np.ndarray
     first_quiescence_step: np.ndarray
+    last_quiescence_execution: np.ndarray
 
     def copy(self) -> "ExplorerState":
         return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
-                             self.first_quiescence_execution.copy(), self.first_quiescence_step.copy())
+                             self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
+                             self.last_quiescence_execution.copy())
 
     def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
         return _predicates(self.detectors, defined)
@@ -186,7 +205,8 @@ def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
                          normaliser=0.0, step=0, state_key=key, action=-1,
                          executions=np.zeros(n + 1, dtype=np.int64),
                          first_quiescence_execution=np.full(n, -1, dtype=np.int64),
-                         first_quiescence_step=np.full(n, -1, dtype=np.int64))
+                         first_quiescence_step=np.full(n, -1, dtype=np.int64),
+                         last_quiescence_execution=np.full(n, -1, dtype=np.int64))
 
 
 def choose_action(state: ExplorerState, config: ExplorerConfig, rng: np.random.Generator) -> int:
@@ -204,6 +224,7 @@ def first_action(config: ExplorerConfig, rng: np.random.Generator) -> ExplorerSt
 def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool, raw_change: float,
                  defined: Sequence[bool], rng: np.random.Generator, model_count: int = 2,
                  predicted: Sequence[float] | None = None,
+                 context_p: Sequence[float] | None = None,
                  reward_fn: IntrinsicReward | None = None) -> tuple[ExplorerState, StepRecord]:
     """Evaluates the action `state.action` and chooses the next one.
 
@@ -220,9 +241,12 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             with fewer than `config.min_samples` samples stays transient (0):
             one sample does not define a change between successive estimates.
         predicted: per model, the raw Sigma-dot that folding in the features
-            perceived now would cause (NaN: undefined). With `config.surprise`,
+            perceived now would cause (NaN: undefined). With surprise "change",
             a quiescent model whose predicted normalised change exceeds
             epsilon_m shows 0 in the state: the context it sees no longer fits it.
+        context_p: per model, the p-value of the perceived features under the
+            model (NaN: undefined). With surprise "likelihood", a quiescent
+            model whose p-value is below surprise_alpha shows 0.
         reward_fn: the intrinsic reward (default: `config.reward`).
 
     Returns:
@@ -258,18 +282,27 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         else:
             new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, config.quiescence(),
                                                rate=change)
-        if predicate_of(new.detectors[a]) == Predicate.QUIESCENT and new.first_quiescence_execution[a] < 0:
+        now_quiet = predicate_of(new.detectors[a]) == Predicate.QUIESCENT
+        if now_quiet and new.first_quiescence_execution[a] < 0:
             new.first_quiescence_execution[a] = new.executions[a]
             new.first_quiescence_step[a] = state.step
+        if now_quiet and predicate_of(state.detectors[a]) != Predicate.QUIESCENT:
+            new.last_quiescence_execution[a] = new.executions[a]
     reward = float(reward_fn(RewardInput(a, is_noop, updated, change, raw, config.rho)))
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
     scale = 1.0 if config.normalisation == "none" else new.normaliser
-    if config.surprise and predicted is not None and scale > 0.0:
-        for i, p in enumerate(preds):
+    for i, p in enumerate(preds):
+        if p != Predicate.QUIESCENT:
+            continue
+        if config.surprise == "change" and predicted is not None and scale > 0.0:
             c = float(predicted[i])
-            if p == Predicate.QUIESCENT and math.isfinite(c) and abs(c) / scale > config.epsilon_m:
+            if math.isfinite(c) and abs(c) / scale > config.epsilon_m:
+                preds[i] = Predicate.TRANSIENT
+        elif config.surprise == "likelihood" and context_p is not None:
+            q = float(context_p[i])
+            if math.isfinite(q) and q < config.surprise_alpha:
                 preds[i] = Predicate.TRANSIENT
     new.state_key = state_symbol(preds)
     new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)

@@ -33,7 +33,7 @@ import numpy as np
 from dexter_drake.affordance import MAGNITUDES, PRIORS, ModelConfig
 from dexter_drake.atomic_io import write_bytes, write_json, write_npz
 from dexter_drake.errors import ConfigError
-from dexter_drake.exploration import NOOP, NORMALISATIONS, ExplorerConfig
+from dexter_drake.exploration import NORMALISATIONS, SURPRISES, ExplorerConfig
 from dexter_drake.intrinsic_reward import reward_names
 from dexter_drake.sampled_world import Calibration, load_calibration, paper_calibration
 from dexter_drake.scenario import Scenario, load_scenario, resolve_scenario, shipped_scenario_path
@@ -73,6 +73,12 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
         raise ConfigError(file, "exploration.prior", f"must be one of {', '.join(PRIORS)}")
     if ex.magnitude not in MAGNITUDES:
         raise ConfigError(file, "exploration.magnitude", f"must be one of {', '.join(MAGNITUDES)}")
+    if ex.surprise not in SURPRISES:
+        raise ConfigError(file, "exploration.surprise", f"must be one of {', '.join(SURPRISES)}")
+    if not 0.0 < ex.surprise_alpha < 1.0:
+        raise ConfigError(file, "exploration.surprise_alpha", f"must be in (0, 1), got {ex.surprise_alpha}")
+    if ex.filter_time_constant < 0.0:
+        raise ConfigError(file, "exploration.filter_time_constant", f"must be >= 0, got {ex.filter_time_constant}")
     if ex.hold < 1:
         raise ConfigError(file, "exploration.hold", f"must be >= 1, got {ex.hold}")
     if not scenario.behaviours:
@@ -81,7 +87,8 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
                             epsilon=ex.epsilon, rho=ex.rho, epsilon_m=ex.epsilon_m,
                             learning_rate=ex.learning_rate, discount=ex.discount,
                             normalisation=ex.normalisation, hold=ex.hold, reward=ex.reward,
-                            surprise=ex.surprise)
+                            surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
+                            filter_time_constant=ex.filter_time_constant)
     return config, ModelConfig(prior=ex.prior, magnitude=ex.magnitude)
 
 
@@ -127,7 +134,8 @@ def _run_one(args: tuple[RunSpec, int]) -> dict[str, np.ndarray]:
                   spec.actions)
     return {"action": r.action, "success": r.success, "reward": r.reward, "change": r.change,
             "predicates": r.predicates, "first_quiescence_execution": r.first_quiescence_execution,
-            "first_quiescence_step": r.first_quiescence_step, "executions": r.executions}
+            "first_quiescence_step": r.first_quiescence_step,
+            "settled_quiescence_execution": r.settled_quiescence_execution, "executions": r.executions}
 
 
 class ProgressBar:
@@ -213,6 +221,8 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
     chg = np.stack([r["change"] for r in results])
     fqe = np.stack([r["first_quiescence_execution"] for r in results])
     fqs = np.stack([r["first_quiescence_step"] for r in results])
+    sqe = np.stack([r["settled_quiescence_execution"] for r in results])
+    exe = np.stack([r["executions"] for r in results])
     mean_reward = rew.mean(axis=0)
     mean_change = chg.mean(axis=0)
     summary: dict[str, Any] = {
@@ -223,6 +233,7 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
         "mean_variance_change": {names[i]: [_r(x) for x in mean_change[:, i]] for i in range(n)},
         "selection_rate": {names[i]: [_r(x) for x in (act == i).mean(axis=0)] for i in range(n + 1)},
         "actions_before_quiescence": {}, "quiescence_step": {}, "quiesced_trials": {},
+        "actions_before_settled_quiescence": {}, "mean_executions": {},
         "habituation_step": habituation_step(mean_reward),
     }
     for i in range(n):
@@ -230,6 +241,11 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
         summary["quiesced_trials"][names[i]] = int(done.sum())
         summary["actions_before_quiescence"][names[i]] = _r(fqe[done, i].mean()) if done.any() else None
         summary["quiescence_step"][names[i]] = _r(fqs[done, i].mean()) if done.any() else None
+        settled = sqe[:, i] >= 0
+        summary["actions_before_settled_quiescence"][names[i]] = (
+            _r(sqe[settled, i].mean()) if settled.any() else None)
+    for i in range(n + 1):
+        summary["mean_executions"][names[i]] = _r(exe[:, i].mean())
     summary["headline"] = headline(experiment, summary)
     summary["paper"] = dict(paper if paper is not None else PAPER.get(experiment, {}))
     return summary

@@ -8,7 +8,8 @@ as plain functions of (scenario, calibration, seed, trial, step):
 * the scene at step k (k actions already taken): each object present once
   k >= appears_after, at its nominal position plus the displacements whose
   `after` <= k, relocated in x and y by a Gaussian of variance
-  `relocation_variance` (m^2 per axis) drawn afresh for every step;
+  `relocation_variance_m2(obj)` (m^2 per axis; the scenario may give it as a
+  spread in m) drawn afresh for every step;
 * the features an action measures immediately before it runs (Sec. III:
   means, velocities, volumes of sigma), with perception noise:
   SEARCHTRACK f_s = [u (2) px, u-dot (2) px/s, gamma_u px^2] and
@@ -170,6 +171,12 @@ def object_volume(obj: SceneObject) -> float:
     return float(size[0] * size[1] * size[2])
 
 
+def relocation_variance_m2(obj: SceneObject) -> float:
+    """The relocation variance per horizontal axis in m^2, whatever the scenario's units."""
+    v = float(obj.relocation_variance)
+    return v * v if obj.relocation_units == "m" else v
+
+
 def object_present(obj: SceneObject, step: int) -> bool:
     return step >= obj.appears_after
 
@@ -186,9 +193,10 @@ def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
 def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int) -> np.ndarray:
     """Where the object is before action `step`: nominal plus a fresh relocation in x, y."""
     p = nominal_position(obj, step)
-    if obj.relocation_variance > 0.0:
+    variance = relocation_variance_m2(obj)
+    if variance > 0.0:
         rng = rng_stream(seed, trial, step, RNG_RELOCATE, index)
-        p[:2] += rng.normal(0.0, math.sqrt(obj.relocation_variance), 2)
+        p[:2] += rng.normal(0.0, math.sqrt(variance), 2)
     return p
 
 

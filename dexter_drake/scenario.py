@@ -54,6 +54,10 @@ class SceneObject:
         relocation_variance: variance of the relocation of the object about its
             nominal position after each action, per horizontal axis, m^2 (see
             docs/interpretation.md for how the paper's "0.01m" is read).
+        relocation_units: how `relocation_variance` is read: "m2" (a variance,
+            m^2 per axis) or "m" (the paper's "variances of 0.01m ...": a
+            spread in metres, i.e. a standard deviation per axis); see
+            `dexter_drake.sampled_world.relocation_variance_m2`.
         appears_after: number of actions before the object is placed (0: from
             the start).
         displacements: moves of the nominal position during a trial.
@@ -66,6 +70,7 @@ class SceneObject:
     size: list[float] = dataclasses.field(default_factory=list)
     mass: float = 0.1
     relocation_variance: float = 0.0
+    relocation_units: str = "m2"
     appears_after: int = 0
     displacements: list[Displacement] = dataclasses.field(default_factory=list)
 
@@ -131,8 +136,12 @@ class Exploration:
         reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
         normalisation: what |Sigma-dot| is divided by: "running_max",
             "running_max_data" or "none" (dexter_drake.exploration).
-        surprise: whether a perceived context that would change a quiescent
-            model turns its predicate back to 0 (docs/interpretation.md).
+        surprise: how a perceived context turns a quiescent model's predicate
+            back to 0: "likelihood" (its p-value under the model is below
+            surprise_alpha), "change" or "none" (docs/interpretation.md).
+        surprise_alpha: significance level of the "likelihood" test.
+        filter_time_constant: low-pass filter on the normalised change before
+            the epsilon_m test, in executions (0: none).
         hold: consecutive quiet executions before a model's predicate is 1.
         prior: how the unit-variance prior enters: "replace" or "pseudo".
         magnitude: Sigma(M) of a covariance: "trace", "geometric",
@@ -146,7 +155,9 @@ class Exploration:
     discount: float = 0.0
     reward: str = "r_aff"
     normalisation: str = "running_max"
-    surprise: bool = True
+    surprise: str = "likelihood"
+    surprise_alpha: float = 1e-4
+    filter_time_constant: float = 1.0
     hold: int = 1
     prior: str = "replace"
     magnitude: str = "trace"
@@ -235,6 +246,8 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
             fail(f"{at}.mass", f"must be > 0 kg, got {obj.mass}")
         if obj.relocation_variance < 0.0:
             fail(f"{at}.relocation_variance", f"must be >= 0, got {obj.relocation_variance}")
+        if obj.relocation_units not in ("m2", "m"):
+            fail(f"{at}.relocation_units", f"must be 'm2' (variance) or 'm' (spread), got {obj.relocation_units!r}")
         if obj.appears_after < 0:
             fail(f"{at}.appears_after", f"must be >= 0, got {obj.appears_after}")
         for j, d in enumerate(obj.displacements):

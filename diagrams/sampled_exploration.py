@@ -90,6 +90,8 @@ class TrialResult:
         predicates: (steps, n) predicate state after each step.
         first_quiescence_execution: (n,) executions before first quiescence (-1: never).
         first_quiescence_step: (n,) step index of first quiescence (-1: never).
+        settled_quiescence_execution: (n,) executions at the last transition to
+            quiescence, for models quiescent at the end (-1: not settled).
         executions: (n + 1,) executions per action, NOOP last.
         models: the final affordance models.
     """
@@ -101,6 +103,7 @@ class TrialResult:
     predicates: np.ndarray
     first_quiescence_execution: np.ndarray
     first_quiescence_step: np.ndarray
+    settled_quiescence_execution: np.ndarray
     executions: np.ndarray
     models: list[GaussianAffordanceModel]
 
@@ -136,5 +139,7 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
         predicates=np.array([r.predicates for r in records], np.int64),
         first_quiescence_execution=program.first_quiescence_execution.copy(),
         first_quiescence_step=program.first_quiescence_step.copy(),
+        settled_quiescence_execution=np.where([p == 1 for p in program.predicates()],
+                                              program.last_quiescence_execution, -1),
         executions=program.executions.copy(),
         models=[m.copy() for m in models])

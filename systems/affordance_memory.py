@@ -26,8 +26,8 @@ from dexter_drake.systems.sampled_world import MEMORY_OFFSET
 
 #: Layout of the `report` output read by the explorer.
 (REPORT_OUTCOME_ID, REPORT_COUNT, REPORT_UPDATED, REPORT_CHANGE, REPORT_PREDICTED_DEFINED,
- REPORT_PREDICTED) = range(6)
-REPORT_SIZE = 6
+ REPORT_PREDICTED, REPORT_CONTEXT_P_DEFINED, REPORT_CONTEXT_P) = range(8)
+REPORT_SIZE = 8
 
 
 @dataclasses.dataclass
@@ -40,6 +40,7 @@ class MemoryState:
         updated: whether that outcome updated the model.
         defined: whether this action's features are defined now.
         predicted_change: Sigma-dot the perceived context would cause (NaN: undefined).
+        context_p: p-value of the perceived context under the model (NaN: undefined).
     """
 
     model: GaussianAffordanceModel
@@ -47,10 +48,11 @@ class MemoryState:
     updated: bool = False
     defined: bool = True
     predicted_change: float = float("nan")
+    context_p: float = float("nan")
 
     def __deepcopy__(self, memo) -> "MemoryState":
         return MemoryState(self.model.copy(), self.outcome_id, self.updated, self.defined,
-                           self.predicted_change)
+                           self.predicted_change, self.context_p)
 
 
 class AffordanceMemory(LeafSystem):
@@ -71,9 +73,10 @@ class AffordanceMemory(LeafSystem):
         mean (output, d), covariance (output, d*d, row-major),
         variance_magnitude (output, 1), variance_change (output, 1; 0 before
         any update), predicate (output, 1: X=-2, "-"=-1, 0, 1),
-        report (output, 6: [outcome_id, count, updated (0/1), change,
-        predicted_defined (0/1), predicted_change]; no NaN leaves the system:
-        an undefined value is 0 with its flag 0).
+        report (output, 8: [outcome_id, count, updated (0/1), change,
+        predicted_defined (0/1), predicted_change, context_p_defined (0/1),
+        context_p]; no NaN leaves the system: an undefined value is 0 with
+        its flag 0).
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, epsilon_m: float = 0.1,
@@ -114,7 +117,9 @@ class AffordanceMemory(LeafSystem):
                 new.model.update(f)
                 new.updated = True
         if len(outcome.context) > self._action:
-            new.predicted_change = new.model.predicted_change(outcome.context[self._action, :new.model.dim])
+            context = outcome.context[self._action, :new.model.dim]
+            new.predicted_change = new.model.predicted_change(context)
+            new.context_p = new.model.context_p_value(context)
         state.get_mutable_abstract_state(self._state).set_value(new)
         return EventStatus.Succeeded()
 
@@ -151,6 +156,8 @@ class AffordanceMemory(LeafSystem):
         m = self.memory(context)
         updated = m.updated and math.isfinite(m.model.change)
         predicted = math.isfinite(m.predicted_change)
+        p = math.isfinite(m.context_p)
         output.SetFromVector([m.outcome_id, m.model.count, float(updated),
                               m.model.change if updated else 0.0, float(predicted),
-                              m.predicted_change if predicted else 0.0])
+                              m.predicted_change if predicted else 0.0, float(p),
+                              m.context_p if p else 0.0])

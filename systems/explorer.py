@@ -16,9 +16,10 @@ amount of simulated time works unchanged:
   behaviour, the features it would measure now, NaN-padded to 7 columns).
   A world answers each request id once, whenever the action is done; a NOOP
   needs no interaction beyond time passing.
-* memory output ``report`` (vector 6, see `affordance_memory.REPORT_*`): the
+* memory output ``report`` (vector 8, see `affordance_memory.REPORT_*`): the
   last outcome id it processed, its sample count, whether that outcome updated
-  it and the change in variance, and the change the perceived context would cause.
+  it and the change in variance, the change the perceived context would
+  cause, and the context's p-value under the model (for "surprise").
 * explorer output ``normaliser`` (vector 1) may feed each memory's
   ``change_scale`` input, so a memory's own ``predicate`` output agrees with
   the explorer's normalised test.
@@ -42,9 +43,11 @@ from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState,
 from dexter_drake.intrinsic_reward import make_reward
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Outcome
-from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_COUNT, REPORT_OUTCOME_ID,
-                                                    REPORT_PREDICTED, REPORT_PREDICTED_DEFINED,
-                                                    REPORT_SIZE, REPORT_UPDATED)
+from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
+                                                    REPORT_CONTEXT_P_DEFINED, REPORT_COUNT,
+                                                    REPORT_OUTCOME_ID, REPORT_PREDICTED,
+                                                    REPORT_PREDICTED_DEFINED, REPORT_SIZE,
+                                                    REPORT_UPDATED)
 from dexter_drake.systems.sampled_world import EXPLORER_OFFSET
 
 
@@ -71,7 +74,7 @@ class ModelExplorer(LeafSystem):
 
     Ports:
         action_outcome (input, abstract Outcome).
-        model_report_<i> (inputs, 6 each): one per behaviour's memory.
+        model_report_<i> (inputs, 8 each): one per behaviour's memory.
         action_request (output, 2): [request_id, action].
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
@@ -135,11 +138,13 @@ class ModelExplorer(LeafSystem):
             count = int(r[REPORT_COUNT])
         predicted = [float(r[REPORT_PREDICTED]) if r[REPORT_PREDICTED_DEFINED] else float("nan")
                      for r in reports]
+        context_p = [float(r[REPORT_CONTEXT_P]) if r[REPORT_CONTEXT_P_DEFINED] else float("nan")
+                     for r in reports]
         defined = list(outcome.defined) if len(outcome.defined) == len(reports) else [True] * len(reports)
         rng = rng_stream(self._seed, self._trial, program.step + 1, RNG_CHOICE)
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
-                                   reward_fn=self._reward)
+                                   context_p=context_p, reward_fn=self._reward)
         state.get_mutable_abstract_state(self._state).set_value(_ProgramState(new, record))
         return EventStatus.Succeeded()
 

@@ -101,6 +101,20 @@ def test_nan_never_enters_and_prediction_leaves_the_model_alone():
     assert dut.to_json() == before
 
 
+def test_context_p_value_flags_contexts_outside_the_model():
+    rng = np.random.default_rng(9)
+    dut, _ = _fit(rng.normal(size=(200, 2)) * 3.0)
+    assert np.isnan(GaussianAffordanceModel(2).context_p_value([0.0, 0.0]))  # no estimate yet
+    assert dut.context_p_value(dut.mean()) == pytest.approx(1.0)
+    # 3 standard deviations out on one axis of a 2-D model (C + I = 10 I): d2 = 8.1.
+    far = dut.mean() + [9.0, 0.0]
+    from scipy.stats import chi2
+
+    assert dut.context_p_value(far) == pytest.approx(chi2.sf(81.0 / (dut.covariance()[0, 0] + 1.0), 2),
+                                                     rel=0.05)
+    assert dut.context_p_value(dut.mean() + [40.0, 0.0]) < 1e-6
+
+
 def test_memory_round_trip_and_corrupt_files(tmp_path):
     rng = np.random.default_rng(7)
     model, _ = _fit(rng.normal(size=(9, 3)), magnitude="geometric")

@@ -32,15 +32,17 @@ def test_rewards_are_pluggable_by_name():
         make_reward("r_aff", {"unexpected": 1})
 
 
-def _step(state, config, action, success, raw, count, defined=(True,), predicted=None):
+def _step(state, config, action, success, raw, count, defined=(True,), predicted=None, context_p=None):
     state = state.copy()
     state.action = action
     return explore_step(state, config, success=success, raw_change=raw, defined=defined,
-                        rng=rng_stream(0, 0, state.step + 1, 1), model_count=count, predicted=predicted)
+                        rng=rng_stream(0, 0, state.step + 1, 1), model_count=count, predicted=predicted,
+                        context_p=context_p)
 
 
 def test_predicates_on_a_hand_made_sequence():
-    config = ExplorerConfig(("A",), epsilon=0.0, epsilon_m=0.1, normalisation="none")
+    config = ExplorerConfig(("A",), epsilon=0.0, epsilon_m=0.1, normalisation="none",
+                            filter_time_constant=0.0, surprise="change")
     dut = initial_explorer_state(config)
     assert dut.state_key == "X"
     dut, rec = _step(dut, config, 0, False, math.nan, 0)  # a failure teaches nothing
@@ -59,6 +61,23 @@ def test_predicates_on_a_hand_made_sequence():
     dut, rec = _step(dut, config, 1, False, math.nan, 0, predicted=[0.5])
     assert rec.predicates == (Predicate.TRANSIENT,)
     dut, rec = _step(dut, config, 1, False, math.nan, 0, predicted=[0.05])
+    assert rec.predicates == (Predicate.QUIESCENT,)
+
+
+def test_filtered_quiescence_and_likelihood_surprise():
+    config = ExplorerConfig(("A",), epsilon=0.0, epsilon_m=0.1, normalisation="none",
+                            filter_time_constant=1.0, surprise="likelihood", surprise_alpha=1e-3)
+    dut = initial_explorer_state(config)
+    dut, _ = _step(dut, config, 0, True, 0.0, 1)
+    # tau = 1 execution: the filtered rate moves halfway: 0.5, 0.25, 0.125, 0.0625.
+    expected = [Predicate.TRANSIENT, Predicate.TRANSIENT, Predicate.TRANSIENT, Predicate.QUIESCENT]
+    for k, (raw, want) in enumerate(zip([0.5, 0.0, 0.0, 0.0], expected)):
+        dut, rec = _step(dut, config, 0, True, raw, k + 2)
+        assert rec.predicates == (want,), k
+    assert dut.first_quiescence_execution[0] == 5
+    dut, rec = _step(dut, config, 1, False, math.nan, 0, context_p=[1e-4])  # the ball moved
+    assert rec.predicates == (Predicate.TRANSIENT,)
+    dut, rec = _step(dut, config, 1, False, math.nan, 0, context_p=[0.3])
     assert rec.predicates == (Predicate.QUIESCENT,)
 
 

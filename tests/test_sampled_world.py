@@ -8,7 +8,7 @@ import pytest
 
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import (FEATURE_DIMS, OutcomeRecord, SampledWorld, fit_calibration,
-                                        load_calibration, paper_calibration)
+                                        load_calibration, paper_calibration, relocation_variance_m2)
 from dexter_drake.scenario import resolve_scenario
 
 
@@ -22,9 +22,11 @@ def test_relocation_has_the_scenario_variance():
     for action, obj in enumerate(scenario.objects[1:]):
         xy = np.array([dut.features(action, k, seed=1, trial=0)[:2] for k in range(3000)])
         noise = paper_calibration().reachtouch.noise[0] ** 2
-        np.testing.assert_allclose(xy.var(axis=0), obj.relocation_variance + noise, rtol=0.1)
+        variance = relocation_variance_m2(obj)
+        assert variance == pytest.approx(obj.relocation_variance ** 2)  # the paper's spreads, in m
+        np.testing.assert_allclose(xy.var(axis=0), variance + noise, rtol=0.1)
         np.testing.assert_allclose(xy.mean(axis=0), obj.position[:2],
-                                   atol=4 * np.sqrt(obj.relocation_variance / 3000) + 1e-3)
+                                   atol=4 * np.sqrt((variance + noise) / 3000))
 
 
 def test_appearance_and_displacement():
