@@ -30,9 +30,13 @@ import numpy as np
 
 from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
 
-#: Arrays a trial returns (as the sampled worker does).
-_ARRAYS = ("action", "success", "reward", "change", "predicates", "first_quiescence_execution",
-           "first_quiescence_step", "executions")
+
+
+def _array_fields() -> tuple[str, ...]:
+    """The per-trial arrays (the fields of the sampled world's TrialResult but the models)."""
+    from dexter_drake.diagrams.sampled_exploration import TrialResult
+
+    return tuple(f.name for f in dataclasses.fields(TrialResult) if f.name != "models")
 
 
 def _physics_one(args) -> dict:
@@ -43,7 +47,7 @@ def _physics_one(args) -> dict:
     t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, trial,
                           spec.actions, record=record)
     r = t.result
-    out = {k: getattr(r, k) for k in _ARRAYS}
+    out = {k: getattr(r, k) for k in _array_fields()}
     out["physics"] = {
         "trial": int(trial), "wall_s": float(t.wall_s), "sim_s": float(t.sim_s),
         "policy_source": t.policy_source,
@@ -174,13 +178,13 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
         raise ValueError(f"physics_mode.execute: mode {mode!r} is not physics or paper")
     if bar:
         bar.close()
-    arrays = [{k: r[k] for k in _ARRAYS} for r in results]
+    arrays = [{k: r[k] for k in r if k != "physics"} for r in results]
     summary = R.summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
     summary["physics"] = _physics_summary([r["physics"] for r in physics], prepared.names)
     summary.update(extra)
     if out is not None:
         folder = Path(out) / prepared.experiment
-        stack = {k: np.stack([r[k] for r in arrays]) for k in _ARRAYS}
+        stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
         write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
         for name, data in R.figures(summary, stack["reward"]).items():
             write_bytes(folder / name, data)

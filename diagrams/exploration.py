@@ -341,6 +341,8 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
         predicates=np.array([r.predicates for r in records], np.int64),
         first_quiescence_execution=program.first_quiescence_execution.copy(),
         first_quiescence_step=program.first_quiescence_step.copy(),
+        settled_quiescence_execution=np.where([p == 1 for p in program.predicates()],
+                                              program.last_quiescence_execution, -1),
         executions=program.executions.copy(),
         models=[m.copy() for m in models])
     names = built.behaviours.names

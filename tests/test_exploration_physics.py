@@ -1,0 +1,153 @@
+"""Closing the loop on the simulated robot: director physics, perception-only features,
+a short physics trial, parallel trials equal to serial ones."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dexter_drake.reproduce import explorer_config, prepare
+from dexter_drake.sampled_world import paper_calibration
+from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
+
+pytestmark = pytest.mark.physics
+
+THREE = resolve_scenario("three-objects")
+
+
+def _built(scenario=THREE, seed=0, trial=0):
+    from dexter_drake.diagrams.exploration import build_exploration
+
+    config, model_config = explorer_config(scenario)
+    return build_exploration(scenario, paper_calibration(), config, model_config, seed, trial)
+
+
+def _first_context(built, step=0, moves=None):
+    """Applies the director's scene of `step` (then `moves`: {ball: offset, m}), simulates
+    until the world has settled, and returns (outcome before action 0, placements, truth)."""
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake.robot_world import Phase
+
+    simulator = Simulator(built.diagram)
+    context = simulator.get_mutable_context()
+    placements = {p.name: np.asarray(p.position) for p in built.director.apply(context, step)}
+    for name, offset in (moves or {}).items():
+        placements[name] = placements[name] + offset
+        built.station.set_object_position(context, name, placements[name])
+    simulator.Initialize()
+    world_context = built.world.GetMyContextFromRoot(context)
+    while built.world.world_state(world_context).phase in (Phase.SCENE, Phase.SETTLE):
+        simulator.AdvanceTo(context.get_time() + 0.04)
+        assert context.get_time() < 3.0
+    truth = np.asarray(built.diagram.GetOutputPort("object_poses").Eval(context)).reshape(-1, 7)
+    return built.world.world_state(world_context).outcome, placements, truth
+
+
+def test_director_places_balls_at_rest_on_the_table():
+    """Placed balls touch the table top (no interpenetration) and stay put (no rolling)."""
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake.diagrams.station import make_station
+    from dexter_drake.director import rest_posture, table_top
+    from dexter_drake.dexter_model import object_position
+    from dexter_drake.systems.scenario_director import ScenarioDirector
+
+    station = make_station(THREE, cameras=False)
+    top = table_top(THREE)
+    for trial in range(3):
+        dut = ScenarioDirector(THREE, seed=5, trial=trial, rest=rest_posture(station.info.resources, None))
+        dut.bind(station, {})
+        simulator = Simulator(station.diagram)
+        context = simulator.get_mutable_context()
+        station.hold(context)
+        director_context = dut.CreateDefaultContext()
+        placements = dut.placements(trial)
+        for p in placements:
+            station.set_object_position(context, p.name, p.position)
+        simulator.Initialize()
+        simulator.AdvanceTo(0.5)
+        plant_context = station.plant.GetMyContextFromRoot(context)
+        for p in placements:
+            now = object_position(station.plant, plant_context, p.name)
+            assert now[2] > top.height + 0.04 - 1e-3, (p.name, now)  # not sunk into the top
+            assert np.linalg.norm(now - np.asarray(p.position)) < 2e-3, (p.name, now, p.position)
+            body = station.plant.GetBodyByName(p.name)
+            v = body.EvalSpatialVelocityInWorld(plant_context).translational()
+            assert np.linalg.norm(v) < 5e-3
+        assert dut.applied(director_context) == -1
+
+
+def test_features_come_from_perception_not_ground_truth(monkeypatch):
+    """Bias the station's ground-truth poses by 15 cm: the world's features do not follow
+    (they come from the rendered images); moving the real ball does move them."""
+    from dexter_drake.systems import ground_truth
+
+    bias = np.array([0.15, -0.15, 0.0])
+    original = ground_truth.ObjectPoses._calc_object_poses
+
+    def biased(self, context, output):
+        original(self, context, output)
+        v = np.asarray(output.get_value()).reshape(-1, 7).copy()
+        v[:, :3] += bias
+        output.SetFromVector(v.reshape(-1))
+
+    monkeypatch.setattr(ground_truth.ObjectPoses, "_calc_object_poses", biased)
+    built = _built()
+    names = built.station.info.object_names
+    red = names.index("red_ball")
+    i = built.behaviours.names.index("REACHTOUCH(red)")
+    outcome, placed, truth = _first_context(built)
+    np.testing.assert_allclose(truth[red, :3], placed["red_ball"] + bias, atol=2e-3)  # the bias is in
+    assert outcome.request_id == -1 and outcome.defined[i]
+    seen = outcome.context[i, :3]
+    assert np.linalg.norm(seen - placed["red_ball"]) < 0.03
+    assert np.linalg.norm(seen - truth[red, :3]) > 0.15
+
+    # Move the real ball 10 cm: the perceived context follows the physics.
+    moved, placed2, _ = _first_context(_built(), moves={"red_ball": np.array([0.0, -0.10, 0.0])})
+    assert moved.defined[i]
+    np.testing.assert_allclose(moved.context[i, :3], placed2["red_ball"], atol=0.03)
+    assert moved.context[i, 1] - seen[1] == pytest.approx(-0.10, abs=0.02)
+
+
+def test_short_physics_trial_three_objects():
+    """10 actions of three-objects on the simulated robot, features from perception."""
+    from dexter_drake.diagrams.exploration import run_physics_trial
+
+    config, model_config = explorer_config(THREE)
+    dut = run_physics_trial(THREE, paper_calibration(), config, model_config, seed=0, trial=0, actions=10)
+    r = dut.result
+    assert r.action.shape == (10,) and np.all((0 <= r.action) & (r.action <= 3))
+    assert np.all(np.isfinite(r.reward)) and np.all(np.isfinite(r.change))
+    assert [o.request_id for o in dut.outcomes] == list(range(10))
+    assert [o.action for o in dut.outcomes] == list(r.action)
+    assert r.executions.sum() == 10
+    for o in dut.outcomes:
+        if o.action == 3:  # NOOP measures nothing and earns nothing
+            assert o.features == () and not o.success
+        elif o.features:
+            f = np.asarray(o.features)
+            assert f.shape == (7,) and np.all(np.isfinite(f))
+            assert 0.2 < f[0] < 1.0 and -0.6 < f[1] < 0.6 and 0.7 < f[2] < 0.9  # on the table
+        assert len(o.defined) == 3 and np.isnan(o.context).sum() + np.isfinite(o.context).sum() == o.context.size
+    # Every action took simulated time; a behaviour at least one settle.
+    assert all(d > 0.0 for d in dut.action_sim_s)
+    assert dut.sim_s > 10 * 0.5
+
+
+def test_parallel_physics_trials_equal_serial():
+    """--jobs 2 gives the same physics results as --jobs 1 (2 trials of 2 actions)."""
+    from dexter_drake.physics_mode import run_physics_trials
+
+    prepared = prepare("three-objects", THREE, str(shipped_scenario_path("three-objects")), 3, 2)
+    serial = run_physics_trials(prepared.spec, [0, 1], jobs=1)
+    parallel = run_physics_trials(prepared.spec, [0, 1], jobs=2)
+    for a, b in zip(serial, parallel):
+        for key in ("action", "success", "reward", "change", "predicates", "executions"):
+            np.testing.assert_array_equal(a[key], b[key])
+        assert a["physics"]["outcomes"] == b["physics"]["outcomes"]
+        assert a["physics"]["action_sim_s"] == b["physics"]["action_sim_s"]
+    assert serial[0]["physics"]["outcomes"] != serial[1]["physics"]["outcomes"]
