@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "dexter_drake.cli_station",  # graph, view
     "dexter_drake.cli_explore",  # reproduce, explore
     "dexter_drake.cli_schema",  # learn-schema, run-schema
+    "dexter_drake.cli_report",  # report; graph exploration
     "dexter_drake.cli_stability",  # stability
 )
 

@@ -18,14 +18,14 @@ same random stream). Physics adds what the sampled world can ignore:
   released at rest on a level table stays there);
 * a draw that would put the ball's centre beyond the table's usable top (the
   top shrunk by the radius) or into a ball already placed is drawn again from
-  a fresh stream `rng_stream(seed, trial, step, RNG_RELOCATE, index, attempt)`.
+  a fresh stream `rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)`.
   Placement on a rectangle is a product of per-axis truncations, so the
   realised relocation is a Gaussian truncated to the table, per axis; its
-  variance is `truncated_normal_variance` (docs/closing_the_loop.md). For the
-  paper's red ball it is 0.0087 m^2 along x (the near edge is 1.9 std away)
-  and 0.01 along y; for the blue ball (0.25 m^2, std 0.5 m, wider than the
-  table) the table bounds it, as it bounded the experimenter, who could not
-  put a ball beside the table either. Overlap
+  variance is `truncated_normal_variance` (docs/closing_the_loop.md). The
+  paper's red and yellow balls (spreads 1 and 5 cm) keep the scenario's
+  variance; the blue ball's (25 cm, the table's near edge 19 cm from its
+  nominal place) is bounded by the table, as it bounded the experimenter, who
+  could not put a ball beside the table either. Overlap
   rejections couple the balls slightly; they are rare (balls 8 cm wide on a
   0.7 x 1.1 m table).
 
@@ -41,9 +41,12 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.qlearning import rng_stream
-from dexter_drake.sampled_world import (RNG_RELOCATE, nominal_position, object_position,
-                                        object_present)
+from dexter_drake.sampled_world import (nominal_position, object_position, object_present,
+                                        relocation_variance_m2)
 from dexter_drake.scenario import Scenario, SceneObject
+
+#: Purpose key of the director's redraws (rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)).
+RNG_REDRAW = 21
 
 #: Draws allowed per ball before the director gives up (falls back to the
 #: nearest point on the usable top, and says so in `Placement.clamped`).
@@ -119,13 +122,15 @@ def table_top(scenario: Scenario) -> TableTop | None:
     return None
 
 
-def _draw(obj: SceneObject, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
+def _draw(scenario: Scenario, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
     """Draw number `attempt` of the relocation: 0 is the sampled world's own draw."""
-    if attempt == 0 or obj.relocation_variance <= 0.0:
+    obj = scenario.objects[index]
+    variance = relocation_variance_m2(obj)
+    if attempt == 0 or variance <= 0.0:
         return object_position(obj, index, step, seed, trial)
     p = nominal_position(obj, step)
-    rng = rng_stream(seed, trial, step, RNG_RELOCATE, index, attempt)
-    p[:2] += rng.normal(0.0, math.sqrt(obj.relocation_variance), 2)
+    rng = rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)
+    p[:2] += rng.normal(0.0, math.sqrt(variance), 2)
     return p
 
 
@@ -155,13 +160,13 @@ def scene_at(scenario: Scenario, step: int, seed: int, trial: int,
             continue
         attempt, clamped = 0, False
         while True:
-            p = _draw(obj, index, step, seed, trial, attempt)
+            p = _draw(scenario, index, step, seed, trial, attempt)
             on_table = top is None or top.contains(p, r)
             free = all(np.linalg.norm(p[:2] - q[:2]) >= r + rq for q, rq in placed)
             if on_table and free:
                 break
             attempt += 1
-            if attempt >= max_attempts or obj.relocation_variance <= 0.0:
+            if attempt >= max_attempts or relocation_variance_m2(obj) <= 0.0:
                 lo, hi = top.usable(r) if top is not None else (p[:2], p[:2])
                 p[:2] = np.clip(p[:2], lo, hi)
                 clamped = True
@@ -203,10 +208,10 @@ def expected_relocation_variance(scenario: Scenario, name: str, step: int = 0) -
     nominal position at `step` (ignoring the rare overlap rejections).
     """
     obj = next(o for o in scenario.objects if o.name == name)
-    sigma = math.sqrt(obj.relocation_variance)
+    sigma = math.sqrt(relocation_variance_m2(obj))
     top = table_top(scenario)
     if top is None:
-        return (obj.relocation_variance,) * 2
+        return (sigma * sigma,) * 2
     lo, hi = top.usable(ball_radius(obj))
     p = nominal_position(obj, step)
     return tuple(truncated_normal_variance(sigma, lo[k] - p[k], hi[k] - p[k]) for k in range(2))

@@ -169,7 +169,7 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
         fitted = None
     elif mode == "paper":
         physics = run_physics_trials(spec, [0], 1, tick, record)
-        fitted = fitted_calibration(spec, physics[0])
+        fitted = fitted_calibration(spec, physics[0]["physics"])
         sampled_spec = dataclasses.replace(spec, calibration=fitted)
         sampled = sampled_trials(sampled_spec, list(range(1, trials)), jobs, tick)
         results = physics + sampled

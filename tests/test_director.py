@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dexter_drake import director as D
-from dexter_drake.sampled_world import object_position
+from dexter_drake.sampled_world import object_position, relocation_variance_m2
 from dexter_drake.scenario import resolve_scenario
 
 THREE = resolve_scenario("three-objects")
@@ -53,16 +53,15 @@ def test_the_variances_are_told_apart():
         assert abs(var - D.expected_relocation_variance(THREE, other)[1]) > 10.0 * se
 
 
-def test_truncation_grows_with_the_variance():
-    """Red (0.01 m^2) keeps its variance along y (2.9 std to the edge); the table cuts
-    red's x a little, yellow's more, blue's (std 0.5 m, wider than the table) most."""
+def test_only_the_widest_spread_is_cut_by_the_table():
+    """Red (std 1 cm) and yellow (5 cm) fit the table: their variance is the scenario's.
+    Blue (std 25 cm, the table's near edge 19 cm away) is bounded by the table."""
     ratio = {n: np.divide(D.expected_relocation_variance(THREE, n),
-                          next(o.relocation_variance for o in THREE.objects if o.name == n))
+                          relocation_variance_m2(next(o for o in THREE.objects if o.name == n)))
              for n in ("red_ball", "yellow_ball", "blue_ball")}
-    assert ratio["red_ball"][1] == pytest.approx(1.0, rel=0.02)
-    assert 0.8 < ratio["red_ball"][0] < 0.9
-    assert np.all(ratio["red_ball"] > ratio["yellow_ball"])
-    assert np.all(ratio["yellow_ball"] > ratio["blue_ball"])
+    np.testing.assert_allclose(ratio["red_ball"], 1.0, rtol=1e-4)
+    np.testing.assert_allclose(ratio["yellow_ball"], 1.0, rtol=1e-4)
+    assert np.all(ratio["blue_ball"] < 0.7)
     # What the paper's hypothesis needs survives: realised variances red < yellow < blue.
     realised = [np.sum(D.expected_relocation_variance(THREE, n)) for n in ("red_ball", "yellow_ball", "blue_ball")]
     assert realised[0] < realised[1] < realised[2]
