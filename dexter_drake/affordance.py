@@ -213,12 +213,12 @@ class GaussianAffordanceModel:
         x = np.asarray(features, dtype=float).reshape(-1)
         if x.shape[0] != self.dim or not np.all(np.isfinite(x)) or self.count < 2:
             return float("nan")
-        from scipy.stats import chi2
+        from scipy.special import chdtrc  # the chi-square survival function, as a fast ufunc
 
         r = self.scale(x) - self.mean()
         c = self.covariance() + regulariser * np.eye(self.dim)
         d2 = float(r @ np.linalg.solve(c, r))
-        return float(chi2.sf(d2, self.dim))
+        return float(chdtrc(self.dim, d2))
 
     def copy(self) -> "GaussianAffordanceModel":
         return GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),

@@ -19,9 +19,12 @@ as plain functions of (scenario, calibration, seed, trial, step):
   `success_in_reach` when the object is within `reach_radius` of a shoulder,
   `success_out_of_reach` otherwise; nothing succeeds on an absent colour.
 
-Every draw comes from `rng_stream(seed, trial, step, purpose, object)`, so an
-outcome does not depend on what was drawn before it, and a trial is the same
-in any process.
+Every draw of step k comes from a stream keyed by what it is for: an object's
+relocation from rng_stream(seed, trial, k, RNG_RELOCATE, object index) (the
+law the physics director shares), and the perception noise and success
+uniforms of all behaviours from rng_stream(seed, trial, k, RNG_NOISE) and
+(..., RNG_SUCCESS) in a fixed layout (`step_draws`). So an outcome does not
+depend on what was drawn before it, and a trial is the same in any process.
 
 The likelihoods and noise levels come from a calibration file
 (`models/calibration/paper.yaml`), loaded with Drake's typed YAML loader, and
@@ -31,6 +34,7 @@ The likelihoods and noise levels come from a calibration file
 # No `from __future__ import annotations`: Drake's typed YAML loader reads
 # dataclass field types at run time.
 import dataclasses
+import functools
 import math
 from importlib import resources
 from pathlib import Path
@@ -51,6 +55,29 @@ FEATURE_NAMES = {
 
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
+_MAX_DIM = 7
+
+
+@functools.lru_cache(maxsize=64)
+def _relocation(seed: int, trial: int, step: int, index: int, variance: float) -> np.ndarray:
+    out = rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0.0, math.sqrt(variance), 2)
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def step_draws(seed: int, trial: int, step: int, n_behaviours: int) -> tuple[np.ndarray, np.ndarray]:
+    """The perception-noise and success draws of one step, in a fixed layout.
+
+    Returns:
+        noise (n_behaviours, 7) standard normals and success (n_behaviours,)
+        uniforms, read-only (cached: a step is asked for its context, then run).
+    """
+    noise = rng_stream(seed, trial, step, RNG_NOISE).standard_normal((n_behaviours, _MAX_DIM))
+    success = rng_stream(seed, trial, step, RNG_SUCCESS).random(n_behaviours)
+    noise.flags.writeable = False
+    success.flags.writeable = False
+    return noise, success
 
 
 @dataclasses.dataclass
@@ -191,12 +218,15 @@ def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
 
 
 def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int) -> np.ndarray:
-    """Where the object is before action `step`: nominal plus a fresh relocation in x, y."""
+    """Where the object is before action `step`: nominal plus a fresh relocation in x, y.
+
+    The relocation is rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0,
+    sqrt(variance), 2): the law the physics scenario director shares.
+    """
     p = nominal_position(obj, step)
     variance = relocation_variance_m2(obj)
     if variance > 0.0:
-        rng = rng_stream(seed, trial, step, RNG_RELOCATE, index)
-        p[:2] += rng.normal(0.0, math.sqrt(variance), 2)
+        p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)
     return p
 
 
@@ -289,6 +319,12 @@ class SampledWorld:
                 raise ConfigError(scenario.name, "behaviours", f"no object of colour {colour!r}")
             self._objects.append(idx)
 
+    def _draws(self, seed: int, trial: int, step: int):
+        return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
+
+    def _position(self, index: int, step: int, seed: int, trial: int) -> np.ndarray:
+        return object_position(self.scenario.objects[index], index, step, seed, trial)
+
     def feature_dim(self, action: int) -> int:
         return FEATURE_DIMS[self._parsed[action][0]]
 
@@ -307,10 +343,9 @@ class SampledWorld:
         dim = FEATURE_DIMS[schema]
         if not object_present(obj, step):
             return np.full(dim, np.nan)
-        p = object_position(obj, oi, step, seed, trial)
+        p = self._position(oi, step, seed, trial)
         noise = np.asarray(self.calibration.behaviour(schema).noise, float)
-        rng = rng_stream(seed, trial, step, RNG_NOISE, action)
-        e = rng.standard_normal(dim) * noise
+        e = self._draws(seed, trial, step)[0][action, :dim] * noise
         if schema == "REACHTOUCH":
             vol = object_volume(obj)
             return np.concatenate([p + e[:3], e[3:6], [vol * (1.0 + e[6])]])
@@ -333,7 +368,7 @@ class SampledWorld:
             near[0] -= 0.5 * (obj.size[0] if obj.size else 0.7)  # the table's near edge
             reach = in_reach(self.calibration, near)
         else:
-            reach = in_reach(self.calibration, object_position(obj, oi, step, seed, trial))
+            reach = in_reach(self.calibration, self._position(oi, step, seed, trial))
         return b.success_in_range if reach else b.success_out_of_range
 
     def context(self, step: int, seed: int, trial: int) -> np.ndarray:
@@ -354,7 +389,7 @@ class SampledWorld:
         if not np.all(np.isfinite(f)):
             return Outcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)
-        success = bool(rng_stream(seed, trial, step, RNG_SUCCESS, action).random() < p)
+        success = bool(self._draws(seed, trial, step)[1][action] < p)
         return Outcome(step, action, success, tuple(float(x) for x in f), *after)
 
 
