@@ -102,3 +102,83 @@ def test_compose_and_pinv_differentiate_with_autodiff():
 def test_compose_rejects_no_levels():
     with pytest.raises(ValueError):
         cb.compose([])
+
+
+# ------------------------------------------------------------------------------------------------
+# The systems: controller naming and outputs, scalar conversion, the predicate evaluator.
+# ------------------------------------------------------------------------------------------------
+
+def _reach_inputs(dut, context, target, found=1.0):
+    from dexter_drake import perception as P
+
+    sigma = np.zeros(P.STEREO_SIZE)
+    sigma[P.STEREO_FOUND], sigma[P.STEREO_X] = found, target
+    jac = np.zeros((6, 7))
+    jac[3:6, :3] = np.eye(3)
+    dut.GetInputPort("sigma").FixValue(context, sigma)
+    dut.GetInputPort("hand_pose").FixValue(context, np.concatenate([np.zeros(3), np.eye(3).ravel()]))
+    dut.GetInputPort("hand_jacobian").FixValue(context, jac.ravel())
+
+
+def test_controller_is_named_by_its_parts_and_descends():
+    from dexter_drake.systems.controllers import Controller, Gains, ReachLaw
+
+    dut = Controller(ReachLaw(7, sigma="stereo.blue", tau="left_arm", gains=Gains(0.5, 0.0, None)))
+    assert dut.get_name() == "reach(sigma=stereo.blue, tau=left_arm)" == dut.controller_name
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("enable").FixValue(context, [1.0])
+    _reach_inputs(dut, context, [0.1, -0.2, 0.3])
+    delta = dut.GetOutputPort("delta_tau").Eval(context)
+    np.testing.assert_allclose(delta[:3], 0.5 * np.array([0.1, -0.2, 0.3]), atol=1e-12)
+    assert np.all(delta[3:] == 0.0)
+    assert dut.GetOutputPort("phi").Eval(context)[0] == pytest.approx(0.5 * 0.14)
+    assert dut.GetOutputPort("defined").Eval(context)[0] == 1.0
+
+
+def test_controller_not_running_or_without_stimulus_outputs_exactly_zero():
+    from dexter_drake.systems.controllers import Controller, ReachLaw
+
+    dut = Controller(ReachLaw(7))
+    context = dut.CreateDefaultContext()
+    _reach_inputs(dut, context, [0.1, 0.0, 0.0])
+    dut.GetInputPort("enable").FixValue(context, [0.0])
+    assert np.all(dut.GetOutputPort("delta_tau").Eval(context) == 0.0)
+    assert dut.GetOutputPort("defined").Eval(context)[0] == 0.0
+    dut.GetInputPort("enable").FixValue(context, [1.0])
+    _reach_inputs(dut, context, [0.1, 0.0, 0.0], found=0.0)
+    assert np.all(dut.GetOutputPort("delta_tau").Eval(context) == 0.0)
+    assert dut.GetOutputPort("phi").Eval(context)[0] == 0.0
+
+
+def test_controllers_scalar_convert_for_linearize():
+    from dexter_drake.systems.controllers import Controller, PrioritizedComposite, LevelSpec, ReachLaw
+
+    for dut in (Controller(ReachLaw(7)), PrioritizedComposite(7, [LevelSpec("a", 3, tuple(range(7)))])):
+        converted = dut.ToAutoDiffXd()
+        assert converted.num_output_ports() == dut.num_output_ports()
+
+
+def test_predicate_evaluator_x_dash_0_1():
+    from dexter_drake.predicate import Predicate, QuiescenceConfig
+    from dexter_drake.systems.predicates import PredicateEvaluator
+
+    dut = PredicateEvaluator("c", QuiescenceConfig(epsilon=0.01, filter_time_constant=0.0, hold=0.1), period=0.05)
+    context = dut.CreateDefaultContext()
+
+    def step(phi, defined=1.0, enable=1.0):
+        dut.GetInputPort("phi").FixValue(context, [phi])
+        dut.GetInputPort("defined").FixValue(context, [defined])
+        dut.GetInputPort("enable").FixValue(context, [enable])
+        context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector())
+        return dut.predicate(context)
+
+    assert step(1.0, enable=0.0) == Predicate.UNKNOWN
+    assert step(1.0, defined=0.0) == Predicate.UNDEFINED
+    seen = [step(1.0 * 0.5 ** k) for k in range(30)]
+    assert seen[0] == Predicate.TRANSIENT and seen[-1] == Predicate.QUIESCENT
+    first_one = seen.index(Predicate.QUIESCENT)
+    assert all(p == Predicate.TRANSIENT for p in seen[:first_one])
+    assert all(p == Predicate.QUIESCENT for p in seen[first_one:])  # no chatter
+    assert dut.GetOutputPort("predicate").Eval(context)[0] == 1.0
+    assert np.isfinite(dut.GetOutputPort("phi_dot").Eval(context)[0])
+    assert step(np.nan) == Predicate.UNDEFINED and dut.GetOutputPort("phi_dot").Eval(context)[0] == 0.0
