@@ -4,7 +4,7 @@
                  --out FILE [--mode robot|recorded] [--scenario FILE] [--transitions FILE]
                  [--curve FILE.png]
     dexter-drake run-schema "REACHTOUCH(red)" [--scenario FILE] [--seed S] [--json]
-                 [--record FILE.html] [--policy FILE]
+                 [--record FILE.html] [--policy FILE | --fig2] [--placement X,Y,Z]
 
 `learn-schema` learns a schema from scratch with Q-learning and the MMI reward
 and writes the policy JSON (states, actions, Q values, seed, versions) and the
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -87,6 +88,10 @@ def register(subparsers) -> None:
     run.add_argument("--record", default=None, metavar="FILE.html", help="write a Meshcat replay")
     run.add_argument("--policy", default=None, metavar="FILE",
                      help="policy JSON (default: the shipped learned policy)")
+    run.add_argument("--fig2", action="store_true",
+                     help="run Fig. 2's policy written as a Q table instead of a learned one")
+    run.add_argument("--placement", default=None, metavar="X,Y,Z",
+                     help="REACHTOUCH: put the target ball here first (m, world)")
     run.set_defaults(func=_cmd_run)
     _register_graph_targets()
 
@@ -152,12 +157,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
         name, colour = parse_behaviour(args.behaviour)
     except ValueError as e:
         raise ConfigError("<command line>", "behaviour", str(e)) from None
-    policy = load_policy(args.policy, expect_schema=name) if args.policy else load_shipped_policy(name)
+    if args.fig2 and args.policy:
+        raise ConfigError("<command line>", "--fig2", "give either --fig2 or --policy")
+    if args.fig2:
+        from dexter_drake.policy_io import SchemaPolicy
+        from dexter_drake.schema import get_schema
+        from dexter_drake.schema_learning import reference_learner
+
+        spec = get_schema(name)
+        policy = SchemaPolicy(spec, reference_learner(spec), colour, 0, 0, "model")
+    else:
+        policy = load_policy(args.policy, expect_schema=name) if args.policy else load_shipped_policy(name)
     if args.record and not args.record.endswith(".html"):
         raise ConfigError("<command line>", "--record", "must be an .html file")
+    placement = None
+    if args.placement:
+        try:
+            placement = [float(x) for x in args.placement.split(",")]
+        except ValueError:
+            placement = []
+        if len(placement) != 3 or not all(map(math.isfinite, placement)):
+            raise ConfigError("<command line>", "--placement", "must be three finite numbers x,y,z (m)")
     from dexter_drake.diagrams.schema import run_on_robot
 
-    result = run_on_robot(policy, colour, args.scenario, seed=args.seed, record=args.record)
+    result = run_on_robot(policy, colour, args.scenario, seed=args.seed, record=args.record,
+                          placement=placement)
     if args.json:
         print(json.dumps(result.to_json(), allow_nan=False))
     else:

@@ -317,12 +317,13 @@ class ApproachReference(LeafSystem):
         """x raised by h(d) (m, world)."""
         d = float(np.linalg.norm(np.asarray(palm[:2], float) - np.asarray(target[:2], float)))
         out = np.array(target, dtype=float, copy=True)
-        out[2] += self._offset + min(self._slope * d, self._rise)
-        if self._shoulder is not None:
+        beyond = self._shoulder is not None and float(np.linalg.norm(out - self._shoulder)) > self._radius
+        # Beyond reach the hand never gets over the target: a fixed, fully raised
+        # reference (not one that moves with the hand) lets the reach settle.
+        out[2] += self._offset + (self._rise if beyond else min(self._slope * d, self._rise))
+        if beyond:
             r = out - self._shoulder
-            n = float(np.linalg.norm(r))
-            if n > self._radius:
-                out = self._shoulder + r * (self._radius / n)
+            out = self._shoulder + r * (self._radius / float(np.linalg.norm(r)))
         return out
 
     def _read(self, context):
