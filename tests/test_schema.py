@@ -164,3 +164,18 @@ def test_policy_system_nan_inputs_read_as_unknown_and_nothing_nan_leaves():
     diagram.GetInputPort("run").FixValue(context, [0.0])
     simulator.AdvanceTo(0.8)
     assert dut.GetOutputPort("predicate").Eval(sub)[0] == Predicate.UNKNOWN
+
+
+def test_fig2_graphs_and_the_graph_command(tmp_path):
+    from dexter_drake.cli import main
+    from dexter_drake.schema_graph import reference_graph
+
+    dut = reference_graph(REACHTOUCH)
+    text = dut.to_string()
+    for state in ("XXX", "X--", "1XX", "X0-", "X00", "X01", "X1-", "-XX"):
+        assert f'"({state})"' in text
+    assert "r_mmi = +1" in text and "SEARCHTRACK" in text and "c_reach ◁ c_touch" in text
+    assert text.count("r_mmi = +1") == 1  # one rewarding event: the touch
+    out = tmp_path / "rt.dot"
+    assert main(["graph", "schema", "reachtouch", "--out", str(out)]) == 0
+    assert "(X01)" in out.read_text()

@@ -83,3 +83,28 @@ def test_learning_in_drake_events_on_a_live_simulator(tmp_path):
     plot = tmp_path / "curve.png"
     plot_learning_curve({"SEARCHTRACK(green)": [r.mmi_reward for r in results]}, plot)
     assert plot.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("schema", ["SEARCHTRACK"])
+def test_recorded_robot_transitions_relearn_fig2_in_8_of_10_seeds(schema, tmp_path):
+    """The `recorded` mode of learn-schema: Q-learning with the MMI from scratch on the
+    predicate transitions recorded while the shipped policy was learned on the station."""
+    from dexter_drake.cli import main
+    from dexter_drake.policy_io import load_policy, load_shipped_policy
+
+    shipped = load_shipped_policy(schema)
+    assert shipped.mode == "robot" and shipped.recorded
+    spec = shipped.spec
+    model = TransitionModel.from_json(spec, shipped.recorded)
+    recovered = 0
+    for seed in range(10):
+        dut = learn_on_model(spec, model, EPISODES, seed)
+        recovered += matches_reference(spec, dut.learner.policy(spec))
+    assert recovered >= 8
+    # The same through the CLI, with the learning curve written as a plot.
+    out = tmp_path / "relearned.json"
+    assert main(["learn-schema", schema.lower(), "--colour", shipped.colour, "--mode", "recorded",
+                 "--episodes", str(EPISODES), "--seed", "3", "--out", str(out)]) == 0
+    again = load_policy(out, expect_schema=schema)
+    assert again.mode == "recorded" and len(again.curve) == EPISODES
+    assert out.with_suffix(".png").stat().st_size > 1000
