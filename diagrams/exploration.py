@@ -120,7 +120,10 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     behaviours = Behaviours(config.actions)
     learners, source = schema_learners(learners)
     settings = settings or S.PredicateSettings.default()
-    station = make_station(scenario, meshcat)
+    # Perception segments colour only (paper, Sec. IV-A): depth is rendered
+    # only if something reads it, never at the camera rate.
+    station = make_station(dataclasses.replace(scenario, cameras=dataclasses.replace(
+        scenario.cameras, sample_depth=False)), meshcat)
     builder = DiagramBuilder()
     sd = builder.AddNamedSystem("station", station.diagram)
     cam = station.info.cameras["left_camera"]
