@@ -140,6 +140,8 @@ class SchemaExecutor:
 class PredicateSettings:
     """Quiescence detectors of the schema's controllers (epsilon_phi in phi units per s).
 
+    The default is the control layer's (`dexter_drake.diagrams.control.PREDICATE_CONFIGS`).
+
     Attributes:
         saccade, track, reach, touch: `dexter_drake.predicate.QuiescenceConfig`
             of each controller's predicate. phi units: saccade rad^2, track
@@ -155,11 +157,10 @@ class PredicateSettings:
     def default() -> "PredicateSettings":
         from dexter_drake.predicate import QuiescenceConfig
 
-        return PredicateSettings(
-            saccade=QuiescenceConfig(epsilon=2e-3, filter_time_constant=0.08, hold=0.12, release=0.08),
-            track=QuiescenceConfig(epsilon=30.0, filter_time_constant=0.1, hold=0.3, release=0.1),
-            reach=QuiescenceConfig(epsilon=2e-4, filter_time_constant=0.1, hold=0.4, release=0.1),
-            touch=QuiescenceConfig(epsilon=0.5, filter_time_constant=0.1, hold=0.3, release=0.1))
+        from dexter_drake.diagrams.control import PREDICATE_CONFIGS
+
+        del QuiescenceConfig
+        return PredicateSettings(**{k: PREDICATE_CONFIGS[k] for k in ("saccade", "track", "reach", "touch")})
 
 
 #: REACHTOUCH's reach reference (systems.schema_policy.ApproachReference):
@@ -377,27 +378,40 @@ def grasp_offset(station, side: str) -> np.ndarray:
 
 def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings: PredicateSettings,
                    enable_reach, enable_touch):
-    """c_reach ◁ c_touch on one side: reach on the arm, touch on the hand; returns predicates."""
+    """c_reach ◁ c_touch on one side: reach on the arm, touch on the hand; returns predicates.
+
+    The touch and the hand's kinematics are set up as in the control layer
+    (`dexter_drake.diagrams.control`): its touch parameters (servo stiffness of
+    the soft hand), the fingers' closed positions, fingertip Jacobians with
+    respect to hand and arm (so reach ◁ touch projects the reach out of the
+    fingertip forces), and its reference leads.
+    """
     from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
-    from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite, ReachLaw, TouchLaw
-    from dexter_drake.systems.schema_policy import ApproachReference, HandTipKinematics
-
-    from dexter_drake.systems.controllers import FramePoint, ResourceKinematics
+    from dexter_drake.diagrams import control
+    from dexter_drake.resources import ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS
+    from dexter_drake.systems.controllers import (Controller, Coupling, FramePoint, LevelSpec,
+                                                  PrioritizedComposite, ReachLaw, ReferenceIntegrator,
+                                                  ResourceKinematics, TouchLaw)
+    from dexter_drake.systems.schema_policy import ApproachReference
 
     arm, hand = f"{side}_arm", f"{side}_hand"
     res = station.info.resources[arm]
-    na, nh = res.size, station.info.resources[hand].size
+    hres = station.info.resources[hand]
+    na, nh = res.size, hres.size
     palm_instance, palm_frame = res.frames["palm"]
     arm_kin = builder.AddNamedSystem(f"{arm}_kinematics", ResourceKinematics(
-        station.plant, list(res.joint_names),
+        station.plant, list(ARM_JOINTS),
         [FramePoint("grasp", palm_frame, palm_instance, tuple(grasp_offset(station, side)))],
-        [], station.plant.GetModelInstanceName(res.model_instance)))
+        model_instance=arm))
     builder.Connect(sd.GetOutputPort(f"{arm}.position_measured"), arm_kin.GetInputPort("position"))
-    tips = ["finger1_tip", "finger2_tip", "finger3_tip"]
-    hand_kin = builder.AddSystem(HandTipKinematics(station.plant, res, station.info.resources[hand]))
-    builder.Connect(sd.GetOutputPort(f"{arm}.position_measured"), hand_kin.GetInputPort("arm_position"))
-    builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), hand_kin.GetInputPort("hand_position"))
+    tips = [FramePoint(f"tip{i}", f"finger{i}_tip", hand, (0.0, 0.0, 0.006)) for i in (1, 2, 3)]
+    hand_kin = builder.AddNamedSystem(f"{hand}_kinematics", ResourceKinematics(
+        station.plant, list(HAND_JOINTS), tips, [Coupling(*c) for c in HAND_COUPLERS], model_instance=hand,
+        base_joints=list(ARM_JOINTS), base_model_instance=arm))
+    builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), hand_kin.GetInputPort("position"))
+    builder.Connect(sd.GetOutputPort(f"{arm}.position_measured"), hand_kin.GetInputPort("base_position"))
+
     reach = builder.AddSystem(Controller(ReachLaw(na, sigma=f"stereo.{colour}", tau=arm, gains=_reach_gains())))
     shoulder = station.plant.GetFrameByName("dh_base", res.model_instance).CalcPoseInWorld(
         station.plant.CreateDefaultContext()).translation()
@@ -409,25 +423,35 @@ def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings:
     builder.Connect(approach.GetOutputPort("stereo"), reach.GetInputPort("sigma"))
     builder.Connect(arm_kin.GetOutputPort("grasp_pose"), reach.GetInputPort("hand_pose"))
     builder.Connect(arm_kin.GetOutputPort("grasp_jacobian"), reach.GetInputPort("hand_jacobian"))
-    joints = station.info.resources[hand].joint_names
-    closing = [joints.index(j) for j in ("f1_inner", "f2_inner", "f3_inner")]
-    touch = builder.AddSystem(Controller(TouchLaw(nh, closing, sigma=f"fingertips.{side}", tau=hand)))
+
+    closed = tuple(float(v) for v in hres.position_upper[1:4])
+    touch = builder.AddSystem(Controller(TouchLaw(
+        nh, closing_joints=[1, 2, 3], sigma=f"fingertips.{side}", tau=hand, n_base=na, closed=closed,
+        params=control.touch_parameters(hand))))
     builder.Connect(sd.GetOutputPort(f"{hand}.fingertip_forces"), touch.GetInputPort("sigma"))
-    if touch.HasInputPort("position"):  # the guarded closing move reads the hand's joints
-        builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), touch.GetInputPort("position"))
-    for i, tip in enumerate(tips):
-        builder.Connect(hand_kin.GetOutputPort(f"tip{i + 1}_jacobian"), touch.GetInputPort(f"tip{i + 1}_jacobian"))
+    builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), touch.GetInputPort("position"))
+    for i in (1, 2, 3):
+        builder.Connect(hand_kin.GetOutputPort(f"tip{i}_jacobian"), touch.GetInputPort(f"tip{i}_jacobian"))
+        builder.Connect(hand_kin.GetOutputPort(f"tip{i}_base_jacobian"),
+                        touch.GetInputPort(f"tip{i}_base_jacobian"))
+
+    hand_cols = tuple(range(na, na + nh))
     composite = builder.AddNamedSystem(f"c_reach◁c_touch[{side}]", PrioritizedComposite(
-        na + nh, [LevelSpec("touch", len(tips), tuple(range(na, na + nh))),
-                  LevelSpec("reach", 3, tuple(range(na)))], ratio=REACH_TOUCH_RATIO))
+        na + nh, [LevelSpec("touch", 3, (*hand_cols, *range(na)), nh),
+                  LevelSpec("reach", 3, tuple(range(na)))], REACH_TOUCH_RATIO))
     for lv, ctrl in (("touch", touch), ("reach", reach)):
         builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))
         builder.Connect(ctrl.GetOutputPort("task_jacobian"), composite.GetInputPort(f"{lv}_task_jacobian"))
         builder.Connect(ctrl.GetOutputPort("defined"), composite.GetInputPort(f"{lv}_defined"))
     split = builder.AddNamedSystem(f"{side}_split_delta", Demultiplexer([na, nh]))
     builder.Connect(composite.GetOutputPort("delta_tau"), split.get_input_port())
-    for k, res in enumerate((arm, hand)):
-        integ = _integrator(builder, station, sd, res)
+    for k, r in enumerate((arm, hand)):
+        rr = station.info.resources[r]
+        integ = builder.AddNamedSystem(f"{r}_reference", ReferenceIntegrator(
+            rr.size, lower=rr.position_lower, upper=rr.position_upper,
+            max_lead=control.HAND_MAX_LEAD if r == hand else control.ARM_MAX_LEAD))
+        builder.Connect(sd.GetOutputPort(f"{r}.position_measured"), integ.GetInputPort("position_measured"))
+        builder.Connect(integ.GetOutputPort("position"), sd.GetInputPort(f"{r}.position"))
         builder.Connect(split.get_output_port(k), integ.GetInputPort("delta_tau"))
     p_reach = _predicate(builder, reach, settings.reach, enable_reach)
     p_touch = _predicate(builder, touch, settings.touch, enable_touch)
