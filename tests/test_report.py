@@ -1,0 +1,61 @@
+"""`dexter-drake report`: docs/results.md from result folders."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dexter_drake.errors import ConfigError
+from dexter_drake.report import load_summaries, write_report
+
+
+def _summary(mode: str, order, counts, physics=None):
+    names = ["REACHTOUCH(red)", "REACHTOUCH(yellow)", "REACHTOUCH(blue)", "NOOP"]
+    s = {"experiment": "three-objects", "mode": mode, "trials": 5, "actions": 100, "seed": 0,
+         "action_names": names, "habituation_step": 31,
+         "actions_before_quiescence": dict(zip(names[:3], counts)),
+         "selection_rate": {n: [0.25] * 100 for n in names},
+         "headline": {"habituation_step": 31, "order_by_count": order}}
+    if physics:
+        s["physics"] = physics
+    return s
+
+
+def _folder(tmp_path, mode, summary, figure=True):
+    folder = tmp_path / mode / "three-objects"
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    if figure:
+        (folder / "fig_reward.png").write_bytes(b"\x89PNG fake")
+    return tmp_path / mode
+
+
+def test_report_sets_modes_beside_the_paper(tmp_path):
+    order = ["REACHTOUCH(red)", "REACHTOUCH(yellow)", "REACHTOUCH(blue)"]
+    physics = {"trials": [0], "wall_s_per_action": 12.5, "real_time_factor": 0.3, "policy_source": ["shipped"],
+               "behaviours": {"REACHTOUCH(red)": {"executions": 9, "mmi_success_rate": 0.75,
+                                                  "features_defined_rate": 1.0}}}
+    folders = {"sampled": _folder(tmp_path, "sampled", _summary("sampled", order, [6.5, 19.0, 26.0])),
+               "physics": _folder(tmp_path, "physics", _summary("physics", order[::-1], [3.0, 4.0, 5.0], physics))}
+    out = tmp_path / "docs" / "results.md"
+    dut = write_report(folders, out)
+    assert out.read_text() == dut
+    assert "| executions before quiescence, REACHTOUCH(blue) | 27 | 26 | 5 |" in dut
+    assert "| order by executions before quiescence | red < yellow < blue | red < yellow < blue | " \
+           "blue < yellow < red |" in dut
+    assert "Physics shows the sampled world's ordering: **no" in dut
+    assert "12.5 s wall per action, real-time factor 0.3" in dut
+    assert "| REACHTOUCH(red) | 9 | 0.75 | 1 |" in dut
+    assert (tmp_path / "docs" / "results" / "physics" / "three-objects" / "fig_reward.png").is_file()
+    assert "](results/sampled/three-objects/fig_reward.png)" in dut
+
+
+def test_report_rejects_missing_folders(tmp_path):
+    with pytest.raises(ConfigError, match="no such result folder"):
+        load_summaries(tmp_path / "nowhere", "--physics")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="summary.json"):
+        load_summaries(tmp_path / "empty", "--paper")
+    with pytest.raises(ConfigError):
+        write_report({}, tmp_path / "r.md")
