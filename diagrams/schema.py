@@ -707,9 +707,12 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
         curve.append(result.mmi_reward)
         transitions += result.transitions
         results.append(result)
+        line = (f"{spec.name}({colour}) episode {episode}/{episodes}: {result.outcome.value:9s} "
+                f"mean MMI {np.mean(curve):.2f}")
         if progress:
-            print(f"\r{spec.name}({colour}) episode {episode}/{episodes}: {result.outcome.value:9s} "
-                  f"mean MMI {np.mean(curve):.2f}", end="", file=sys.stderr, flush=True)
+            print(f"\r{line}", end="", file=sys.stderr, flush=True)
+        elif episode % 10 == 0 or episode == episodes:
+            print(line, file=sys.stderr, flush=True)
     if progress:
         print(file=sys.stderr)
     return RobotLearning(learner.copy(), curve, transitions, results, scenario_name)
