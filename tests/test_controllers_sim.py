@@ -17,6 +17,7 @@ from dexter_drake.predicate import Predicate
 
 SCENARIO = """
 name: control_test
+cameras: {sample_depth: false}
 objects:
   - {name: table, colour: green, shape: table, position: [0.62, 0.0, 0.75], size: [0.70, 1.10, 0.04]}
   - {name: red_ball, colour: red, shape: ball, position: [0.80, 0.0, 0.79], size: [0.04]}
@@ -25,6 +26,7 @@ STARTS = 10
 BALL_RADIUS = 0.04
 TABLE_TOP = 0.75
 REACH_OFFSET = (0.0, -0.12, 0.05)  # palm beside the ball, not between it and the cameras
+CAMERA = P.CameraModel(320, 240, 0.9)
 
 
 @pytest.fixture(scope="module")
@@ -289,6 +291,12 @@ def test_station_perception_matches_ground_truth(rig):
         distance = np.linalg.norm(truth - np.array([0.0, 0.0, 1.5]))
         assert 0.8 < distance < 1.3
         assert np.linalg.norm(stereo[P.STEREO_X] - truth) < 0.01, (trial, stereo[P.STEREO_X], truth)
+        # Each centroid within the pixel size of 1 cm at the ball's depth of the true centre's projection.
+        for side in ("left", "right"):
+            X_WC = cs.diagram.GetOutputPort(f"{side}_camera.pose").Eval(context)
+            p_C = X_WC.inverse().multiply(truth)
+            blob = _out(cs, context, f"perception.red.{side}_blob")
+            assert np.linalg.norm(blob[P.BLOB_U:P.BLOB_V + 1] - CAMERA.project(p_C)) < CAMERA.focal * 0.01 / p_C[2]
         assert stereo[P.STEREO_VOLUME] == pytest.approx(4 / 3 * math.pi * BALL_RADIUS ** 3, rel=0.35)
     # A rolling ball: the triangulated velocity within 10 % of the true one.
     ball = np.array([0.8, -0.2, TABLE_TOP + BALL_RADIUS])
@@ -297,7 +305,7 @@ def test_station_perception_matches_ground_truth(rig):
     v = np.array([0.0, 0.2, 0.0])
     from pydrake.multibody.math import SpatialVelocity
     omega = np.cross(np.array([0.0, 0.0, 1.0]), v) / BALL_RADIUS  # rolling without slipping
-    plant.SetFreeBodySpatialVelocity(body, SpatialVelocity(omega, v), cs.station.plant_context(context))
+    plant.SetFreeBodySpatialVelocity(cs.station.plant_context(context), body, SpatialVelocity(omega, v))
     simulator.AdvanceTo(1.2)
     stereo = _out(cs, context, "perception.red.stereo")
     true_v = plant.EvalBodySpatialVelocityInWorld(cs.station.plant_context(context), body).translational()
