@@ -20,8 +20,6 @@ from __future__ import annotations
 import os
 import time
 
-import numpy as np
-
 os.environ.setdefault("LP_NUM_THREADS", "1")
 
 

@@ -222,7 +222,7 @@ def _sampled(build_for: Callable, pairs, phi_floor: float):
 # ----------------------------------------------------------------------------------------------
 
 def saccade_law(gains=None, target=(0.3, -0.4)):
-    from dexter_drake.systems.controllers import Gains, SaccadeLaw
+    from dexter_drake.systems.controllers import SaccadeLaw
 
     kw = {} if gains is None else {"gains": gains}
     return SaccadeLaw(len(HEAD_JOINTS), retarget=False, target=target, **kw)

@@ -35,8 +35,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Sequence
 
-import numpy as np
-
 from dexter_drake import perception as P
 from dexter_drake.colours import colour as colour_class
 from dexter_drake.predicate import Predicate, QuiescenceConfig

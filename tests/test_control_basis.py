@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff, ExtractGradient, ExtractValue
+from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
 from dexter_drake import control_basis as cb
 
