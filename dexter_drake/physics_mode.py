@@ -53,7 +53,8 @@ def _physics_one(args) -> dict:
         "policy_source": t.policy_source,
         "action_sim_s": [float(x) for x in t.action_sim_s],
         "outcomes": [{"request_id": int(o.request_id), "action": int(o.action), "success": bool(o.success),
-                      "features": [float(x) for x in o.features], "defined": [bool(d) for d in o.defined]}
+                      "features": [float(x) for x in o.features], "defined": [bool(d) for d in o.defined],
+                      "context": [[float(x) if np.isfinite(x) else None for x in row] for row in o.context]}
                      for o in t.outcomes],
         "records": [(rec.behaviour, bool(rec.success), tuple(float(x) for x in rec.features))
                     for rec in t.records],

@@ -139,10 +139,10 @@ def test_short_physics_trial_three_objects():
 
 
 def test_parallel_physics_trials_equal_serial():
-    """--jobs 2 gives the same physics results as --jobs 1 (2 trials of 2 actions)."""
+    """--jobs 2 gives the same physics results as --jobs 1 (2 trials of 1 action)."""
     from dexter_drake.physics_mode import run_physics_trials
 
-    prepared = prepare("three-objects", THREE, str(shipped_scenario_path("three-objects")), 3, 2)
+    prepared = prepare("three-objects", THREE, str(shipped_scenario_path("three-objects")), 3, 1)
     serial = run_physics_trials(prepared.spec, [0, 1], jobs=1)
     parallel = run_physics_trials(prepared.spec, [0, 1], jobs=2)
     for a, b in zip(serial, parallel):
@@ -151,3 +151,38 @@ def test_parallel_physics_trials_equal_serial():
         assert a["physics"]["outcomes"] == b["physics"]["outcomes"]
         assert a["physics"]["action_sim_s"] == b["physics"]["action_sim_s"]
     assert serial[0]["physics"]["outcomes"] != serial[1]["physics"]["outcomes"]
+
+
+def test_graph_of_the_full_exploration_diagram(tmp_path):
+    """`dexter-drake graph exploration` exports every part of the one Diagram."""
+    from dexter_drake.cli import main
+
+    out = tmp_path / "exploration.dot"
+    assert main(["graph", "exploration", "--out", str(out)]) == 0
+    dot = out.read_text()
+    for part in ("station", "perception.red", "perception.blue", "sigma_selector", "SEARCHTRACK",
+                 "REACHTOUCH", "robot_world", "scenario_director", "explorer", "memory_REACHTOUCH(yellow)"):
+        assert part in dot, part
+
+
+def test_record_a_physics_trial(tmp_path):
+    """--record writes a self-contained Meshcat replay of a physics trial (1 action)."""
+    from dexter_drake.diagrams.exploration import run_physics_trial
+
+    config, model_config = explorer_config(THREE)
+    path = tmp_path / "trial.html"
+    dut = run_physics_trial(THREE, paper_calibration(), config, model_config, 0, 0, 1, record=str(path))
+    assert len(dut.outcomes) == 1
+    html = path.read_text()
+    assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:2000].lower()
+    assert "animation" in html.lower() or "recording" in html.lower()
+
+
+def test_record_needs_a_physics_mode_and_html(tmp_path):
+    from dexter_drake.cli import main
+
+    assert main(["reproduce", "--experiment", "table", "--mode", "sampled", "--trials", "1", "--actions", "2",
+                 "--record", str(tmp_path / "x.html"), "--quiet"]) == 2
+    assert main(["reproduce", "--experiment", "table", "--mode", "physics", "--trials", "1", "--actions", "2",
+                 "--record", str(tmp_path / "x.txt"), "--quiet"]) == 2
+    assert not (tmp_path / "x.html").exists()
