@@ -39,13 +39,14 @@ def _array_fields() -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(TrialResult) if f.name != "models")
 
 
-def _physics_one(args) -> dict:
+def _physics_one(args, on_action: Callable[[], None] | None = None) -> dict:
     """Worker: one physics trial; plain data back (picklable)."""
     spec, trial, record = args
     from dexter_drake.diagrams.exploration import run_physics_trial
 
     t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, trial,
-                          spec.actions, record=record)
+                          spec.actions, record=record,
+                          on_action=(lambda k, rec: on_action()) if on_action else None)
     r = t.result
     out = {k: getattr(r, k) for k in _array_fields()}
     out["physics"] = {
@@ -62,19 +63,19 @@ def _physics_one(args) -> dict:
     return out
 
 
-def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[], None] | None = None,
+def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[int], None] | None = None,
                        record: str | None = None) -> list[dict]:
     """Runs the given physics trials, in `jobs` spawned processes; results in trial order.
 
-    `record` (an .html path) records the first trial in Meshcat.
+    `progress(n)` is called with n actions done (serial: after every action;
+    in a pool: a whole trial at a time). `record` (an .html path) records the
+    first trial in Meshcat.
     """
     tasks = [(spec, t, record if k == 0 else None) for k, t in enumerate(trials)]
     if jobs <= 1 or len(tasks) <= 1:
         results = []
         for task in tasks:
-            results.append(_physics_one(task))
-            if progress:
-                progress()
+            results.append(_physics_one(task, (lambda: progress(1)) if progress else None))
         return results
     ctx = multiprocessing.get_context("spawn")
     results = []
@@ -82,11 +83,11 @@ def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callabl
         for r in pool.imap(_physics_one, tasks, chunksize=1):
             results.append(r)
             if progress:
-                progress()
+                progress(spec.actions)
     return results
 
 
-def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[], None] | None = None) -> list[dict]:
+def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[int], None] | None = None) -> list[dict]:
     """Sampled-world trials with the given trial indices (the same draws as in
     `--mode sampled` for those indices), in trial order."""
     from dexter_drake.reproduce import _run_one
@@ -97,14 +98,14 @@ def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[]
         for task in tasks:
             results.append(_run_one(task))
             if progress:
-                progress()
+                progress(spec.actions)
         return results
     ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(processes=min(jobs, len(tasks))) as pool:
         for r in pool.imap(_run_one, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
             results.append(r)
             if progress:
-                progress()
+                progress(spec.actions)
     return results
 
 
@@ -161,7 +162,8 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     from dexter_drake import reproduce as R
 
     spec = prepared.spec
-    bar = R.ProgressBar(trials, f"{prepared.experiment:>15} ({mode})") if show_progress else None
+    # The bar counts actions: a physics action takes seconds, a sampled trial milliseconds.
+    bar = R.ProgressBar(trials * spec.actions, f"{prepared.experiment:>15} ({mode}, actions)") if show_progress else None
     tick = bar.update if bar else None
     extra: dict = {}
     if mode == "physics":
