@@ -53,7 +53,6 @@ class ScenarioDirector(LeafSystem):
         self.DeclareStateOutputPort("scene_applied", self._applied)
         self._station = None
         self._integrators: dict[str, object] = {}
-        self.log: list[tuple[int, list[Placement]]] = []
 
     def bind(self, station, integrators: Mapping[str, object]) -> None:
         """Gives the director the station it acts on and the reference integrators
@@ -100,5 +99,4 @@ class ScenarioDirector(LeafSystem):
             if integ is not None:
                 integ.set_reference(integ.GetMyMutableContextFromRoot(root_context), q)
         self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(np.array([float(step)]))
-        self.log.append((step, placements))
         return placements
