@@ -62,23 +62,29 @@ class PhysicsExploration:
 
 
 def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
-    """The schemas' learners: given, else the shipped learned policies, else Fig. 2's.
+    """The schemas' learners: given, else each schema's shipped learned policy, else Fig. 2's.
 
-    Returns ({schema: Learner}, source) with source "given", "shipped" or
-    "reference" (Fig. 2's policy as a Q table, when no learned policy ships yet).
+    Returns ({schema: Learner}, source), source naming where each came from,
+    e.g. "SEARCHTRACK: shipped, REACHTOUCH: reference" ("reference": Fig. 2's
+    policy as a Q table, `schema_learning.reference_learner`, used while no
+    learned policy ships for that schema).
     """
     from dexter_drake.errors import ConfigError
+    from dexter_drake.policy_io import load_shipped_policy
     from dexter_drake.schema import get_schema
     from dexter_drake.schema_learning import reference_learner
 
-    if learners:
-        return dict(learners), "given"
-    try:
-        from dexter_drake.policy_io import load_shipped_policy
-
-        return {s: load_shipped_policy(s).learner for s in ("SEARCHTRACK", "REACHTOUCH")}, "shipped"
-    except ConfigError:
-        return {s: reference_learner(get_schema(s)) for s in ("SEARCHTRACK", "REACHTOUCH")}, "reference"
+    out, where = {}, []
+    for s in ("SEARCHTRACK", "REACHTOUCH"):
+        if learners and s in learners:
+            out[s], src = learners[s], "given"
+        else:
+            try:
+                out[s], src = load_shipped_policy(s).learner, "shipped"
+            except ConfigError:
+                out[s], src = reference_learner(get_schema(s)), "reference"
+        where.append(f"{s}: {src}")
+    return out, ", ".join(where)
 
 
 def build_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
