@@ -79,12 +79,16 @@ class Component:
         controller: the control-basis potential it runs ("saccade", "track",
             "reach", "touch"), or the sub-schema's name for SCHEMA components.
         description: what the controller does, for docs and graphs.
+        always_defined: its sigma is always measured (the head's joints for
+            the saccade), so a "-" from it can only mean that the controller
+            has not set itself up yet (the saccade before its first target).
     """
 
     name: str
     modality: Modality
     controller: str
     description: str = ""
+    always_defined: bool = False
 
     @property
     def is_schema(self) -> bool:
@@ -297,7 +301,8 @@ def schema_predicate(running: bool, outcome: Outcome | None) -> Predicate:
 # The two schemas of Fig. 2.
 
 SACCADE = Component("saccade", Modality.PROPRIOCEPTIVE, "saccade",
-                    "moves the pan/tilt head to unexplored gaze directions; sigma = head joints")
+                    "moves the pan/tilt head to unexplored gaze directions; sigma = head joints",
+                    always_defined=True)
 TRACK = Component("track", Modality.VISUAL, "track",
                   "centres the colour blob in both images; sigma = image centroids u")
 REACH = Component("reach", Modality.PROPRIOCEPTIVE, "reach",

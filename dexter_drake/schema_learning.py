@@ -288,7 +288,9 @@ def settling(spec: SchemaSpec, key: str, action: int) -> bool:
 
     True when a component the action runs still reads X (its controller has not
     produced a predicate yet: states seen then are artefacts of update order),
-    or a sub-schema it runs reads 0: a sub-schema is a temporally extended
+    or "-" although its sigma is always measured (`Component.always_defined`:
+    the saccade before it has chosen its first target), or a sub-schema it runs
+    reads 0: a sub-schema is a temporally extended
     action, invoked "until such a feature is found and tracked" (Fig. 2), so
     its parent does not decide while it runs.
     """
@@ -297,6 +299,7 @@ def settling(spec: SchemaSpec, key: str, action: int) -> bool:
     mask = spec.running_mask(action)
     for i, c in enumerate(spec.components):
         if mask[i] and (key[i] == Predicate.UNKNOWN.symbol
+                        or (c.always_defined and key[i] == Predicate.UNDEFINED.symbol)
                         or (c.is_schema and key[i] == Predicate.TRANSIENT.symbol)):
             return True
     return False

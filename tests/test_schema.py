@@ -179,3 +179,11 @@ def test_fig2_graphs_and_the_graph_command(tmp_path):
     out = tmp_path / "rt.dot"
     assert main(["graph", "schema", "reachtouch", "--out", str(out)]) == 0
     assert "(X01)" in out.read_text()
+
+
+def test_saccade_start_up_is_not_a_decision_state():
+    # On the station c_saccade reads "-" for one control period, before it has chosen its
+    # first target; its sigma (the head joints) is always measured, so that is start-up.
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.04, "--"), (0.08, "-X"), (0.12, "0X")])
+    assert [r.decision for r in runs] == [1, 1, 1, 2]
+    assert runs[-1].history[0].state == "XX" and runs[-1].history[0].next_state == "0X"
