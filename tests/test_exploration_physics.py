@@ -165,17 +165,23 @@ def test_graph_of_the_full_exploration_diagram(tmp_path):
         assert part in dot, part
 
 
-def test_record_a_physics_trial(tmp_path):
-    """--record writes a self-contained Meshcat replay of a physics trial (1 action)."""
-    from dexter_drake.diagrams.exploration import run_physics_trial
+def test_physics_mode_cli_with_record(tmp_path):
+    """`reproduce --mode physics --record`: a Meshcat replay, summary.json with the physics
+    costs, and every physics outcome (1 trial of 1 action)."""
+    import json
 
-    config, model_config = explorer_config(THREE)
-    path = tmp_path / "trial.html"
-    dut = run_physics_trial(THREE, paper_calibration(), config, model_config, 0, 0, 1, record=str(path))
-    assert len(dut.outcomes) == 1
-    html = path.read_text()
-    assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:2000].lower()
-    assert "animation" in html.lower() or "recording" in html.lower()
+    from dexter_drake.cli import main
+
+    html = tmp_path / "trial.html"
+    assert main(["reproduce", "--experiment", "three-objects", "--mode", "physics", "--trials", "1",
+                 "--actions", "1", "--record", str(html), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    text = html.read_text()
+    assert "<html" in text[:2000].lower() and len(text) > 10000
+    summary = json.loads((tmp_path / "out" / "three-objects" / "summary.json").read_text())
+    assert summary["mode"] == "physics" and summary["trials"] == 1
+    assert summary["physics"]["wall_s_per_action"] > 0.0 and summary["physics"]["real_time_factor"] > 0.0
+    outcomes = json.loads((tmp_path / "out" / "three-objects" / "physics_outcomes.json").read_text())
+    assert [o["request_id"] for o in outcomes[0]["outcomes"]] == [0]
 
 
 def test_record_needs_a_physics_mode_and_html(tmp_path):
