@@ -438,11 +438,18 @@ def _arm_hand_plant():
     return _plant([("wam7.sdf", "right_arm", None), ("bh8.sdf", "right_hand", None)], weld)
 
 
-def reach_law(gains=None):
+def reach_law(gains=None, approach=None):
+    """The reach law as the control layer runs it: position and palm approach direction."""
     from dexter_drake.systems.controllers import ReachLaw
 
     kw = {} if gains is None else {"gains": gains}
-    return ReachLaw(len(ARM_JOINTS), **kw)
+    return ReachLaw(len(ARM_JOINTS), approach=approach, **kw)
+
+
+def _palm_target(plant, q):
+    """(palm-face position, palm approach axis) at arm posture q: a reachable reach target."""
+    X = _fk_pose_frame(plant, "palm_face", q)
+    return X.translation(), X.rotation().matrix()[:, 2]
 
 
 def _arm_kinematics(plant):
@@ -479,8 +486,8 @@ def _arm_samples(plant, count: int, seed: int):
     out = []
     for _ in range(count):
         q = rng.uniform(lo + 0.05, hi - 0.05)
-        q_target = rng.uniform(lo + 0.05, hi - 0.05)  # the target: a reachable point
-        out.append((q, _fk(plant, "palm_face", "right_hand", ARM_JOINTS, q_target)))
+        q_target = rng.uniform(lo + 0.05, hi - 0.05)  # the target: a reachable pose
+        out.append((q, _palm_target(plant, q_target)))
     return out
 
 
@@ -493,14 +500,14 @@ def analyse_reach(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     from dexter_drake.systems.controllers import Controller, MotorUnitModel
 
     plant = _arm_hand_plant()
-    law = reach_law(gains)
-    target = _fk(plant, "palm_face", "right_hand", ARM_JOINTS, REACH_POSTURE)
+    target = _palm_target(plant, REACH_POSTURE)
+    law = reach_law(gains, target[1])
 
     def build(builder, target):
         kin = builder.AddSystem(_arm_kinematics(plant))
-        ctrl = builder.AddSystem(Controller(law, CONTROL_PERIOD))
+        ctrl = builder.AddSystem(Controller(reach_law(gains, target[1]), CONTROL_PERIOD))
         builder.Connect(builder.AddSystem(ConstantVectorSource([1.0])).get_output_port(), ctrl.GetInputPort("enable"))
-        builder.Connect(_stereo_source(builder, target).get_output_port(), ctrl.GetInputPort("sigma"))
+        builder.Connect(_stereo_source(builder, target[0]).get_output_port(), ctrl.GetInputPort("sigma"))
         builder.Connect(kin.GetOutputPort("hand_pose"), ctrl.GetInputPort("hand_pose"))
         builder.Connect(kin.GetOutputPort("hand_jacobian"), ctrl.GetInputPort("hand_jacobian"))
         return kin, ctrl
@@ -522,7 +529,7 @@ def analyse_reach(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     return StabilityResult(
         controller=law.name, method="Linearize + sampled Lyapunov", stable=verdict == "stable", verdict=verdict,
         margin=1.0 - rho,
-        region=f"{used} random (arm pose, reachable target) pairs over the joint limits",
+        region=f"{used} random (arm pose, reachable palm position + approach) pairs over the joint limits",
         eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
 
 
@@ -744,8 +751,8 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
         Controller, LevelSpec, MotorUnitModel, PrioritizedComposite, SphereContactModel)
 
     plant = _arm_hand_plant()
-    touch, reach = touch_law(n_base=len(ARM_JOINTS)), reach_law()
     X_palm = _fk_pose(plant, REACH_POSTURE)
+    touch, reach = touch_law(n_base=len(ARM_JOINTS)), reach_law(approach=X_palm.rotation().matrix()[:, 2])
     ball = X_palm.multiply(np.asarray(BALL_IN_HAND))
     # The reach's target is where the palm face is at the grip: REACHTOUCH's attractor has both
     # potentials at rest, and the perturbed samples below set both in motion.
@@ -765,7 +772,7 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
         builder.Connect(arm_kin.GetOutputPort("hand_pose"), c_reach.GetInputPort("hand_pose"))
         builder.Connect(arm_kin.GetOutputPort("hand_jacobian"), c_reach.GetInputPort("hand_jacobian"))
         comp = builder.AddSystem(PrioritizedComposite(11, [LevelSpec("touch", 3, (*range(7, 11), *range(7)), 4),
-                                                           LevelSpec("reach", 3, tuple(range(7)))], ratio=RATIO))
+                                                           LevelSpec("reach", reach.m, tuple(range(7)))], ratio=RATIO))
         for name, c in (("touch", c_touch), ("reach", c_reach)):
             builder.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
             builder.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
@@ -842,6 +849,14 @@ def _first_contact(hand_plant, X_WP: np.ndarray) -> np.ndarray:
             if np.linalg.norm(tip - centre) < BALL_RADIUS + TIP_RADIUS - 0.001:
                 return q
     raise RuntimeError("the closing fingers never meet the analysis ball")
+
+
+def _fk_pose_frame(plant, frame: str, q_arm):
+    context = plant.CreateDefaultContext()
+    inst = plant.GetModelInstanceByName("right_arm")
+    for name, value in zip(ARM_JOINTS, q_arm):
+        plant.GetJointByName(name, inst).set_angle(context, value)
+    return plant.GetFrameByName(frame, plant.GetModelInstanceByName("right_hand")).CalcPoseInWorld(context)
 
 
 def _fk_pose(plant, q_arm):

@@ -50,9 +50,11 @@ PREDICATE_CONFIGS: dict[str, QuiescenceConfig] = {
 }
 PERCEPTION_OFFSET = 0.001  # s after each camera sample
 HEAD_OFFSET = 0.002  # s after each camera sample
-# Where reach puts the palm face relative to the triangulated target, m (world):
-# above it, so the open fingers hang around the object and touch can close them.
+# Where reach puts the palm face relative to the triangulated target, m (world),
+# and which way the palm faces: 10 cm above it, palm down (closer, the hand hides
+# the object from the head cameras; docs/control_basis.md).
 REACH_TARGET_OFFSET = (0.0, 0.0, 0.10)
+REACH_APPROACH = (0.0, 0.0, -1.0)
 COMPOSITION_RATIO = 1.0
 # How far a reference may lead the measured position, rad. The hand's PD is soft
 # (kp 0.8 N m/rad), so pressing with the reference force needs a lead of ~0.25 rad.
@@ -206,7 +208,8 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
 
     for c in colours:
         ctrl = add(f"reach.{c}", ReachLaw(len(ARM_JOINTS), sigma=f"stereo.{c}", tau=arm,
-                                          target_offset=reach_target_offset), arm_period, 0.0, arm, "reach")
+                                          target_offset=reach_target_offset, approach=REACH_APPROACH),
+                   arm_period, 0.0, arm, "reach")
         builder.Connect(perceptions[c].GetOutputPort("stereo"), ctrl.GetInputPort("sigma"))
         builder.Connect(arm_kin.GetOutputPort("palm_pose"), ctrl.GetInputPort("hand_pose"))
         builder.Connect(arm_kin.GetOutputPort("palm_jacobian"), ctrl.GetInputPort("hand_jacobian"))
@@ -228,7 +231,8 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     n_arm, n_hand = len(ARM_JOINTS), len(HAND_JOINTS)
     hand_cols = tuple(range(n_arm, n_arm + n_hand))
     limb_levels = [LevelSpec("touch", 3, (*hand_cols, *range(n_arm)), n_hand)]
-    limb_levels += [LevelSpec(f"reach.{c}", 3, tuple(range(n_arm))) for c in colours]
+    limb_levels += [LevelSpec(f"reach.{c}", handles[f"reach.{c}"].controller.law.m, tuple(range(n_arm)))
+                    for c in colours]
     limb_comp = builder.AddNamedSystem("REACHTOUCH.composite", PrioritizedComposite(
         n_arm + n_hand, limb_levels, COMPOSITION_RATIO))
     for comp, keys in ((head_comp, head_keys), (limb_comp, ["touch"] + [f"reach.{c}" for c in colours])):

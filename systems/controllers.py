@@ -146,12 +146,22 @@ class ReachLaw(ControlLaw):
 
     Inputs: `sigma` (stereo features, see `dexter_drake.perception` STEREO_*),
     `hand_pose` (12), `hand_jacobian` (6 x n: angular rows, then translational).
+
+    With `approach` (a unit vector, world frame) the task also aligns the hand
+    frame's z axis (the BarrettHand's approach direction, out of the palm) with
+    it: y = [p; w z_F], phi = 1/2 |p - x*|^2 + 1/2 w^2 |z_F - a|^2, and
+    d z_F / dq = -[z_F]x J_w. The orientation term's only minimum is z_F = a
+    (its other critical point, z_F = -a, is a maximum). `approach_weight` w
+    (m) trades a radian of misalignment against metres of position error.
     """
 
     def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
-                 gains: Gains = Gains(0.08, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0)):
+                 gains: Gains = Gains(0.08, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0),
+                 approach=None, approach_weight: float = 0.1):
         self.name = f"reach(sigma={sigma}, tau={tau})"
-        self.n, self.m = n, 3
+        self.approach = None if approach is None else np.asarray(approach, dtype=float) / np.linalg.norm(approach)
+        self.approach_weight = approach_weight
+        self.n, self.m = n, 3 if self.approach is None else 6
         self.inputs = {"sigma": perception.STEREO_SIZE, "hand_pose": 12, "hand_jacobian": 6 * n}
         self.gains = gains
         self.target_offset = np.asarray(target_offset, dtype=float)
@@ -160,10 +170,19 @@ class ReachLaw(ControlLaw):
         sigma = u["sigma"]
         if _value(sigma[perception.STEREO_FOUND]) < 0.5:
             return False, None, None, None
-        x = u["hand_pose"][:3]
-        J = u["hand_jacobian"].reshape(6, self.n)[3:6, :]
+        pose = u["hand_pose"]
+        x = pose[:3]
+        Jall = u["hand_jacobian"].reshape(6, self.n)
+        J = Jall[3:6, :]
         phi, grad = potentials.reach_potential(x, sigma[perception.STEREO_X] + self.target_offset)
-        return True, phi, grad, J
+        if self.approach is None:
+            return True, phi, grad, J
+        w = self.approach_weight
+        z = pose[3:12].reshape(3, 3)[:, 2]
+        skew = np.array([[0.0 * z[0], -z[2], z[1]], [z[2], 0.0 * z[0], -z[0]], [-z[1], z[0], 0.0 * z[0]]])
+        phi_o, grad_o = potentials.quadratic_potential(w * z, w * self.approach)
+        J_o = -w * (skew @ Jall[0:3, :])
+        return True, phi + phi_o, np.concatenate([grad, grad_o]), np.vstack([J, J_o])
 
 
 class TrackLaw(ControlLaw):
