@@ -76,6 +76,11 @@ def _rows(experiment: str, paper: Mapping, runs: Mapping[str, dict]) -> list[tup
     for n in names:
         rows.append((f"executions before quiescence, {n}", _fmt(pq.get(n)),
                      each(lambda s, n=n: s["actions_before_quiescence"][n])))
+    for n in names:
+        rows.append((f"executions before settled quiescence, {n}", "–",
+                     each(lambda s, n=n: s["actions_before_settled_quiescence"][n])))
+    for n in names:
+        rows.append((f"executions per trial, {n}", "–", each(lambda s, n=n: s["mean_executions"][n])))
     if experiment == "table":
         rows.append(("REACHTOUCH's change overtakes SEARCHTRACK's at step",
                      _fmt(paper.get("reachtouch_overtakes_searchtrack_after_actions")),
