@@ -35,7 +35,7 @@ import numpy as np
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
 from dexter_drake.director import rest_posture
 from dexter_drake.exploration import ExplorerConfig, StepRecord
-from dexter_drake.robot_world import Behaviours, Phase, WorldParams
+from dexter_drake.robot_world import Behaviours, WorldParams
 from dexter_drake.sampled_world import Calibration, Outcome, OutcomeRecord, SampledWorld
 from dexter_drake.scenario import Scenario
 

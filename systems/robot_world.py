@@ -29,7 +29,6 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from dexter_drake import perception as P
 from dexter_drake import robot_world as W
-from dexter_drake.sampled_world import Outcome
 from dexter_drake.schema_learning import RunState
 
 #: The world polls at the schemas' decision rate, s.
