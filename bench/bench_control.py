@@ -84,7 +84,8 @@ def run(quick: bool = False) -> list[dict]:
         per.GetInputPort(f"{s}_camera_pose").FixValue(pctx, head.GetOutputPort(f"{s}_camera_pose").Eval(hctx))
 
     def frame():
-        for _ in range(evals // 4 or 1):
+        for k in range(evals // 4 or 1):
+            pctx.SetTime(1e-6 * (k + 1))  # invalidates the cached update
             per.EvalUniquePeriodicDiscreteUpdate(pctx)
 
     rows.append({"name": "perception.stereo_frame", "value": 1e3 * _cpu(frame, repeats) / (evals // 4 or 1),
