@@ -90,3 +90,18 @@ def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runn
         expected = "left_arm" if placement[1] > 0 else "right_arm"
         results.append(dut.outcome == Outcome.SUCCESS and dut.arm == expected)
     assert sum(results) >= 9
+
+
+def test_run_schema_json_line(capsys):
+    import json
+
+    from dexter_drake.cli import main
+
+    assert main(["run-schema", "SEARCHTRACK(green)", "--scenario", "table", "--seed", "3", "--json"]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("{")]
+    assert len(lines) == 1
+    dut = json.loads(lines[0])
+    assert set(dut) == {"schema", "outcome", "mmi_reward", "duration_s", "arm", "features"}
+    assert dut["schema"] == "SEARCHTRACK(green)" and dut["outcome"] == "success"
+    assert dut["mmi_reward"] == 1.0 and dut["duration_s"] > 0 and dut["arm"] == ""
+    assert len(dut["features"]) in (0, 5)
