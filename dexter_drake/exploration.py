@@ -76,12 +76,14 @@ class ExplorerConfig:
         q_initial: value of an unvisited (state, action).
         min_samples: samples a model needs before it can be quiescent.
         filter_time_constant: time constant of the low-pass filter on the
-            normalised change before the epsilon_m test, in executions (1: the
-            filtered rate moves halfway to each new change; 0: no filter, the
-            literal single-difference test).
+            normalised change before the epsilon_m test, in executions (0, the
+            default: no filter, the paper's test between successive executions;
+            1: the filtered rate moves halfway to each new change).
         surprise: how a perceived context turns a quiescent predicate back
             to 0 (one of `SURPRISES`; see `explore_step`).
         surprise_alpha: the "likelihood" test's significance level.
+        quiescence_on: what epsilon_m is compared with: the "normalised"
+            change (the one r_aff uses) or the "raw" change in model units.
     """
 
     actions: tuple[str, ...]
@@ -97,11 +99,14 @@ class ExplorerConfig:
     min_samples: int = 2
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
-    filter_time_constant: float = 1.0
+    filter_time_constant: float = 0.0
+    quiescence_on: str = "normalised"
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
+        if self.quiescence_on not in ("normalised", "raw"):
+            raise ValueError(f"quiescence_on must be 'normalised' or 'raw', got {self.quiescence_on!r}")
         if self.surprise not in SURPRISES:
             raise ValueError(f"surprise must be one of {SURPRISES}, got {self.surprise!r}")
         if self.hold < 1:
@@ -280,8 +285,9 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             new.detectors[a] = initial_state()
             new.detectors[a][_P_INDEX] = Predicate.TRANSIENT
         else:
+            rate = raw if config.quiescence_on == "raw" else change
             new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, config.quiescence(),
-                                               rate=change)
+                                               rate=rate)
         now_quiet = predicate_of(new.detectors[a]) == Predicate.QUIESCENT
         if now_quiet and new.first_quiescence_execution[a] < 0:
             new.first_quiescence_execution[a] = new.executions[a]
@@ -292,7 +298,7 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
-    scale = 1.0 if config.normalisation == "none" else new.normaliser
+    scale = 1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else new.normaliser
     for i, p in enumerate(preds):
         if p != Predicate.QUIESCENT:
             continue

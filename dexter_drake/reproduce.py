@@ -79,6 +79,8 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
         raise ConfigError(file, "exploration.surprise_alpha", f"must be in (0, 1), got {ex.surprise_alpha}")
     if ex.filter_time_constant < 0.0:
         raise ConfigError(file, "exploration.filter_time_constant", f"must be >= 0, got {ex.filter_time_constant}")
+    if ex.quiescence_on not in ("normalised", "raw"):
+        raise ConfigError(file, "exploration.quiescence_on", "must be 'normalised' or 'raw'")
     if ex.hold < 1:
         raise ConfigError(file, "exploration.hold", f"must be >= 1, got {ex.hold}")
     if not scenario.behaviours:
@@ -88,7 +90,8 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
                             learning_rate=ex.learning_rate, discount=ex.discount,
                             normalisation=ex.normalisation, hold=ex.hold, reward=ex.reward,
                             surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
-                            filter_time_constant=ex.filter_time_constant)
+                            filter_time_constant=ex.filter_time_constant,
+                            quiescence_on=ex.quiescence_on)
     return config, ModelConfig(prior=ex.prior, magnitude=ex.magnitude)
 
 
@@ -445,3 +448,78 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
     cal = load_calibration(calibration) if calibration else None
     p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
     return execute(p, mode, trials, jobs, out, show_progress, record)
+
+
+# -- ablations (docs/interpretation.md) -------------------------------------------------
+
+#: The alternatives to the chosen interpretation, as exploration overrides; the key
+#: "@relocation_units" sets every object's relocation_units instead.
+ABLATIONS: dict[str, dict[str, str]] = {
+    "chosen": {},
+    "variances read as m^2 (literal)": {"@relocation_units": "m2"},
+    "low-pass filter on Sigma-dot, tau = 1 execution": {"filter_time_constant": "1"},
+    "filter tau = 1 and surprise as predicted change": {"filter_time_constant": "1", "surprise": "change"},
+    "hold: 2 quiet executions": {"hold": "2"},
+    "no surprise check (literal)": {"surprise": "none"},
+    "surprise: predicted change > epsilon_m": {"surprise": "change"},
+    "prior as 1 pseudo-observation": {"prior": "pseudo"},
+    "magnitude: geometric mean eigenvalue": {"magnitude": "geometric"},
+    "magnitude: sum of std devs": {"magnitude": "std_sum"},
+    "normaliser excludes the prior step": {"normalisation": "running_max_data"},
+    "epsilon_m tests the raw change (model units)": {"quiescence_on": "raw"},
+    "no normalisation": {"normalisation": "none"},
+    "learning rate 0.5": {"learning_rate": "0.5"},
+    "learning rate 1.0": {"learning_rate": "1.0"},
+    "discount 0.9": {"discount": "0.9"},
+}
+
+
+def _with_units(scenario: Scenario, units: str) -> Scenario:
+    objects = [dataclasses.replace(o, relocation_units=units) for o in scenario.objects]
+    return dataclasses.replace(scenario, objects=objects)
+
+
+def ablation_row(overrides: Mapping[str, str], seed: int = 0, trials: int = 25, actions: int = 100,
+                 jobs: int = 1) -> dict:
+    """Headline figures of the three experiments under one set of overrides."""
+    ov = dict(overrides)
+    units = ov.pop("@relocation_units", None)
+    out = {}
+    for name in EXPERIMENTS:
+        scenario = resolve_scenario(name)
+        if units:
+            scenario = _with_units(scenario, units)
+        p = prepare(name, scenario, str(shipped_scenario_path(name)), seed, actions, None, ov)
+        out[name] = execute(p, "sampled", trials, jobs, None, show_progress=False)
+    return out
+
+
+def ablation_markdown(rows: Mapping[str, Mapping[str, dict]]) -> str:
+    """A markdown table of `ablation_row` results, one line per variant."""
+
+    def f(x, digits=1):
+        return "-" if x is None else f"{x:.{digits}f}"
+
+    def counts(d, key):
+        v = [d[key][f"REACHTOUCH({c})"] for c in ("red", "yellow", "blue")]
+        ratio = f(v[2] / v[0]) if None not in v and v[0] else "-"
+        return "/".join(f(x) for x in v), ratio
+
+    lines = ["| variant | table hab. | RT overtakes ST | 3-obj hab. | 1st quiescence r/y/b (execs) | b/r "
+             "| settled r/y/b | b/r | 1st quiescence r/y/b (step) | novelty blue/red 26-35 "
+             "| surprise red 41-50 -> 51-60 | reward 41-50 -> 51-60 |",
+             "|" + "---|" * 12]
+    for label, r in rows.items():
+        t, o, n = r["table"], r["three-objects"], r["novel-surprise"]
+        first, fr = counts(o, "actions_before_quiescence")
+        settled, sr = counts(o, "actions_before_settled_quiescence")
+        steps, _ = counts(o, "quiescence_step")
+        h = n["headline"]
+        nov = h["novelty_selection_26_35"]
+        lines.append(
+            f"| {label} | {t['habituation_step']} | {t['headline'].get('reachtouch_overtakes_searchtrack_at_step')} "
+            f"| {o['habituation_step']} | {first} | {fr} | {settled} | {sr} | {steps} "
+            f"| {f(nov['REACHTOUCH(blue)'], 2)}/{f(nov['REACHTOUCH(red)'], 2)} "
+            f"| {f(h['surprise_red_selection']['41_50'], 2)} -> {f(h['surprise_red_selection']['51_60'], 2)} "
+            f"| {f(h['surprise_mean_reward']['41_50'], 3)} -> {f(h['surprise_mean_reward']['51_60'], 3)} |")
+    return "\n".join(lines) + "\n"

@@ -142,6 +142,8 @@ class Exploration:
         surprise_alpha: significance level of the "likelihood" test.
         filter_time_constant: low-pass filter on the normalised change before
             the epsilon_m test, in executions (0: none).
+        quiescence_on: epsilon_m applies to the "normalised" change (the one
+            r_aff uses) or to the "raw" change in model units.
         hold: consecutive quiet executions before a model's predicate is 1.
         prior: how the unit-variance prior enters: "replace" or "pseudo".
         magnitude: Sigma(M) of a covariance: "trace", "geometric",
@@ -157,7 +159,8 @@ class Exploration:
     normalisation: str = "running_max"
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
-    filter_time_constant: float = 1.0
+    filter_time_constant: float = 0.0
+    quiescence_on: str = "normalised"
     hold: int = 1
     prior: str = "replace"
     magnitude: str = "trace"

@@ -164,6 +164,9 @@ class ModelExplorer(LeafSystem):
         output.SetAtIndex(0, 0.0 if rec is None else rec.reward)
 
     def _calc_normaliser(self, context, output):
+        if self._config.quiescence_on == "raw" or self._config.normalisation == "none":
+            output.SetAtIndex(0, 1.0)  # the memories' predicates test the raw change
+            return
         z = self.program(context).normaliser
         output.SetAtIndex(0, z if z > 0.0 else 1.0)
 
