@@ -153,12 +153,21 @@ class ReachLaw(ControlLaw):
     d z_F / dq = -[z_F]x J_w. The orientation term's only minimum is z_F = a
     (its other critical point, z_F = -a, is a maximum). `approach_weight` w
     (m) trades a radian of misalignment against metres of position error.
+
+    With `hold_time` > 0 the last triangulated target is remembered (discrete
+    state [held, x, y, z, time since last seen]) and used for up to
+    `hold_time` seconds after the stimulus disappears while the reach runs, so
+    a hand that hides the object from the cameras on its final approach still
+    arrives; after that, or when the reach stops, sigma is "-" again.
     """
 
     def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
                  gains: Gains = Gains(0.08, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0),
-                 approach=None, approach_weight: float = 0.1):
+                 approach=None, approach_weight: float = 0.1, hold_time: float = 0.0,
+                 period: float = ARM_CONTROL_PERIOD):
         self.name = f"reach(sigma={sigma}, tau={tau})"
+        self.hold_time, self.period = hold_time, period
+        self.state_size = 5 if hold_time > 0 else 0
         self.approach = None if approach is None else np.asarray(approach, dtype=float) / np.linalg.norm(approach)
         self.approach_weight = approach_weight
         self.n, self.m = n, 3 if self.approach is None else 6
@@ -166,15 +175,22 @@ class ReachLaw(ControlLaw):
         self.gains = gains
         self.target_offset = np.asarray(target_offset, dtype=float)
 
+    def _target(self, sigma, state):
+        if _value(sigma[perception.STEREO_FOUND]) > 0.5:
+            return sigma[perception.STEREO_X]
+        if self.state_size and state[0] > 0.5 and state[4] < self.hold_time:
+            return state[1:4]
+        return None
+
     def evaluate(self, u, state):
-        sigma = u["sigma"]
-        if _value(sigma[perception.STEREO_FOUND]) < 0.5:
+        target = self._target(u["sigma"], state)
+        if target is None:
             return False, None, None, None
         pose = u["hand_pose"]
         x = pose[:3]
         Jall = u["hand_jacobian"].reshape(6, self.n)
         J = Jall[3:6, :]
-        phi, grad = potentials.reach_potential(x, sigma[perception.STEREO_X] + self.target_offset)
+        phi, grad = potentials.reach_potential(x, target + self.target_offset)
         if self.approach is None:
             return True, phi, grad, J
         w = self.approach_weight
@@ -183,6 +199,18 @@ class ReachLaw(ControlLaw):
         phi_o, grad_o = potentials.quadratic_potential(w * z, w * self.approach)
         J_o = -w * (skew @ Jall[0:3, :])
         return True, phi + phi_o, np.concatenate([grad, grad_o]), np.vstack([J, J_o])
+
+    def update_state(self, u, state, running):
+        new = np.zeros(self.state_size)
+        if not running:
+            return new  # forget the target when the reach stops
+        sigma = np.asarray(u["sigma"], dtype=float)
+        if sigma[perception.STEREO_FOUND] > 0.5:
+            new[0], new[1:4], new[4] = 1.0, sigma[perception.STEREO_X], 0.0
+        elif state[0] > 0.5:
+            new[:] = state
+            new[4] = state[4] + self.period
+        return new
 
 
 class TrackLaw(ControlLaw):
