@@ -182,3 +182,33 @@ def test_predicate_evaluator_x_dash_0_1():
     assert dut.GetOutputPort("predicate").Eval(context)[0] == 1.0
     assert np.isfinite(dut.GetOutputPort("phi_dot").Eval(context)[0])
     assert step(np.nan) == Predicate.UNDEFINED and dut.GetOutputPort("phi_dot").Eval(context)[0] == 0.0
+
+
+def test_reach_target_memory_expires():
+    from dexter_drake.systems.controllers import Controller, ReachLaw
+
+    dut = Controller(ReachLaw(7, hold_time=0.2, period=0.04), period=0.04)
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("enable").FixValue(context, [1.0])
+
+    def update():
+        context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector())
+
+    _reach_inputs(dut, context, [0.1, 0.0, 0.0])
+    update()
+    _reach_inputs(dut, context, [0.0, 0.0, 0.0], found=0.0)  # the hand hides the object
+    defined = []
+    for _ in range(8):
+        defined.append(dut.GetOutputPort("defined").Eval(context)[0])
+        if defined[-1]:
+            assert np.linalg.norm(dut.GetOutputPort("delta_tau").Eval(context)) > 0.0
+        update()
+    assert defined[:5] == [1.0] * 5 and defined[-1] == 0.0
+    # Stopping the reach forgets the target at once.
+    _reach_inputs(dut, context, [0.1, 0.0, 0.0])
+    update()
+    dut.GetInputPort("enable").FixValue(context, [0.0])
+    update()
+    dut.GetInputPort("enable").FixValue(context, [1.0])
+    _reach_inputs(dut, context, [0.0, 0.0, 0.0], found=0.0)
+    assert dut.GetOutputPort("defined").Eval(context)[0] == 0.0
