@@ -66,7 +66,7 @@ class ExplorerConfig:
         epsilon: epsilon-greedy rate (paper: 0.05).
         rho: cost of each non-NOOP action (paper: 0.05).
         epsilon_m: quiescence threshold on the normalised |Sigma-dot| (paper: 0.1).
-        learning_rate: Q-learning alpha (paper: not given; default 0.2).
+        learning_rate: Q-learning alpha (paper: not given; default 0.5).
         discount: Q-learning gamma (paper: not given; default 0: the reward is
             non-stationary and the paper wants greedy information gathering).
         normalisation: one of `NORMALISATIONS`.
@@ -90,7 +90,7 @@ class ExplorerConfig:
     epsilon: float = 0.05
     rho: float = 0.05
     epsilon_m: float = 0.1
-    learning_rate: float = 0.2
+    learning_rate: float = 0.5
     discount: float = 0.0
     normalisation: str = "running_max"
     hold: int = 1

@@ -19,6 +19,7 @@ ConfigError and leaves OUT untouched); every file is written atomically.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import math
@@ -26,7 +27,7 @@ import multiprocessing
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -168,23 +169,47 @@ class ProgressBar:
         self.stream.flush()
 
 
-def run_trials(spec: RunSpec, trials: int, jobs: int = 1, progress: Callable[[], None] | None = None
-               ) -> list[dict[str, np.ndarray]]:
-    """Runs trials 0..trials-1, in `jobs` spawned processes; results in trial order."""
+def _warm_up(_: int) -> int:
+    """Imports the Diagram code in a fresh worker (so the first trial is not slower)."""
+    import dexter_drake.diagrams.sampled_exploration  # noqa: F401
+
+    return 0
+
+
+@contextlib.contextmanager
+def worker_pool(jobs: int) -> Iterator[Any]:
+    """A spawn process pool of `jobs` warmed-up workers (None for jobs <= 1), to reuse across runs."""
+    if jobs <= 1:
+        yield None
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(processes=jobs) as pool:
+        pool.map(_warm_up, range(jobs))
+        yield pool
+
+
+def run_trials(spec: RunSpec, trials: int, jobs: int = 1, progress: Callable[[], None] | None = None,
+               pool: Any = None) -> list[dict[str, np.ndarray]]:
+    """Runs trials 0..trials-1, serially or in spawned processes; results in trial order.
+
+    Args:
+        pool: a `worker_pool` to use (else one is made when `jobs` > 1).
+    """
+    if pool is None and jobs > 1:
+        with worker_pool(min(jobs, trials)) as own:
+            return run_trials(spec, trials, jobs, progress, own)
     tasks = [(spec, t) for t in range(trials)]
     results = []
-    if jobs <= 1:
+    if pool is None:
         for task in tasks:
             results.append(_run_one(task))
             if progress:
                 progress()
         return results
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(processes=min(jobs, trials)) as pool:
-        for r in pool.imap(_run_one, tasks, chunksize=max(1, trials // (4 * jobs))):
-            results.append(r)
-            if progress:
-                progress()
+    for r in pool.imap(_run_one, tasks, chunksize=1):
+        results.append(r)
+        if progress:
+            progress()
     return results
 
 
@@ -383,18 +408,19 @@ def prepare(experiment: str, scenario: Scenario, file: str, seed: int, actions: 
 
 
 def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | None,
-            show_progress: bool = True, record: str | None = None) -> dict:
+            show_progress: bool = True, record: str | None = None, pool: Any = None) -> dict:
     """Runs a prepared experiment; writes OUT/<experiment>/ if `out` is given.
 
     `physics` and `paper` modes run in `dexter_drake.physics_mode` (`record`:
-    a Meshcat HTML replay of the first physics trial).
+    a Meshcat HTML replay of the first physics trial). `pool`: a sampled-mode
+    `worker_pool` shared by several experiments.
     """
     if mode in ("physics", "paper"):
         from dexter_drake import physics_mode
 
         return physics_mode.execute(prepared, mode, trials, jobs, out, show_progress, record)
     bar = ProgressBar(trials, f"{prepared.experiment:>15}") if show_progress else None
-    results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None)
+    results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None, pool)
     if bar:
         bar.close()
     summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
@@ -424,9 +450,10 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
             raise ConfigError("--experiment", "experiment", f"unknown {name!r}; known: {', '.join(EXPERIMENTS)}")
         prepared.append(prepare(name, resolve_scenario(name), str(shipped_scenario_path(name)), seed,
                                 actions, cal, overrides))
-    return {p.experiment: execute(p, mode, trials, jobs, out, show_progress,
-                                  _record_path(record, p.experiment, len(prepared)))
-            for p in prepared}
+    with worker_pool(jobs if mode == "sampled" else 1) as pool:
+        return {p.experiment: execute(p, mode, trials, jobs, out, show_progress,
+                                      _record_path(record, p.experiment, len(prepared)), pool)
+                for p in prepared}
 
 
 def _record_path(record: str | None, experiment: str, count: int) -> str | None:
@@ -468,7 +495,7 @@ ABLATIONS: dict[str, dict[str, str]] = {
     "normaliser excludes the prior step": {"normalisation": "running_max_data"},
     "epsilon_m tests the raw change (model units)": {"quiescence_on": "raw"},
     "no normalisation": {"normalisation": "none"},
-    "learning rate 0.5": {"learning_rate": "0.5"},
+    "learning rate 0.2": {"learning_rate": "0.2"},
     "learning rate 1.0": {"learning_rate": "1.0"},
     "discount 0.9": {"discount": "0.9"},
 }

@@ -129,7 +129,7 @@ class Exploration:
         rho: cost of each non-NOOP action (paper: 0.05).
         epsilon_m: model-variance quiescence threshold (paper: 0.1).
         learning_rate: Q-learning step size alpha (not given in the paper;
-            0.2, chosen by the ablation in docs/interpretation.md).
+            0.5, chosen by the multi-seed ablation in docs/interpretation.md).
         discount: Q-learning discount gamma (not given in the paper; 0: the
             reward is non-stationary and the paper wants greedy information
             gathering, Sec. III-A).
@@ -153,7 +153,7 @@ class Exploration:
     epsilon: float = 0.05
     rho: float = 0.05
     epsilon_m: float = 0.1
-    learning_rate: float = 0.2
+    learning_rate: float = 0.5
     discount: float = 0.0
     reward: str = "r_aff"
     normalisation: str = "running_max"
