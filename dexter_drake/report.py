@@ -126,13 +126,14 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
              "from it (`calibration_fitted.yaml`), the other trials sampled.",
              "* **physics**: every trial on the simulated robot (schemas on the MultibodyPlant, features from "
              "perception of rendered images, MMI from contact).", "",
-             "Paper numbers: Hart (2009), Sec. IV-B and Figs. 3-5; \"–\" means not reported or not run.", ""]
+             "Hart (2009): the paper's numbers, Sec. IV-B and Figs. 3-5; \"–\" means not reported or not run.", ""]
     for exp in EXPERIMENTS:
         runs = {m: runs_by_mode[m][exp] for m in MODES_ORDER if m in runs_by_mode and exp in runs_by_mode[m]}
         if not runs:
             continue
         modes = list(runs)
-        lines += [f"## {exp}", "", "| metric | paper | " + " | ".join(modes) + " |",
+        header = {"sampled": "sampled", "paper": "paper mode", "physics": "physics"}
+        lines += [f"## {exp}", "", "| metric | Hart (2009) | " + " | ".join(header[m] for m in modes) + " |",
                   "|---|---|" + "---|" * len(modes)]
         for metric, paper_value, values in _rows(exp, PAPER.get(exp, {}), runs):
             lines.append(f"| {metric} | {paper_value} | " + " | ".join(values) + " |")
@@ -148,6 +149,13 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
                          f"per action, real-time factor {ph['real_time_factor']}, schema policies: "
                          f"{', '.join(ph['policy_source'])}.")
             lines.append("")
+            fit = runs[m].get("fitted_calibration")
+            if fit:
+                parts = [f"{k.upper()} success in range {_fmt(fit[k]['success_in_range'])}, out of range "
+                         f"{_fmt(fit[k]['success_out_of_range'])}" for k in ("searchtrack", "reachtouch") if k in fit]
+                lines.append(f"Calibration fitted from the physics trial (`calibration_fitted.yaml`): "
+                             + "; ".join(parts) + ".")
+                lines.append("")
             lines.append("| behaviour | executions | MMI success rate | features defined |")
             lines.append("|---|---|---|---|")
             for b, r in ph["behaviours"].items():
