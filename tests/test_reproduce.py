@@ -154,6 +154,12 @@ def test_malformed_scenario_one_line_exit_2_nothing_overwritten(tmp_path, capsys
     assert sorted(p.name for p in out.rglob("*")) == ["mine", "summary.json"]
 
 
-def test_unimplemented_mode_is_a_clear_error(capsys):
-    code, io = _main(["reproduce", "--mode", "physics", "--trials", "1"], capsys)
-    assert code == 2 and "not implemented" in io.err
+def test_unknown_mode_is_a_clear_error(capsys):
+    from dexter_drake.errors import ConfigError
+    from dexter_drake.reproduce import check_mode
+
+    with pytest.raises(ConfigError, match="mode"):
+        check_mode("warp")
+    with pytest.raises(SystemExit) as e:
+        _main(["reproduce", "--mode", "warp"], capsys)
+    assert e.value.code == 2 and "--mode" in capsys.readouterr().err
