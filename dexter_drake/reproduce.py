@@ -521,6 +521,10 @@ def ablation_row(overrides: Mapping[str, str], seed: int = 0, trials: int = 25, 
     return out
 
 
+def _never(x, text: str = "never") -> str:
+    return text if x is None else str(x)
+
+
 def ablation_markdown(rows: Mapping[str, Mapping[str, dict]]) -> str:
     """A markdown table of `ablation_row` results, one line per variant."""
 
@@ -544,8 +548,9 @@ def ablation_markdown(rows: Mapping[str, Mapping[str, dict]]) -> str:
         h = n["headline"]
         nov = h["novelty_selection_26_35"]
         lines.append(
-            f"| {label} | {t['habituation_step']} | {t['headline'].get('reachtouch_overtakes_searchtrack_at_step')} "
-            f"| {o['habituation_step']} | {first} | {fr} | {settled} | {sr} | {steps} "
+            f"| {label} | {_never(t['habituation_step'])} "
+            f"| {_never(t['headline'].get('reachtouch_overtakes_searchtrack_at_step'), '-')} "
+            f"| {_never(o['habituation_step'])} | {first} | {fr} | {settled} | {sr} | {steps} "
             f"| {f(nov['REACHTOUCH(blue)'], 2)}/{f(nov['REACHTOUCH(red)'], 2)} "
             f"| {f(h['surprise_red_selection']['41_50'], 2)} -> {f(h['surprise_red_selection']['51_60'], 2)} "
             f"| {f(h['surprise_mean_reward']['41_50'], 3)} -> {f(h['surprise_mean_reward']['51_60'], 3)} |")
