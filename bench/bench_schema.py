@@ -1,7 +1,7 @@
 """Schema executions on the simulated station: wall time, simulated time, real-time factor.
 
-Rows: per schema execution (SEARCHTRACK from blind starts, REACHTOUCH on a
-reachable ball, REACHTOUCH on a ball beyond reach), the wall time, the
+Rows: per schema execution (SEARCHTRACK from blind starts, REACHTOUCH on two
+reachable placements, REACHTOUCH on a ball beyond reach), the wall time, the
 simulated time and their ratio (the real-time factor during the execution),
 with the outcome in the row's name; and the cost of the decision machine
 alone (`schema_step`, no Drake). The aim for REACHTOUCH is under 2 s of wall
@@ -43,8 +43,13 @@ def run(quick: bool) -> list[dict]:
 
     rt = RobotSchemaRunner(SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model"),
                            "red", "station")
-    rows += _execution_rows("REACHTOUCH(red), reachable ball",
+    # Two reachable placements: the scenario's own (where the ball rolls away: failure)
+    # and one where the touch holds (success). Executions are deterministic, so repeats
+    # of one placement give the same outcome.
+    rows += _execution_rows("REACHTOUCH(red), ball at (0.50, 0.22)",
                             [rt.run(placement=[0.5, 0.22, 0.79]) for _ in range(n)])
+    rows += _execution_rows("REACHTOUCH(red), ball at (0.49, 0.15)",
+                            [rt.run(placement=[0.488, 0.151, 0.79]) for _ in range(n)])
     rows += _execution_rows("REACHTOUCH(red), beyond reach",
                             [rt.run(placement=[0.95, 0.0, 0.79]) for _ in range(n)])
 
