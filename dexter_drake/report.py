@@ -138,6 +138,10 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
         for metric, paper_value, values in _rows(exp, PAPER.get(exp, {}), runs):
             lines.append(f"| {metric} | {paper_value} | " + " | ".join(values) + " |")
         lines.append("")
+        lines.append("Runs: " + "; ".join(
+            f"`dexter-drake reproduce --experiment {exp} --mode {m} --trials {r['trials']} --actions "
+            f"{r['actions']} --seed {r['seed']}`" for m, r in runs.items()) + ".")
+        lines.append("")
         agree = _orderings_agree(runs)
         if agree is not None:
             lines += [f"Physics shows the sampled world's ordering: **{agree}**.", ""]
