@@ -43,9 +43,9 @@ def run(quick: bool) -> list[dict]:
 
     rt = RobotSchemaRunner(SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model"),
                            "red", "station")
-    # Two reachable placements: the scenario's own (where the ball rolls away: failure)
-    # and one where the touch holds (success). Executions are deterministic, so repeats
-    # of one placement give the same outcome.
+    # Two reachable placements: the scenario's own, and one near a placement where an
+    # earlier measurement succeeded (the outcome is sensitive to millimetres of placement:
+    # docs/schemas.md). Executions are deterministic: repeats of one placement agree.
     rows += _execution_rows("REACHTOUCH(red), ball at (0.50, 0.22)",
                             [rt.run(placement=[0.5, 0.22, 0.79]) for _ in range(n)])
     rows += _execution_rows("REACHTOUCH(red), ball at (0.49, 0.15)",
