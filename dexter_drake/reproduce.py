@@ -82,6 +82,8 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
         raise ConfigError(file, "exploration.filter_time_constant", f"must be >= 0, got {ex.filter_time_constant}")
     if ex.quiescence_on not in ("normalised", "raw"):
         raise ConfigError(file, "exploration.quiescence_on", "must be 'normalised' or 'raw'")
+    if not 0.0 <= ex.q_initial <= 1.0:
+        raise ConfigError(file, "exploration.q_initial", f"must be in [0, 1], got {ex.q_initial}")
     if ex.hold < 1:
         raise ConfigError(file, "exploration.hold", f"must be >= 1, got {ex.hold}")
     if not scenario.behaviours:
@@ -92,7 +94,7 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
                             normalisation=ex.normalisation, hold=ex.hold, reward=ex.reward,
                             surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
                             filter_time_constant=ex.filter_time_constant,
-                            quiescence_on=ex.quiescence_on)
+                            quiescence_on=ex.quiescence_on, q_initial=ex.q_initial)
     return config, ModelConfig(prior=ex.prior, magnitude=ex.magnitude)
 
 
@@ -484,8 +486,11 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
 ABLATIONS: dict[str, dict[str, str]] = {
     "chosen": {},
     "variances read as m^2 (literal)": {"@relocation_units": "m2"},
-    "low-pass filter on Sigma-dot, tau = 1 execution": {"filter_time_constant": "1"},
-    "filter tau = 1 and surprise as predicted change": {"filter_time_constant": "1", "surprise": "change"},
+    "no filter on Sigma-dot (single difference, literal)": {"filter_time_constant": "0"},
+    "Q starts at 0 (no optimism)": {"q_initial": "0"},
+    "no filter and Q starts at 0": {"filter_time_constant": "0", "q_initial": "0"},
+    "Q starts at 0.1": {"q_initial": "0.1"},
+    "Q starts at 0.3": {"q_initial": "0.3"},
     "hold: 2 quiet executions": {"hold": "2"},
     "no surprise check (literal)": {"surprise": "none"},
     "surprise: predicted change > epsilon_m": {"surprise": "change"},

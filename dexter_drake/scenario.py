@@ -141,7 +141,12 @@ class Exploration:
             surprise_alpha), "change" or "none" (docs/interpretation.md).
         surprise_alpha: significance level of the "likelihood" test.
         filter_time_constant: low-pass filter on the normalised change before
-            the epsilon_m test, in executions (0: none).
+            the epsilon_m test, in executions (0: none; 1, the default: the
+            filtered rate moves halfway to each new change, as the control
+            layer filters phi-dot).
+        q_initial: Q value of an unvisited (predicate state, action), in units
+            of the normalised reward (0.2: optimistic initial values, so a novel
+            predicate state is tried before NOOP; docs/interpretation.md).
         quiescence_on: epsilon_m applies to the "normalised" change (the one
             r_aff uses) or to the "raw" change in model units.
         hold: consecutive quiet executions before a model's predicate is 1.
@@ -159,7 +164,8 @@ class Exploration:
     normalisation: str = "running_max"
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
-    filter_time_constant: float = 0.0
+    filter_time_constant: float = 1.0
+    q_initial: float = 0.2
     quiescence_on: str = "normalised"
     hold: int = 1
     prior: str = "replace"

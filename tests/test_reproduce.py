@@ -40,11 +40,6 @@ def test_summary_has_the_issue_fields(paper_runs):
     assert dut["paper"]["actions_before_quiescence"]["REACHTOUCH(blue)"] == 27
 
 
-NOT_MET = ("not met at this seed in the sampled world under the documented interpretation; "
-           "see docs/interpretation.md, 'Acceptance'")
-
-
-@pytest.mark.xfail(strict=True, reason=NOT_MET)
 def test_table_habituates_within_30_actions(paper_runs):
     dut = paper_runs["table"]
     assert dut["habituation_step"] is not None and dut["habituation_step"] <= 30
@@ -70,13 +65,11 @@ def test_three_objects_order_by_variance_and_habituate_within_40(paper_runs):
     assert h is not None and h <= 40
 
 
-@pytest.mark.xfail(strict=True, reason=NOT_MET)
 def test_three_objects_blue_over_red_at_least_2_5(paper_runs):
     red, _, blue = _counts(paper_runs["three-objects"])
     assert blue / red >= 2.5
 
 
-@pytest.mark.xfail(strict=True, reason=NOT_MET)
 def test_novelty_blue_chosen_more_than_red_over_actions_26_35(paper_runs):
     h = paper_runs["novel-surprise"]["headline"]
     assert h["novelty_selection_26_35"]["REACHTOUCH(blue)"] > h["novelty_selection_26_35"]["REACHTOUCH(red)"]
