@@ -17,6 +17,7 @@ import pstats
 import time
 
 import numpy as np
+from bench import pin_one_core
 
 #: Module path fragments -> profile category (first match wins).
 CATEGORIES = (
@@ -30,14 +31,6 @@ CATEGORIES = (
                   "dexter_drake/affordance.py", "dexter_drake/intrinsic_reward.py", "dexter_drake/qlearning.py",
                   "systems/scenario_director.py", "dexter_drake/director.py")),
 )
-
-
-def _pin_one_core() -> None:
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpus[-1]})
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        pass
 
 
 def _spec(actions: int, seed: int = 0):
@@ -102,7 +95,7 @@ def run(quick: bool) -> list[dict]:
     from dexter_drake.physics_mode import run_physics_trials
 
     actions = 3 if quick else 12
-    _pin_one_core()
+    pin_one_core()
     trial, cpu, stats = _trial(actions, profile=True)
     per_action = trial.wall_s / actions
     rtf = trial.sim_s / trial.wall_s

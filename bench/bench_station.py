@@ -34,17 +34,10 @@ import resource
 import time
 
 import numpy as np
+from bench import pin_one_core
 
 # Before anything loads Mesa: one rendering thread (see diagrams/station.py).
 os.environ.setdefault("LP_NUM_THREADS", "1")
-
-
-def _pin_one_core() -> None:
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpus[-1]})
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        pass
 
 
 def _station_case(motor_units: bool, cameras: bool, sample_depth: bool = True):
@@ -115,7 +108,7 @@ def run(quick: bool) -> list[dict]:
     from dexter_drake.diagrams.station import make_station
     from dexter_drake.scenario import resolve_scenario
 
-    _pin_one_core()
+    pin_one_core()
     duration, repeats, frames = (0.5, 1, 10) if quick else (1.5, 3, 40)
     start = time.perf_counter()
     make_station(resolve_scenario("station"))

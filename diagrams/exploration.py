@@ -279,7 +279,7 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import EventStatus
 
-    from dexter_drake.diagrams.sampled_exploration import TrialResult
+    from dexter_drake.diagrams.sampled_exploration import trial_result
 
     wall = time.perf_counter()
     meshcat = None
@@ -340,20 +340,7 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
         meshcat.PublishRecording()
         write_text(record, meshcat.StaticHtml())
     records = records[:actions]
-    program = built.explorer.program(explorer_context)
-    models = [m.memory(m.GetMyContextFromRoot(context)).model for m in built.memories]
-    result = TrialResult(
-        action=np.array([r.action for r in records], np.int64),
-        success=np.array([r.success for r in records], bool),
-        reward=np.array([r.reward for r in records]),
-        change=np.array([r.change for r in records]),
-        predicates=np.array([r.predicates for r in records], np.int64),
-        first_quiescence_execution=program.first_quiescence_execution.copy(),
-        first_quiescence_step=program.first_quiescence_step.copy(),
-        settled_quiescence_execution=np.where([p == 1 for p in program.predicates()],
-                                              program.last_quiescence_execution, -1),
-        executions=program.executions.copy(),
-        models=[m.copy() for m in models])
+    result = trial_result(built, context, explorer_context, records)
     names = built.behaviours.names
     fit = [OutcomeRecord(names[o.action], bool(o.success), tuple(o.features))
            for o in outcomes[:actions] if 0 <= o.action < len(names) and len(o.features) == built.behaviours.dim(o.action)]

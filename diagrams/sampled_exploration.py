@@ -107,6 +107,27 @@ class TrialResult:
     executions: np.ndarray
     models: list[GaussianAffordanceModel]
 
+def trial_result(built, context, explorer_context, records) -> TrialResult:
+    """Collects a finished trial's per-step records and the explorer's and memories' state.
+
+    Shared by the sampled and the physics exploration diagrams; `built` is either
+    diagram's handle with `explorer` and `memories`.
+    """
+    program = built.explorer.program(explorer_context)
+    models = [m.memory(m.GetMyContextFromRoot(context)).model for m in built.memories]
+    return TrialResult(
+        action=np.array([r.action for r in records], np.int64),
+        success=np.array([r.success for r in records], bool),
+        reward=np.array([r.reward for r in records]),
+        change=np.array([r.change for r in records]),
+        predicates=np.array([r.predicates for r in records], np.int64),
+        first_quiescence_execution=program.first_quiescence_execution.copy(),
+        first_quiescence_step=program.first_quiescence_step.copy(),
+        settled_quiescence_execution=np.where([p == 1 for p in program.predicates()],
+                                              program.last_quiescence_execution, -1),
+        executions=program.executions.copy(),
+        models=[m.copy() for m in models])
+
 
 def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
               model_config: ModelConfig, seed: int, trial: int, actions: int) -> TrialResult:
@@ -129,17 +150,4 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
     monitor(context)
     if len(records) != actions:
         raise RuntimeError(f"trial {trial}: {len(records)} steps recorded, expected {actions}")
-    program = built.explorer.program(explorer_context)
-    models = [m.memory(m.GetMyContextFromRoot(context)).model for m in built.memories]
-    return TrialResult(
-        action=np.array([r.action for r in records], np.int64),
-        success=np.array([r.success for r in records], bool),
-        reward=np.array([r.reward for r in records]),
-        change=np.array([r.change for r in records]),
-        predicates=np.array([r.predicates for r in records], np.int64),
-        first_quiescence_execution=program.first_quiescence_execution.copy(),
-        first_quiescence_step=program.first_quiescence_step.copy(),
-        settled_quiescence_execution=np.where([p == 1 for p in program.predicates()],
-                                              program.last_quiescence_execution, -1),
-        executions=program.executions.copy(),
-        models=[m.copy() for m in models])
+    return trial_result(built, context, explorer_context, records)
