@@ -75,7 +75,7 @@ def _render_ms(scenario) -> float:
     head = station.info.resources["head"]
     times = []
     for k in range(11):
-        set_positions(station.plant, station.plant_context(context), head, head.home + [0.002 * k, 0.0])
+        set_positions(station.plant, station.plant_context(context), head, head.home + [0.002 * k, 0.0, 0.0, 0.0])
         t0 = time.process_time()
         sensor.color_image_output_port().Eval(sensor_context)
         if k:

@@ -98,7 +98,7 @@ def _render_ms(frames: int):
     head = station.info.resources["head"]
     colour, depth = [], []
     for k in range(frames + 1):
-        set_positions(station.plant, plant_context, head, head.home + [0.002 * k, 0.0])
+        set_positions(station.plant, plant_context, head, head.home + [0.002 * k, 0.0, 0.0, 0.0])
         t0 = time.process_time()
         sensor.color_image_output_port().Eval(sensor_context)
         t1 = time.process_time()

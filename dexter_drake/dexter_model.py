@@ -9,7 +9,8 @@ each has its own PD desired-state port and its own state output port.
 The layout is a set of estimates (dexter_parameters.md, "E"), so every layout
 number comes from `Scenario.layout`: the weld poses are computed here
 (`arm_base_pose`, `head_base_pose`) and the two numbers inside the head model
-(tilt-axis height, stereo baseline) are written into the head's SDF text
+(tilt-axis height, stereo baseline: the eye links' poses) are written into
+the head's SDF text
 before parsing (`sdf_text`).
 
 Scene objects come from `Scenario.objects`: a "table" is a box welded to the
@@ -150,10 +151,22 @@ def head_base_pose(layout: "Layout") -> "RigidTransform":
     return RigidTransform([0.0, 0.0, z])
 
 
-def camera_pose_on_tilt(layout: "Layout", side: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """(xyz, rpy) of a camera frame on the tilt link (Drake camera convention)."""
+def eye_pose_on_tilt(layout: "Layout", side: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(xyz, rpy) of an eye link (vergence joint origin) on the tilt link.
+
+    The camera frame sits at the eye link's origin (Drake camera convention,
+    bisight_head.sdf), so at zero vergence the cameras are parallel, half the
+    stereo baseline either side of the midline.
+    """
     sign = {"left": 1.0, "right": -1.0}[side]
-    return (0.04, sign * 0.5 * layout.camera_baseline, 0.0), (-math.pi / 2, 0.0, -math.pi / 2)
+    return (0.04, sign * 0.5 * layout.camera_baseline, 0.0), (0.0, 0.0, 0.0)
+
+
+def head_pose_overrides(layout: "Layout") -> dict[str, str]:
+    """{link name: pose text} written into bisight_head.sdf from the layout."""
+    poses = {"tilt_link": _pose_text((0.0, 0.0, layout.tilt_above_pan))}
+    poses.update({f"{s}_eye": _pose_text(*eye_pose_on_tilt(layout, s)) for s in ("left", "right")})
+    return poses
 
 
 def add_dexter(plant: "MultibodyPlant", layout: "Layout") -> dict[str, object]:
@@ -186,9 +199,7 @@ def add_dexter(plant: "MultibodyPlant", layout: "Layout") -> dict[str, object]:
         plant.WeldFrames(plant.GetFrameByName("flange", arm), plant.GetFrameByName("palm", hand),
                          RigidTransform())
 
-    camera_poses = {f"{s}_camera": _pose_text(*camera_pose_on_tilt(layout, s)) for s in ("left", "right")}
-    instances["head"] = add("bisight_head.sdf", "head", {
-        "tilt_link": _pose_text((0.0, 0.0, layout.tilt_above_pan)), **camera_poses})
+    instances["head"] = add("bisight_head.sdf", "head", head_pose_overrides(layout))
     plant.WeldFrames(torso, plant.GetFrameByName("head_base", instances["head"]),
                      head_base_pose(layout))
 

@@ -3,7 +3,7 @@
 The control basis (Hart 2009, Sec. II) builds controllers c(phi, sigma, tau)
 from potentials, feedback signals sigma and *motor resources* tau. Dexter's
 motor resources are its left and right arms, left and right hands, and its
-pan/tilt head. This module names them once, so that controllers, the station's
+BiSight head (pan, tilt and one vergence joint per camera). This module names them once, so that controllers, the station's
 ports and the tests agree on which joints a resource owns, where its positions
 and velocities sit in the plant's state, what its limits are, and how a named
 frame on it (palm, fingertips, camera) moves with its joints (Jacobians).
@@ -37,7 +37,11 @@ ARM_JOINTS: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 8))
 # senses) and one per finger driving the inner joint; the distal joints and
 # finger 2's spread follow through coupler constraints (HAND_COUPLERS).
 HAND_JOINTS: tuple[str, ...] = ("f1_spread", "f1_inner", "f2_inner", "f3_inner")
-HEAD_JOINTS: tuple[str, ...] = ("pan", "tilt")
+# The BiSight head: pan, tilt, then each camera's vergence (positive turns that
+# camera inwards, bisight_head.sdf).
+HEAD_JOINTS: tuple[str, ...] = ("pan", "tilt", "left_vergence", "right_vergence")
+PAN_TILT: tuple[int, int] = (0, 1)  # columns of pan and tilt in the head's command
+VERGENCE: tuple[int, int] = (2, 3)  # columns of left and right vergence
 
 # (follower, leader, gear_ratio, offset): q_follower = ratio * q_leader + offset.
 # dexter_parameters.md: q_distal ~ q_inner / 3 (the 45 deg fixed offset is the
@@ -64,8 +68,32 @@ HOME: dict[str, tuple[float, ...]] = {
     "right_arm": (0.181, 0.667, -0.370, 2.147, -1.793, 0.893, 0.0),
     "left_hand": (0.0, 0.6, 0.6, 0.6),
     "right_hand": (0.0, 0.6, 0.6, 0.6),
-    "head": (0.0, -0.75),
+    "head": (0.0, -0.75, 0.1096, 0.1096),
 }
+
+# The head's neutral vergence: both cameras turned inwards by atan(b / 2 / d)
+# so that their optical axes meet NEUTRAL_FIXATION_DISTANCE ahead of the
+# baseline (default baseline b = 0.22 m): what the saccade holds while it
+# searches, and the home posture's vergence.
+NEUTRAL_FIXATION_DISTANCE = 1.0  # m
+NEUTRAL_VERGENCE = 0.1096  # rad = atan(0.11 / 1.0)
+
+
+def head_posture(q: Sequence[float]) -> np.ndarray:
+    """A full head command from (pan, tilt) or (pan, tilt, left_vergence, right_vergence), rad.
+
+    A 2-vector gets the neutral vergence, so callers that think of the head
+    as a pan/tilt unit (start poses, examples) keep working.
+    """
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape == (2,):
+        return np.concatenate([q, [NEUTRAL_VERGENCE, NEUTRAL_VERGENCE]])
+    return q
+
+
+def full_posture(resource: str, q: Sequence[float]) -> np.ndarray:
+    """`q` as a resource's full command (the head accepts a pan/tilt 2-vector, see head_posture)."""
+    return head_posture(q) if resource == "head" else np.asarray(q, dtype=float)
 
 # Which model instance owns each resource's frames, by frame name.
 # Each entry: frame name -> (resource whose model instance holds it, frame name in the SDF).
@@ -315,7 +343,9 @@ PD_GAINS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "arm": ((500.0, 600.0, 150.0, 120.0, 6.0, 9.0, 4.0),
             (50.0, 60.0, 15.0, 12.0, 0.6, 0.9, 0.4)),
     "hand": ((0.8, 0.8, 0.8, 0.8), (0.08, 0.08, 0.08, 0.08)),
-    "head": ((4.0, 4.0), (0.4, 0.4)),
+    # pan, tilt, left and right vergence (the eyes' own inertia is far below
+    # the floor, so vergence gets the floored gains too).
+    "head": ((4.0, 4.0, 4.0, 4.0), (0.4, 0.4, 0.4, 0.4)),
 }
 
 

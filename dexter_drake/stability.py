@@ -237,6 +237,9 @@ def sos_descent(law, target: np.ndarray, eps: float = 1e-6) -> tuple[bool, str]:
     """
     from pydrake.solvers import ClarabelSolver, CsdpSolver, MathematicalProgram, ScsSolver
 
+    target = np.asarray(target, dtype=float)
+    if target.shape == (2,):  # (pan, tilt): the law holds the vergence at its own target
+        target = np.concatenate([target, law.vergence_target])
     prog = MathematicalProgram()
     e = prog.NewIndeterminates(len(target), "e")
     # numpy warns spuriously when its ufuncs meet symbolic objects; the algebra is exact.
@@ -264,6 +267,7 @@ def analyse_saccade(gains=None, samples: int | None = None) -> StabilityResult:
 
     target = np.array([0.3, -0.4])
     law = saccade_law(gains, target)
+    attractor = np.concatenate([target, law.vergence_target])
     builder = DiagramBuilder()
     ctrl = builder.AddSystem(Controller(law, CONTROL_PERIOD))
     motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
@@ -273,10 +277,10 @@ def analyse_saccade(gains=None, samples: int | None = None) -> StabilityResult:
     builder.ExportOutput(motor.GetOutputPort("position_measured"), "q")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    motor.set_positions(motor.GetMyMutableContextFromRoot(context), target)
+    motor.set_positions(motor.GetMyMutableContextFromRoot(context), attractor)
     _, modes = _linearise(diagram, context, 0)
     rho = float(np.max(np.abs(modes)))
-    proved, solver = sos_descent(law, target)
+    proved, solver = sos_descent(law, attractor)
     g = law.gains
     step = math.inf if g.max_step is None else g.max_step / (g.gain / (1.0 + g.damping ** 2))
     return StabilityResult(
@@ -294,13 +298,9 @@ def _head_plant():
     from pydrake.math import RigidTransform
 
     from dexter_drake.scenario import Layout
-    from dexter_drake.dexter_model import camera_pose_on_tilt
+    from dexter_drake.dexter_model import head_pose_overrides
 
-    layout = Layout()
-    poses = {"tilt_link": " ".join(map(str, (0.0, 0.0, layout.tilt_above_pan, 0.0, 0.0, 0.0)))}
-    for side in ("left", "right"):
-        xyz, rpy = camera_pose_on_tilt(layout, side)
-        poses[f"{side}_camera"] = " ".join(map(str, (*xyz, *rpy)))
+    poses = head_pose_overrides(Layout())
 
     def weld(plant):
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("head_base"),
@@ -339,15 +339,24 @@ def _wire_track(builder, kin, ctrl, proj):
     builder.Connect(proj.GetOutputPort("stereo"), ctrl.GetInputPort("stereo_sigma"))
 
 
-def _centred_target(plant, q: np.ndarray, depth: float) -> np.ndarray:
-    """A point `depth` m ahead of the camera pair's midpoint at head pose q."""
+# The head's attractor for the track analyses: pan, tilt and a symmetric vergence
+# whose optical axes meet 0.8 m ahead (the target is put there: centred in both images).
+HEAD_ATTRACTOR = np.array([0.2, -0.5, math.atan(0.11 / 0.8), math.atan(0.11 / 0.8)])
+
+
+def _centred_target(plant, q: np.ndarray) -> np.ndarray:
+    """The fixation point at head pose q: where the two optical axes meet (midpoint of
+    their closest approach), so a target there is centred in both images."""
     context = plant.CreateDefaultContext()
     for name, value in zip(HEAD_JOINTS, q):
         plant.GetJointByName(name).set_angle(context, value)
-    XL = plant.GetFrameByName("left_camera").CalcPoseInWorld(context)
-    XR = plant.GetFrameByName("right_camera").CalcPoseInWorld(context)
-    mid = 0.5 * (XL.translation() + XR.translation())
-    return mid + depth * XL.rotation().matrix()[:, 2]
+    cam = camera_model()
+    X = [plant.GetFrameByName(f"{s}_camera").CalcPoseInWorld(context).GetAsMatrix4() for s in ("left", "right")]
+    c = cam.principal_point
+    p, gap = perception.triangulate(c, c, X[0], X[1], cam)
+    if not (np.all(np.isfinite(p)) and gap < 1e-6):
+        raise ValueError(f"the optical axes do not meet at head pose {q}")
+    return p
 
 
 def _head_samples(plant, count: int, seed: int):
@@ -382,13 +391,15 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     from pydrake.systems.primitives import ConstantVectorSource
 
     from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
+    from pydrake.systems.primitives import Multiplexer
+
     from dexter_drake.systems.controllers import Controller, MotorUnitModel
     from dexter_drake.systems.perception import TargetProjection
 
     plant = _head_plant()
     law = track_law(gains)
-    q_a = np.array([0.2, -0.5])
-    target = _centred_target(plant, q_a, 1.0)
+    q_a = HEAD_ATTRACTOR
+    target = _centred_target(plant, q_a)
 
     def build(builder, target, closed: bool):
         kin = builder.AddSystem(_head_kinematics(plant))
@@ -403,11 +414,17 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     motor = builder.AddSystem(MotorUnitModel(law.n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
-    builder.ExportOutput(proj.GetOutputPort("left_blob"), "left_blob")
+    # The task output: both images' centroids (each vergence is seen only in its own image).
+    blobs = builder.AddSystem(Multiplexer([perception.BLOB_SIZE, perception.BLOB_SIZE]))
+    builder.Connect(proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
+    builder.Connect(proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
+    builder.ExportOutput(blobs.get_output_port(), "blobs")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     motor.set_positions(motor.GetMyMutableContextFromRoot(context), q_a)
-    _, modes = _linearise(diagram, context, 0, slice(perception.BLOB_U, perception.BLOB_V + 1))
+    uv = [perception.BLOB_U, perception.BLOB_V]
+    rows = uv + [perception.BLOB_SIZE + k for k in uv]
+    _, modes = _linearise(diagram, context, 0, output_map=lambda C: C[rows])
     rho = float(np.max(np.abs(modes)))
 
     def build_open(b, tgt):
@@ -419,7 +436,8 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     return StabilityResult(
         controller=law.name, method="Linearize + sampled Lyapunov", stable=verdict == "stable", verdict=verdict,
         margin=1.0 - rho,
-        region=f"{used} random (head pose, target) pairs: pan/tilt within limits, target 0.5-1.6 m, in both images",
+        region=f"{used} random (head pose, target) pairs: pan, tilt and both vergences within limits, "
+               f"target 0.5-1.6 m, in both images",
         eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
 
 
@@ -676,15 +694,17 @@ def analyse_touch(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
 def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> StabilityResult:
     """SEARCHTRACK = saccade ◁ track on the head: Linearize + sampled descent of phi_track."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource
+    from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
 
     from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
-    from dexter_drake.systems.controllers import Controller, LevelSpec, MotorUnitModel, PrioritizedComposite
+    from dexter_drake.systems.controllers import (
+        HEAD_NULLSPACE_DAMPING, Controller, LevelSpec, MotorUnitModel, PrioritizedComposite)
     from dexter_drake.systems.perception import TargetProjection
 
     plant = _head_plant()
     track, saccade = track_law(), saccade_law(target=(-0.5, -0.2))
-    q_a = np.array([0.2, -0.5])
+    q_a = HEAD_ATTRACTOR
+    n = len(HEAD_JOINTS)
 
     def build(builder, target):
         kin = builder.AddSystem(_head_kinematics(plant))
@@ -695,31 +715,42 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
         builder.Connect(one.get_output_port(), c_track.GetInputPort("enable"))
         builder.Connect(one.get_output_port(), c_sacc.GetInputPort("enable"))
         _wire_track(builder, kin, c_track, proj)
-        comp = builder.AddSystem(PrioritizedComposite(2, [LevelSpec("track", 2, (0, 1)),
-                                                          LevelSpec("saccade", 2, (0, 1))]))
+        cols = tuple(range(n))
+        comp = builder.AddSystem(PrioritizedComposite(n, [LevelSpec("track", track.m, cols),
+                                                          LevelSpec("saccade", saccade.m, cols)],
+                                                      nullspace_damping=HEAD_NULLSPACE_DAMPING))
+        comp.proj = proj
         for name, c in (("track", c_track), ("saccade", c_sacc)):
             builder.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
             builder.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
             builder.Connect(c.GetOutputPort("defined"), comp.GetInputPort(f"{name}_defined"))
         return kin, c_track, c_sacc, comp
 
-    target = _centred_target(plant, q_a, 1.0)
+    target = _centred_target(plant, q_a)
     builder = DiagramBuilder()
     kin, c_track, c_sacc, comp = build(builder, target)
-    motor = builder.AddSystem(MotorUnitModel(2, CONTROL_PERIOD, MOTOR_BANDWIDTH))
+    motor = builder.AddSystem(MotorUnitModel(n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(motor.GetOutputPort("position_measured"), c_sacc.GetInputPort("sigma"))
     builder.Connect(comp.get_output_port(), motor.GetInputPort("delta_tau"))
-    builder.ExportOutput(kin.GetOutputPort("left_camera_pose"), "pose")
+    # The task output: both images' centroids, as for track. Fixating configurations
+    # form a curve (pan and the eyes' conjugate turn are redundant): motion along it
+    # leaves both images unchanged, a self-motion that is not part of the task.
+    blobs = builder.AddSystem(Multiplexer([perception.BLOB_SIZE, perception.BLOB_SIZE]))
+    builder.Connect(comp.proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
+    builder.Connect(comp.proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
+    builder.ExportOutput(blobs.get_output_port(), "blobs")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     motor.set_positions(motor.GetMyMutableContextFromRoot(context), q_a)
-    _, modes = _linearise(diagram, context, 0)
+    uv = [perception.BLOB_U, perception.BLOB_V]
+    rows = uv + [perception.BLOB_SIZE + k for k in uv]
+    _, modes = _linearise(diagram, context, 0, output_map=lambda C: C[rows])
     rho = float(np.max(np.abs(modes)))
 
     def build_open(b, tgt):
         kin, c_track, c_sacc, comp = build(b, tgt)
-        fan = b.AddSystem(_Fanout(2))
+        fan = b.AddSystem(_Fanout(n))
         b.Connect(fan.get_output_port(), kin.get_input_port())
         b.Connect(fan.get_output_port(), c_sacc.GetInputPort("sigma"))
         return _CompositeHandle(fan, c_track, comp)

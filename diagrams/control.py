@@ -132,7 +132,7 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     from pydrake.systems.primitives import Demultiplexer
 
     from dexter_drake.systems.controllers import (
-        ARM_CONTROL_PERIOD, Controller, Coupling, FramePoint, LevelSpec, PrioritizedComposite, ReachLaw,
+        ARM_CONTROL_PERIOD, HEAD_NULLSPACE_DAMPING, Controller, Coupling, FramePoint, LevelSpec, PrioritizedComposite, ReachLaw,
         ReferenceIntegrator, ResourceKinematics, SaccadeLaw, TouchLaw, TrackLaw)
     from dexter_drake.systems.perception import StereoBlobPerception
     from dexter_drake.systems.predicates import PredicateEvaluator
@@ -227,7 +227,8 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     # Composition.
     head_keys = [f"track.{c}" for c in colours] + ["saccade"]
     head_comp = builder.AddNamedSystem("SEARCHTRACK.composite", PrioritizedComposite(
-        len(HEAD_JOINTS), [LevelSpec(k, 2, (0, 1)) for k in head_keys], COMPOSITION_RATIO))
+        len(HEAD_JOINTS), [LevelSpec(k, handles[k].controller.law.m, tuple(range(len(HEAD_JOINTS))))
+                           for k in head_keys], COMPOSITION_RATIO, HEAD_NULLSPACE_DAMPING))
     n_arm, n_hand = len(ARM_JOINTS), len(HAND_JOINTS)
     hand_cols = tuple(range(n_arm, n_arm + n_hand))
     limb_levels = [LevelSpec("touch", 3, (*hand_cols, *range(n_arm)), n_hand)]
@@ -307,7 +308,13 @@ class ControlledStation:
         return float(self.diagram.GetOutputPort(f"{key}.phi").Eval(context)[0])
 
     def set_positions(self, context, resource: str, q) -> None:
-        """Moves a resource to q at rest, with its motor unit's and the layer's references."""
+        """Moves a resource to q at rest, with its motor unit's and the layer's references.
+
+        For the head, q may be (pan, tilt): the vergence is then neutral.
+        """
+        from dexter_drake.resources import full_posture
+
+        q = full_posture(resource, q)
         self.station.set_positions(context, resource, q)
         integ = self.layer.integrators.get(resource)
         if integ is not None:

@@ -240,9 +240,10 @@ class SchemaStation:
 
     def set_positions(self, context, resource: str, q) -> None:
         """Puts a resource at q (rad) at rest, with its motor unit's reference (root context)."""
-        from dexter_drake.resources import set_positions
+        from dexter_drake.resources import full_posture, set_positions
 
         res = self.station.info.resources[resource]
+        q = full_posture(resource, q)  # the head also takes (pan, tilt): neutral vergence
         set_positions(self.station.plant, self.station.plant.GetMyMutableContextFromRoot(context), res, q)
         units = self.station.diagram.GetSubsystemByName("motor_units")
         units.set_reference(units.GetMyMutableContextFromRoot(context), res, q)
@@ -313,8 +314,8 @@ def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSetti
     from dexter_drake import perception as P
     from dexter_drake.colours import colour as colour_class
     from dexter_drake.schema import SEARCHTRACK
-    from dexter_drake.systems.controllers import (Controller, LevelSpec, PrioritizedComposite, SaccadeLaw,
-                                                  TrackLaw)
+    from dexter_drake.systems.controllers import (HEAD_NULLSPACE_DAMPING, Controller, LevelSpec,
+                                                  PrioritizedComposite, SaccadeLaw, TrackLaw)
     from dexter_drake.systems.perception import StereoBlobPerception
 
     cam = station.info.cameras["left_camera"]
@@ -337,7 +338,8 @@ def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSetti
     builder.Connect(seen.GetOutputPort("stereo"), track.GetInputPort("stereo_sigma"))
     cols = tuple(range(head.size))
     composite = builder.AddNamedSystem("c_saccade◁c_track", PrioritizedComposite(
-        head.size, [LevelSpec("track", 2, cols), LevelSpec("saccade", 2, cols)]))
+        head.size, [LevelSpec("track", track.law.m, cols), LevelSpec("saccade", saccade.law.m, cols)],
+        nullspace_damping=HEAD_NULLSPACE_DAMPING))
     for lv, ctrl in (("track", track), ("saccade", saccade)):
         builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))
         builder.Connect(ctrl.GetOutputPort("task_jacobian"), composite.GetInputPort(f"{lv}_task_jacobian"))

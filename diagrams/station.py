@@ -36,7 +36,7 @@ import numpy as np
 
 from dexter_drake.dexter_model import SceneModel, add_station_plant, set_object_position
 from dexter_drake.resources import (
-    FINGERTIP_BODIES, HANDS, Resource, make_resources, set_positions)
+    FINGERTIP_BODIES, HANDS, Resource, full_posture, make_resources, set_positions)
 from dexter_drake.scenario import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -142,12 +142,16 @@ class Station:
             return
         positions = positions or {}
         for name, res in self.info.resources.items():
-            q = np.asarray(positions.get(name, res.home), dtype=float)
+            q = full_posture(name, positions.get(name, res.home))
             self.diagram.GetInputPort(f"{name}.position").FixValue(context, q)
 
     def set_positions(self, context: "Context", resource: str, q: Sequence[float]) -> None:
-        """Puts a resource at q (rad) at rest, and its motor unit's reference with it."""
+        """Puts a resource at q (rad) at rest, and its motor unit's reference with it.
+
+        For the head, q may be (pan, tilt): the vergence is then neutral.
+        """
         res = self.info.resources[resource]
+        q = full_posture(resource, q)
         set_positions(self.plant, self.plant_context(context), res, q)
         if self.info.motor_units:
             motor_units = self.diagram.GetSubsystemByName("motor_units")

@@ -53,6 +53,12 @@ _SCALARS = [float, AutoDiffXd]
 ARM_CONTROL_PERIOD = 0.04  # s
 HEAD_CONTROL_PERIOD = 0.1  # s
 DEFAULT_CONTROL_PERIOD = ARM_CONTROL_PERIOD  # s: 25 Hz, the control rate of every controller
+# Damping of the null-space projector of the head's composites (SEARCHTRACK), px/rad.
+# Track's 4 x 4 image Jacobian is exactly rank 3 wherever both cameras fixate the
+# target (pan and the eyes' conjugate turn are redundant), so the default 1e-6 leaves
+# J J^T + lambda^2 I numerically singular against singular values of ~250 px/rad;
+# 1e-3 keeps it well conditioned and still leaks only (1e-3 / 250)^2 into the task.
+HEAD_NULLSPACE_DAMPING = 1e-3
 
 
 def _value(x) -> float:
@@ -214,15 +220,21 @@ class ReachLaw(ControlLaw):
 
 
 class TrackLaw(ControlLaw):
-    """track: image-space squared error of the stereo pair's cyclopean blob centroid.
+    """track: image-space squared error of the target's blob centroid in BOTH images.
 
-    The task variable is the mean of the blob centroids in the cameras that see
-    the target, y = (u_L + u_R) / 2 (px), driven to the principal point. Dexter's
-    station head has pan and tilt only and parallel cameras, so the disparity
-    u_L - u_R = f b / z cannot be nulled; centring the cyclopean point centres
-    the target between both images (docs/control_basis.md). J is the camera
-    model's interaction matrix times each camera frame's plant Jacobian,
-    averaged the same way.
+    The task variable is y = [u_L, v_L, u_R, v_R] (px), driven to the principal
+    points: phi = 1/2 (|u_L - c|^2 + |u_R - c|^2) (px^2). On the BiSight head
+    (pan, tilt, left and right vergence) the pair can fixate the target: tilt
+    centres both images vertically, pan and the vergences centre them
+    horizontally, so the disparity is nulled. J (4 x n) is the camera model's
+    interaction matrix times each camera frame's plant Jacobian; a vergence
+    joint moves only its own camera, so its column is zero in the other
+    camera's rows (that comes from the kinematics).
+
+    A camera that does not see the target contributes the predicted pixel of
+    the target estimate instead (its projection, possibly outside the image),
+    so its vergence still turns towards the target until it appears; a camera
+    the estimate is behind contributes zero rows.
 
     Inputs: `left_sigma`, `right_sigma` (blob features), `stereo_sigma` (for
     the target's depth), `left_camera_pose`, `right_camera_pose` (12),
@@ -234,7 +246,7 @@ class TrackLaw(ControlLaw):
     def __init__(self, n: int, camera: perception.CameraModel, sigma: str = "red", tau: str = "head",
                  gains: Gains = Gains(0.13, 20.0, 0.1), nominal_depth: float = 1.0):
         self.name = f"track(sigma=left_image.{sigma}+right_image.{sigma}, tau={tau})"
-        self.n, self.m = n, 2
+        self.n, self.m = n, 4
         self.camera = camera
         self.inputs = {"left_sigma": perception.BLOB_SIZE, "right_sigma": perception.BLOB_SIZE,
                        "stereo_sigma": perception.STEREO_SIZE,
@@ -257,23 +269,29 @@ class TrackLaw(ControlLaw):
             sig = u[f"{s}_sigma"]
             ray = self.camera.ray(sig[perception.BLOB_U:perception.BLOB_V + 1]) * self.nominal_depth
             p_W = X[s][:3, :3] @ ray + X[s][:3, 3]
-        ys, Js = [], []
+        centre = self.camera.principal_point
+        ys, Js, used = [], [], False
         for k, s in enumerate(sides):
-            if not found[k]:
-                continue
             R, p = X[s][:3, :3], X[s][:3, 3]
             p_C = R.T @ (p_W - p)
             if _value(p_C[2]) <= 0.05:
-                continue  # the target estimate is behind this camera
+                # The target estimate is behind this camera: no residual from it.
+                ys.append(centre + 0.0 * p_W[:2])
+                Js.append(np.zeros((2, self.n), dtype=p_W.dtype))
+                continue
             Jc = u[f"{s}_camera_jacobian"].reshape(6, self.n)
             dpC = perception.point_in_camera_jacobian(R, p, p_W, Jc[0:3, :], Jc[3:6, :])
-            ys.append(u[f"{s}_sigma"][perception.BLOB_U:perception.BLOB_V + 1])
+            if found[k]:
+                ys.append(u[f"{s}_sigma"][perception.BLOB_U:perception.BLOB_V + 1])
+                used = True
+            else:
+                ys.append(self.camera.project(p_C))
             Js.append(self.camera.image_jacobian(p_C) @ dpC)
-        if not ys:
+        if not used:
             return False, None, None, None
-        y = sum(ys) / len(ys)
-        J = sum(Js) / len(Js)
-        phi, grad = potentials.track_potential(y, self.camera.principal_point)
+        y = np.concatenate(ys)
+        J = np.vstack(Js)
+        phi, grad = potentials.track_potential(y, np.concatenate([centre, centre]))
         return True, phi, grad, J
 
 
@@ -333,15 +351,31 @@ class SaccadeLaw(ControlLaw):
     within `arrive` rad of its target, the target cell is counted as visited
     and the next least-visited cell becomes the target. With `retarget=False`
     the target stays fixed (for stability analysis).
+
+    On a head with vergence joints (columns `vergence`, default: every column
+    after pan and tilt) the saccade also holds them at a neutral, converged
+    value (`vergence_target`, default resources.NEUTRAL_VERGENCE): the task
+    is y = [pan, tilt, vergence...] with J = the matching rows of I, so the
+    pan/tilt rows have zero vergence columns and each vergence row only its
+    own joint; phi = 1/2 |y - y*|^2 (rad^2).
     """
 
     def __init__(self, n: int, pan_tilt: tuple[int, int] = (0, 1), tau: str = "head",
                  grid: potentials.SaccadeGrid = potentials.SaccadeGrid(),
                  gains: Gains = Gains(0.13, 1e-3, 0.15), arrive: float = 0.03, retarget: bool = True,
-                 target: Sequence[float] | None = None):
+                 target: Sequence[float] | None = None, vergence: Sequence[int] | None = None,
+                 vergence_target: Sequence[float] | float | None = None):
+        from dexter_drake.resources import NEUTRAL_VERGENCE
+
         self.name = f"saccade(sigma=head_joints, tau={tau})"
-        self.n, self.m = n, 2
         self.pan_tilt = list(pan_tilt)
+        self.vergence = ([k for k in range(n) if k not in self.pan_tilt] if vergence is None
+                         else list(vergence))
+        self.n, self.m = n, 2 + len(self.vergence)
+        if vergence_target is None:
+            vergence_target = NEUTRAL_VERGENCE
+        self.vergence_target = np.broadcast_to(np.asarray(vergence_target, dtype=float),
+                                               (len(self.vergence),)).copy()
         self.grid = grid
         self.inputs = {"sigma": n}
         self.gains = gains
@@ -367,10 +401,12 @@ class SaccadeLaw(ControlLaw):
         target = self._target(state)
         if not _finite(target):
             return False, None, None, None
-        q = u["sigma"][self.pan_tilt]
-        J = np.zeros((2, self.n))
-        J[0, self.pan_tilt[0]] = J[1, self.pan_tilt[1]] = 1.0
-        phi, grad = potentials.saccade_potential(q, target)
+        columns = self.pan_tilt + self.vergence
+        q = u["sigma"][columns]
+        J = np.zeros((self.m, self.n))
+        for row, column in enumerate(columns):
+            J[row, column] = 1.0
+        phi, grad = potentials.saccade_potential(q, np.concatenate([target, self.vergence_target]))
         return True, phi, grad, J
 
     def update_state(self, u, state, running):
