@@ -3,7 +3,7 @@
 Physics tests (marked `physics`) run the station with the control layer
 (diagrams.control). Each start puts the robot somewhere random, enables one
 controller and checks its predicate goes X -> 0 -> 1 and the controller did
-its job (track: blob centred; reach: palm on the triangulated target; touch:
+its job (track: ball centred in both images; reach: palm on the triangulated target; touch:
 fingertips pressing). Composition is checked on the analysis loops (fast).
 """
 
@@ -90,12 +90,18 @@ def _ball_truth(cs, context):
     return poses[cs.station.info.object_names.index("red_ball"), :3]
 
 
-def _looking_at(point, rng, spread=0.2):
-    """A head posture near the one that looks at `point`, within the joint limits."""
+def _looking_at(point, rng, spread=0.2, vergence=None):
+    """A head posture near the one that looks at `point`, within the joint limits.
+
+    Vergence (left, right) as given, else neutral (resources.NEUTRAL_VERGENCE).
+    """
+    from dexter_drake.resources import NEUTRAL_VERGENCE
+
     pan = math.atan2(point[1], point[0]) + rng.uniform(-spread, spread)
     dz = 1.5 - point[2]
     tilt = -math.atan2(dz, math.hypot(point[0], point[1])) + rng.uniform(-spread, spread)
-    return np.array([pan, min(max(tilt, -0.76), 0.5)])
+    v = (NEUTRAL_VERGENCE, NEUTRAL_VERGENCE) if vergence is None else vergence
+    return np.array([pan, min(max(tilt, -0.76), 0.5), *v])
 
 
 @pytest.mark.physics
@@ -104,19 +110,22 @@ def test_track_from_random_starts_centres_the_ball(rig):
     cs, simulator, context = rig
     rng = np.random.default_rng(10)
     centre = P.CameraModel(320, 240, 0.9).principal_point
+    worst = np.zeros(4)  # |u_L - c_x|, |v_L - c_y|, |u_R - c_x|, |v_R - c_y|, px
     for start in range(STARTS):
         ball = np.array([rng.uniform(0.75, 0.9), rng.uniform(-0.3, 0.3), TABLE_TOP + BALL_RADIUS])
-        _start(rig, ball=ball, head=_looking_at(ball, rng))
+        # Random pan/tilt near the ball and random, independent vergence per camera (rad).
+        head = _looking_at(ball, rng, vergence=rng.uniform(-0.1, 0.3, size=2))
+        _start(rig, ball=ball, head=head)
         seq = _run(rig, "track.red")
         assert _collapse(seq) == "X01", (start, _collapse(seq))
         left, right = _out(cs, context, "perception.red.left_blob"), _out(cs, context, "perception.red.right_blob")
         assert left[P.BLOB_FOUND] == 1.0 and right[P.BLOB_FOUND] == 1.0
-        # Both images are centred vertically, and the pair's cyclopean centroid horizontally
-        # (the station head has no vergence: the disparity cannot be nulled; see docs).
-        for blob in (left, right):
-            assert abs(blob[P.BLOB_V] - centre[1]) < 5.0, (start, blob)
-        cyclopean = 0.5 * (left[P.BLOB_U] + right[P.BLOB_U])
-        assert abs(cyclopean - centre[0]) < 5.0, (start, cyclopean)
+        # The BiSight verges: the ball is centred in BOTH images, each image's u and v.
+        error = np.abs(np.concatenate([left[P.BLOB_U:P.BLOB_V + 1] - centre,
+                                       right[P.BLOB_U:P.BLOB_V + 1] - centre]))
+        assert np.all(error < 5.0), (start, error)
+        worst = np.maximum(worst, error)
+    print(f"track: worst |error| over {STARTS} starts (u_L, v_L, u_R, v_R) = {np.round(worst, 2)} px")
 
 
 @pytest.mark.physics

@@ -30,8 +30,9 @@ HAND_LOWER = [0.0, 0.0, 0.0, 0.0]
 HAND_UPPER = [math.pi, math.radians(140), math.radians(140), math.radians(140)]
 DISTAL_UPPER = math.radians(48)
 # BiSight: pan +-90 deg, tilt -45..+30 deg.
-HEAD_LOWER = [-math.pi / 2, -math.pi / 4]
-HEAD_UPPER = [math.pi / 2, math.pi / 6]
+# pan, tilt, left vergence, right vergence (vergence +-30 deg per camera).
+HEAD_LOWER = [-math.pi / 2, -math.pi / 4, -math.pi / 6, -math.pi / 6]
+HEAD_UPPER = [math.pi / 2, math.pi / 6, math.pi / 6, math.pi / 6]
 
 
 def _dh(a, alpha, d, q):
@@ -82,9 +83,9 @@ def test_model_parses_with_expected_joints(station_plant):
         for tip in resources.FINGERTIP_BODIES:
             body = plant.GetBodyByName(tip, instance)
             assert plant.GetCollisionGeometriesForBody(body), f"{hand}/{tip} has no contact geometry"
-    assert dut["head"].size >= 2
-    # 24 actuators: 7 + 7 + 4 + 4 + 2.
-    assert plant.num_actuators() == 24
+    assert dut["head"].joint_names == ("pan", "tilt", "left_vergence", "right_vergence")
+    # 26 actuators: 7 + 7 + 4 + 4 + 4.
+    assert plant.num_actuators() == 26
     free = sorted(plant.get_body(b).name() for b in plant.GetFloatingBaseBodies())
     assert free == sorted(scene.balls) == ["blue_ball", "red_ball", "yellow_ball"]
 
@@ -205,7 +206,7 @@ def test_layout_parameters_move_the_welds():
         np.testing.assert_allclose(shoulder.CalcPoseInWorld(context).translation(),
                                    [0.0, sign * 0.45, 1.05], atol=1e-12)
     head = dut["head"]
-    resources.set_positions(plant, context, head, [0.0, 0.0])
+    resources.set_positions(plant, context, head, [0.0, 0.0, 0.0, 0.0])
     left = resources.frame_pose(plant, context, head, "left_camera").translation()
     right = resources.frame_pose(plant, context, head, "right_camera").translation()
     assert np.linalg.norm(left - right) == pytest.approx(0.30, abs=1e-12)
@@ -245,7 +246,12 @@ def test_frame_jacobian_matches_finite_differences(station_plant):
             np.testing.assert_allclose(J[:, k], (p_plus - p_minus) / (2 * h), atol=1e-6)
         resources.set_positions(plant, context, dut, q0)
     spatial = resources.frame_jacobian(plant, context, res["head"], "left_camera", kind="spatial")
-    assert spatial.shape == (6, 2)
+    assert spatial.shape == (6, 4)
+    # Each vergence joint moves only its own camera.
+    np.testing.assert_array_equal(spatial[:, 3], 0.0)
+    right = resources.frame_jacobian(plant, context, res["head"], "right_camera", kind="spatial")
+    np.testing.assert_array_equal(right[:, 2], 0.0)
+    assert np.linalg.norm(spatial[:, 2]) > 0.5 and np.linalg.norm(right[:, 3]) > 0.5
     with pytest.raises(KeyError):
         resources.frame_jacobian(plant, context, res["head"], "palm")
 
@@ -287,3 +293,30 @@ def test_fingertip_forces_sum_and_sign():
     dut = resources.fingertip_forces(contacts, tips)
     np.testing.assert_allclose(dut, [-1.0, 0.0, 2.0, 0.0, 0.0, 1.5, 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(resources.fingertip_forces([], tips), np.zeros(9))
+
+
+def test_vergence_turns_each_camera_inwards_about_its_vertical_axis(station_plant):
+    plant, _, res, _ = station_plant
+    context = plant.CreateDefaultContext()
+    head = res["head"]
+    v = resources.NEUTRAL_VERGENCE
+    resources.set_positions(plant, context, head, [0.0, 0.0, 0.0, 0.0])
+    parallel = {c: resources.frame_pose(plant, context, head, c) for c in ("left_camera", "right_camera")}
+    resources.set_positions(plant, context, head, [0.0, 0.0, v, v])
+    verged = {c: resources.frame_pose(plant, context, head, c) for c in ("left_camera", "right_camera")}
+    for c in verged:
+        # The optical centre stays put and the image's vertical axis (+y, down) is the joint axis.
+        np.testing.assert_allclose(verged[c].translation(), parallel[c].translation(), atol=1e-12)
+        np.testing.assert_allclose(verged[c].rotation().matrix()[:, 1], parallel[c].rotation().matrix()[:, 1],
+                                   atol=1e-12)
+        z0, z1 = parallel[c].rotation().matrix()[:, 2], verged[c].rotation().matrix()[:, 2]
+        assert math.acos(np.clip(z0 @ z1, -1, 1)) == pytest.approx(v, abs=1e-9)
+    # Equal positive vergence converges the optical axes: they meet on the midline,
+    # NEUTRAL_FIXATION_DISTANCE ahead of the baseline.
+    pL, zL = verged["left_camera"].translation(), verged["left_camera"].rotation().matrix()[:, 2]
+    pR, zR = verged["right_camera"].translation(), verged["right_camera"].rotation().matrix()[:, 2]
+    s = (pR - pL)[1] / (zL - zR)[1]
+    meet_l, meet_r = pL + s * zL, pR + s * zR
+    np.testing.assert_allclose(meet_l, meet_r, atol=1e-9)
+    assert meet_l[1] == pytest.approx(0.5 * (pL + pR)[1], abs=1e-9)
+    assert meet_l[0] - pL[0] == pytest.approx(resources.NEUTRAL_FIXATION_DISTANCE, abs=2e-3)
