@@ -72,7 +72,7 @@ def test_no_motor_units_takes_raw_actuation():
     dut = _station(motor_units=False, cameras=False)
     d = dut.diagram
     assert [d.get_input_port(i).get_name() for i in range(d.num_input_ports())] == ["actuation"]
-    assert d.GetInputPort("actuation").size() == 24
+    assert d.GetInputPort("actuation").size() == 26  # 7 + 7 + 4 + 4 + 4 (pan, tilt, two vergences)
 
 
 @pytest.mark.physics
