@@ -391,3 +391,73 @@ def test_superior_converges_as_fast_with_an_inferior_and_the_inferior_descends()
     # The inferior (joint limits) still descends, in the reach's null space.
     assert composite[t_comp, 1] < composite[0, 1]
     assert composite[t_comp, 1] < alone[t_alone, 1]
+
+
+def _track_open_loop(target):
+    """q -> (phi, delta_tau, task Jacobian) of the track law on the head model, target fixed."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dexter_drake import stability
+    from dexter_drake.systems.controllers import Controller
+    from dexter_drake.systems.perception import TargetProjection
+
+    plant = stability._head_plant()
+    builder = DiagramBuilder()
+    kin = builder.AddSystem(stability._head_kinematics(plant))
+    ctrl = builder.AddSystem(Controller(stability.track_law()))
+    proj = builder.AddSystem(TargetProjection(stability.camera_model(), target))
+    stability._wire_track(builder, kin, ctrl, proj)
+    builder.ExportInput(kin.get_input_port(), "q")
+    for port in ("phi", "delta_tau", "task_jacobian"):
+        builder.ExportOutput(ctrl.GetOutputPort(port), port)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+
+    def evaluate(q):
+        diagram.get_input_port(0).FixValue(context, np.asarray(q, dtype=float))
+        out = [np.array(diagram.GetOutputPort(p).Eval(context)) for p in ("phi", "delta_tau", "task_jacobian")]
+        return float(out[0][0]), out[1], out[2].reshape(4, 4)
+
+    return plant, evaluate
+
+
+def test_track_law_needs_vergence_to_centre_both_images():
+    from dexter_drake import stability
+
+    q = np.array([0.1, -0.4, 0.0, 0.0])  # parallel cameras
+    plant = stability._head_plant()
+    verged = np.array([0.1, -0.4, math.atan(0.11 / 0.7), math.atan(0.11 / 0.7)])
+    target = stability._centred_target(plant, verged)  # 0.7 m ahead, on the midline
+    _, evaluate = _track_open_loop(target)
+    phi_fix, delta_fix, J = evaluate(verged)
+    assert phi_fix < 1e-12 and np.allclose(delta_fix, 0.0, atol=1e-12)
+    # 4 residuals [u_L, v_L, u_R, v_R] over 4 joints; each vergence moves only its own image.
+    np.testing.assert_array_equal(J[2:, 2], 0.0)
+    np.testing.assert_array_equal(J[:2, 3], 0.0)
+    assert abs(J[0, 2]) > 100.0 and abs(J[2, 3]) > 100.0
+    # With parallel cameras the disparity (f b / z, ~80 px here) keeps phi far from 0 even
+    # where pan/tilt centre the pair's midpoint; the step turns both cameras inwards.
+    phi, delta, _ = evaluate(q)
+    assert phi > 0.5 * 2 * 30.0 ** 2
+    assert delta[2] > 0.0 and delta[3] > 0.0
+    # Descending from there reaches the fixation (both images centred).
+    for _ in range(60):
+        phi, delta, _ = evaluate(q)
+        q = q + delta
+    assert phi < 0.5
+
+
+def test_saccade_holds_neutral_vergence_and_leaves_it_out_of_the_gaze():
+    from dexter_drake.resources import NEUTRAL_VERGENCE
+    from dexter_drake.systems.controllers import SaccadeLaw
+
+    dut = SaccadeLaw(4, retarget=False, target=(0.3, -0.4))
+    assert dut.m == 4 and dut.vergence == [2, 3]
+    defined, phi, grad, J = dut.evaluate({"sigma": np.array([0.3, -0.4, 0.4, -0.2])}, np.zeros(0))
+    assert defined
+    np.testing.assert_array_equal(J[:2, 2:], 0.0)  # pan/tilt rows: zero vergence columns
+    np.testing.assert_array_equal(J[2:], [[0, 0, 1, 0], [0, 0, 0, 1]])
+    np.testing.assert_allclose(grad, [0.0, 0.0, 0.4 - NEUTRAL_VERGENCE, -0.2 - NEUTRAL_VERGENCE])
+    _, phi0, _, _ = dut.evaluate({"sigma": np.array([0.3, -0.4, NEUTRAL_VERGENCE, NEUTRAL_VERGENCE])},
+                                 np.zeros(0))
+    assert phi0 == 0.0 and phi > 0.0
