@@ -719,16 +719,15 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
         comp = builder.AddSystem(PrioritizedComposite(n, [LevelSpec("track", track.m, cols),
                                                           LevelSpec("saccade", saccade.m, cols)],
                                                       nullspace_damping=HEAD_NULLSPACE_DAMPING))
-        comp.proj = proj
         for name, c in (("track", c_track), ("saccade", c_sacc)):
             builder.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
             builder.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
             builder.Connect(c.GetOutputPort("defined"), comp.GetInputPort(f"{name}_defined"))
-        return kin, c_track, c_sacc, comp
+        return kin, c_track, c_sacc, comp, proj
 
     target = _centred_target(plant, q_a)
     builder = DiagramBuilder()
-    kin, c_track, c_sacc, comp = build(builder, target)
+    kin, c_track, c_sacc, comp, proj = build(builder, target)
     motor = builder.AddSystem(MotorUnitModel(n, CONTROL_PERIOD, MOTOR_BANDWIDTH))
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(motor.GetOutputPort("position_measured"), c_sacc.GetInputPort("sigma"))
@@ -737,8 +736,8 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
     # form a curve (pan and the eyes' conjugate turn are redundant): motion along it
     # leaves both images unchanged, a self-motion that is not part of the task.
     blobs = builder.AddSystem(Multiplexer([perception.BLOB_SIZE, perception.BLOB_SIZE]))
-    builder.Connect(comp.proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
-    builder.Connect(comp.proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
+    builder.Connect(proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
+    builder.Connect(proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
     builder.ExportOutput(blobs.get_output_port(), "blobs")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
@@ -749,7 +748,7 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
     rho = float(np.max(np.abs(modes)))
 
     def build_open(b, tgt):
-        kin, c_track, c_sacc, comp = build(b, tgt)
+        kin, c_track, c_sacc, comp, _ = build(b, tgt)
         fan = b.AddSystem(_Fanout(n))
         b.Connect(fan.get_output_port(), kin.get_input_port())
         b.Connect(fan.get_output_port(), c_sacc.GetInputPort("sigma"))
