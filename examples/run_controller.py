@@ -21,7 +21,7 @@ def main() -> int:
     parser.add_argument("--scenario", default="station", help="shipped scenario name or YAML file")
     parser.add_argument("--duration", type=float, default=4.0, help="simulated time, s")
     parser.add_argument("--head", type=float, nargs=2, default=(0.35, -0.78), metavar=("PAN", "TILT"),
-                        help="initial head posture, rad")
+                        help="initial head posture, rad (vergence starts neutral)")
     parser.add_argument("--meshcat", action="store_true", help="show the simulation in Meshcat")
     args = parser.parse_args()
 

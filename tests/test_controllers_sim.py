@@ -292,7 +292,8 @@ def test_station_perception_matches_ground_truth(rig):
     plant = cs.station.plant
     for trial in range(6):
         ball = np.array([rng.uniform(0.6, 0.9), rng.uniform(-0.35, 0.35), TABLE_TOP + BALL_RADIUS])
-        _start(rig, ball=ball, head=_looking_at(ball, rng, 0.05))
+        # Verged cameras, each at its own angle: triangulation uses the kinematics' camera poses.
+        _start(rig, ball=ball, head=_looking_at(ball, rng, 0.05, vergence=rng.uniform(0.0, 0.25, size=2)))
         simulator.AdvanceTo(0.25)
         stereo = _out(cs, context, "perception.red.stereo")
         assert stereo[P.STEREO_FOUND] == 1.0, trial

@@ -106,6 +106,36 @@ def test_centroids_and_triangulation_match_ground_truth_at_1m():
         assert volume == pytest.approx(4 / 3 * math.pi * 0.04 ** 3, rel=0.2)
 
 
+def _verge(X_WC, angle: float, sign: float) -> np.ndarray:
+    """The camera turned inwards by `angle` about its own vertical image axis (+y),
+    as the BiSight's vergence joints do (sign +1: left camera, -1: right)."""
+    c, s = math.cos(angle), math.sin(angle)
+    # Inwards is +x (right) in the left image, -x in the right: a turn about the camera's -y / +y.
+    R_y = np.array([[c, 0.0, sign * s], [0.0, 1.0, 0.0], [-sign * s, 0.0, c]])
+    X = X_WC.copy()
+    X[:3, :3] = X_WC[:3, :3] @ R_y
+    return X
+
+
+def test_triangulation_with_verged_cameras_matches_ground_truth():
+    rng = np.random.default_rng(8)
+    for trial in range(20):
+        yaw, pitch = rng.uniform(-0.5, 0.5), rng.uniform(-0.6, 0.0)
+        X_WL, X_WR = _camera_poses(yaw, pitch)
+        depth = rng.uniform(0.6, 1.2)
+        centre = 0.5 * (X_WL[:3, 3] + X_WR[:3, 3]) + depth * X_WL[:3, 2] + X_WL[:3, :3] @ rng.uniform(-0.05, 0.05, 3)
+        angles = rng.uniform(0.0, 0.3, size=2)
+        X_WL, X_WR = _verge(X_WL, angles[0], 1.0), _verge(X_WR, angles[1], -1.0)
+        blobs = []
+        for X in (X_WL, X_WR):
+            found, uv, area = P.blob_features(_render(X, centre, 0.04), COLOURS["red"], 10)
+            assert found, (trial, angles)
+            blobs.append(_blob_vector(found, uv, area))
+        found, x, _ = P.stereo_features(blobs[0], blobs[1], X_WL, X_WR, CAMERA)
+        assert found
+        assert np.linalg.norm(x - centre) < 0.01, (trial, angles, x, centre)
+
+
 def test_velocity_of_a_moving_ball_within_10_percent():
     X_WL, X_WR = _camera_poses(0.0, -0.3)
     velocity = np.array([0.0, 0.2, 0.0])  # m/s, across the view (world +y: image left)
