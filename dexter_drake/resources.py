@@ -3,8 +3,8 @@
 The control basis (Hart 2009, Sec. II) builds controllers c(phi, sigma, tau)
 from potentials, feedback signals sigma and *motor resources* tau. Dexter's
 motor resources are its left and right arms, left and right hands, and its
-BiSight head (pan, tilt and one vergence joint per camera). This module names them once, so that controllers, the station's
-ports and the tests agree on which joints a resource owns, where its positions
+BiSight head (pan, tilt and one vergence joint per camera). This module names
+them once, so that controllers, the station's ports and the tests agree on which joints a resource owns, where its positions
 and velocities sit in the plant's state, what its limits are, and how a named
 frame on it (palm, fingertips, camera) moves with its joints (Jacobians).
 
@@ -40,8 +40,6 @@ HAND_JOINTS: tuple[str, ...] = ("f1_spread", "f1_inner", "f2_inner", "f3_inner")
 # The BiSight head: pan, tilt, then each camera's vergence (positive turns that
 # camera inwards, bisight_head.sdf).
 HEAD_JOINTS: tuple[str, ...] = ("pan", "tilt", "left_vergence", "right_vergence")
-PAN_TILT: tuple[int, int] = (0, 1)  # columns of pan and tilt in the head's command
-VERGENCE: tuple[int, int] = (2, 3)  # columns of left and right vergence
 
 # (follower, leader, gear_ratio, offset): q_follower = ratio * q_leader + offset.
 # dexter_parameters.md: q_distal ~ q_inner / 3 (the 45 deg fixed offset is the

@@ -132,8 +132,8 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     from pydrake.systems.primitives import Demultiplexer
 
     from dexter_drake.systems.controllers import (
-        ARM_CONTROL_PERIOD, HEAD_NULLSPACE_DAMPING, Controller, Coupling, FramePoint, LevelSpec, PrioritizedComposite, ReachLaw,
-        ReferenceIntegrator, ResourceKinematics, SaccadeLaw, TouchLaw, TrackLaw)
+        ARM_CONTROL_PERIOD, HEAD_NULLSPACE_DAMPING, Controller, Coupling, FramePoint, LevelSpec,
+        PrioritizedComposite, ReachLaw, ReferenceIntegrator, ResourceKinematics, SaccadeLaw, TouchLaw, TrackLaw)
     from dexter_drake.systems.perception import StereoBlobPerception
     from dexter_drake.systems.predicates import PredicateEvaluator
 
