@@ -4,9 +4,10 @@ The control basis (Hart 2009, Sec. II) builds controllers c(phi, sigma, tau)
 from potentials, feedback signals sigma and *motor resources* tau. Dexter's
 motor resources are its left and right arms, left and right hands, and its
 BiSight head (pan, tilt and one vergence joint per camera). This module names
-them once, so that controllers, the station's ports and the tests agree on which joints a resource owns, where its positions
-and velocities sit in the plant's state, what its limits are, and how a named
-frame on it (palm, fingertips, camera) moves with its joints (Jacobians).
+them once, so that controllers, the station's ports and the tests agree on
+which joints a resource owns, where its positions and velocities sit in the
+plant's state, what its limits are, and how a named frame on it (palm,
+fingertips, camera) moves with its joints (Jacobians).
 
 Static facts (joint names, frame names, home posture) are plain data; the
 `Resource` records are read from a finalised MultibodyPlant by `make_resources`,
