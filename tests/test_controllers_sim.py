@@ -3,7 +3,7 @@
 Physics tests (marked `physics`) run the station with the control layer
 (diagrams.control). Each start puts the robot somewhere random, enables one
 controller and checks its predicate goes X -> 0 -> 1 and the controller did
-its job (track: blob centred; reach: palm on the triangulated target; touch:
+its job (track: ball centred in both images; reach: palm on the triangulated target; touch:
 fingertips pressing). Composition is checked on the analysis loops (fast).
 """
 
@@ -90,12 +90,18 @@ def _ball_truth(cs, context):
     return poses[cs.station.info.object_names.index("red_ball"), :3]
 
 
-def _looking_at(point, rng, spread=0.2):
-    """A head posture near the one that looks at `point`, within the joint limits."""
+def _looking_at(point, rng, spread=0.2, vergence=None):
+    """A head posture near the one that looks at `point`, within the joint limits.
+
+    Vergence (left, right) as given, else neutral (resources.NEUTRAL_VERGENCE).
+    """
+    from dexter_drake.resources import NEUTRAL_VERGENCE
+
     pan = math.atan2(point[1], point[0]) + rng.uniform(-spread, spread)
     dz = 1.5 - point[2]
     tilt = -math.atan2(dz, math.hypot(point[0], point[1])) + rng.uniform(-spread, spread)
-    return np.array([pan, min(max(tilt, -0.76), 0.5)])
+    v = (NEUTRAL_VERGENCE, NEUTRAL_VERGENCE) if vergence is None else vergence
+    return np.array([pan, min(max(tilt, -0.76), 0.5), *v])
 
 
 @pytest.mark.physics
@@ -104,19 +110,22 @@ def test_track_from_random_starts_centres_the_ball(rig):
     cs, simulator, context = rig
     rng = np.random.default_rng(10)
     centre = P.CameraModel(320, 240, 0.9).principal_point
+    worst = np.zeros(4)  # |u_L - c_x|, |v_L - c_y|, |u_R - c_x|, |v_R - c_y|, px
     for start in range(STARTS):
         ball = np.array([rng.uniform(0.75, 0.9), rng.uniform(-0.3, 0.3), TABLE_TOP + BALL_RADIUS])
-        _start(rig, ball=ball, head=_looking_at(ball, rng))
+        # Random pan/tilt near the ball and random, independent vergence per camera (rad).
+        head = _looking_at(ball, rng, vergence=rng.uniform(-0.1, 0.3, size=2))
+        _start(rig, ball=ball, head=head)
         seq = _run(rig, "track.red")
         assert _collapse(seq) == "X01", (start, _collapse(seq))
         left, right = _out(cs, context, "perception.red.left_blob"), _out(cs, context, "perception.red.right_blob")
         assert left[P.BLOB_FOUND] == 1.0 and right[P.BLOB_FOUND] == 1.0
-        # Both images are centred vertically, and the pair's cyclopean centroid horizontally
-        # (the station head has no vergence: the disparity cannot be nulled; see docs).
-        for blob in (left, right):
-            assert abs(blob[P.BLOB_V] - centre[1]) < 5.0, (start, blob)
-        cyclopean = 0.5 * (left[P.BLOB_U] + right[P.BLOB_U])
-        assert abs(cyclopean - centre[0]) < 5.0, (start, cyclopean)
+        # The BiSight verges: the ball is centred in BOTH images, each image's u and v.
+        error = np.abs(np.concatenate([left[P.BLOB_U:P.BLOB_V + 1] - centre,
+                                       right[P.BLOB_U:P.BLOB_V + 1] - centre]))
+        assert np.all(error < 5.0), (start, error)
+        worst = np.maximum(worst, error)
+    print(f"track: worst |error| over {STARTS} starts (u_L, v_L, u_R, v_R) = {np.round(worst, 2)} px")
 
 
 @pytest.mark.physics
@@ -283,7 +292,8 @@ def test_station_perception_matches_ground_truth(rig):
     plant = cs.station.plant
     for trial in range(6):
         ball = np.array([rng.uniform(0.6, 0.9), rng.uniform(-0.35, 0.35), TABLE_TOP + BALL_RADIUS])
-        _start(rig, ball=ball, head=_looking_at(ball, rng, 0.05))
+        # Verged cameras, each at its own angle: triangulation uses the kinematics' camera poses.
+        _start(rig, ball=ball, head=_looking_at(ball, rng, 0.05, vergence=rng.uniform(0.0, 0.25, size=2)))
         simulator.AdvanceTo(0.25)
         stereo = _out(cs, context, "perception.red.stereo")
         assert stereo[P.STEREO_FOUND] == 1.0, trial
@@ -382,3 +392,73 @@ def test_superior_converges_as_fast_with_an_inferior_and_the_inferior_descends()
     # The inferior (joint limits) still descends, in the reach's null space.
     assert composite[t_comp, 1] < composite[0, 1]
     assert composite[t_comp, 1] < alone[t_alone, 1]
+
+
+def _track_open_loop(target):
+    """q -> (phi, delta_tau, task Jacobian) of the track law on the head model, target fixed."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dexter_drake import stability
+    from dexter_drake.systems.controllers import Controller
+    from dexter_drake.systems.perception import TargetProjection
+
+    plant = stability._head_plant()
+    builder = DiagramBuilder()
+    kin = builder.AddSystem(stability._head_kinematics(plant))
+    ctrl = builder.AddSystem(Controller(stability.track_law()))
+    proj = builder.AddSystem(TargetProjection(stability.camera_model(), target))
+    stability._wire_track(builder, kin, ctrl, proj)
+    builder.ExportInput(kin.get_input_port(), "q")
+    for port in ("phi", "delta_tau", "task_jacobian"):
+        builder.ExportOutput(ctrl.GetOutputPort(port), port)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+
+    def evaluate(q):
+        diagram.get_input_port(0).FixValue(context, np.asarray(q, dtype=float))
+        out = [np.array(diagram.GetOutputPort(p).Eval(context)) for p in ("phi", "delta_tau", "task_jacobian")]
+        return float(out[0][0]), out[1], out[2].reshape(4, 4)
+
+    return plant, evaluate
+
+
+def test_track_law_needs_vergence_to_centre_both_images():
+    from dexter_drake import stability
+
+    q = np.array([0.1, -0.4, 0.0, 0.0])  # parallel cameras
+    plant = stability._head_plant()
+    verged = np.array([0.1, -0.4, math.atan(0.11 / 0.7), math.atan(0.11 / 0.7)])
+    target = stability._centred_target(plant, verged)  # 0.7 m ahead, on the midline
+    _, evaluate = _track_open_loop(target)
+    phi_fix, delta_fix, J = evaluate(verged)
+    assert phi_fix < 1e-12 and np.allclose(delta_fix, 0.0, atol=1e-12)
+    # 4 residuals [u_L, v_L, u_R, v_R] over 4 joints; each vergence moves only its own image.
+    np.testing.assert_array_equal(J[2:, 2], 0.0)
+    np.testing.assert_array_equal(J[:2, 3], 0.0)
+    assert abs(J[0, 2]) > 100.0 and abs(J[2, 3]) > 100.0
+    # With parallel cameras the disparity (f b / z, ~80 px here) keeps phi far from 0 even
+    # where pan/tilt centre the pair's midpoint; the step turns both cameras inwards.
+    phi, delta, _ = evaluate(q)
+    assert phi > 0.5 * 2 * 30.0 ** 2
+    assert delta[2] > 0.0 and delta[3] > 0.0
+    # Descending from there reaches the fixation (both images centred).
+    for _ in range(60):
+        phi, delta, _ = evaluate(q)
+        q = q + delta
+    assert phi < 0.5
+
+
+def test_saccade_holds_neutral_vergence_and_leaves_it_out_of_the_gaze():
+    from dexter_drake.resources import NEUTRAL_VERGENCE
+    from dexter_drake.systems.controllers import SaccadeLaw
+
+    dut = SaccadeLaw(4, retarget=False, target=(0.3, -0.4))
+    assert dut.m == 4 and dut.vergence == [2, 3]
+    defined, phi, grad, J = dut.evaluate({"sigma": np.array([0.3, -0.4, 0.4, -0.2])}, np.zeros(0))
+    assert defined
+    np.testing.assert_array_equal(J[:2, 2:], 0.0)  # pan/tilt rows: zero vergence columns
+    np.testing.assert_array_equal(J[2:], [[0, 0, 1, 0], [0, 0, 0, 1]])
+    np.testing.assert_allclose(grad, [0.0, 0.0, 0.4 - NEUTRAL_VERGENCE, -0.2 - NEUTRAL_VERGENCE])
+    _, phi0, _, _ = dut.evaluate({"sigma": np.array([0.3, -0.4, NEUTRAL_VERGENCE, NEUTRAL_VERGENCE])},
+                                 np.zeros(0))
+    assert phi0 == 0.0 and phi > 0.0
