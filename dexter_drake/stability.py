@@ -119,6 +119,24 @@ def _linearise(diagram, context, output_port_index: int, rows: slice | None = No
     return A, modes
 
 
+def _head_task_modes(builder, proj, motor, q_a) -> np.ndarray:
+    """Builds a head loop whose output is both images' centroids, linearises it at q_a
+    (rad) and returns the eigenvalues of the modes that output observes."""
+    from pydrake.systems.primitives import Multiplexer
+
+    blobs = builder.AddSystem(Multiplexer([perception.BLOB_SIZE, perception.BLOB_SIZE]))
+    builder.Connect(proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
+    builder.Connect(proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
+    builder.ExportOutput(blobs.get_output_port(), "blobs")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    motor.set_positions(motor.GetMyMutableContextFromRoot(context), q_a)
+    uv = [perception.BLOB_U, perception.BLOB_V]
+    rows = uv + [perception.BLOB_SIZE + k for k in uv]
+    _, modes = _linearise(diagram, context, 0, output_map=lambda C: C[rows])
+    return modes
+
+
 def _eig_list(modes: np.ndarray) -> list[list[float]]:
     order = np.argsort(-np.abs(modes))
     return [[float(np.real(m)), float(np.imag(m))] for m in modes[order]]
@@ -391,8 +409,6 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     from pydrake.systems.primitives import ConstantVectorSource
 
     from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
-    from pydrake.systems.primitives import Multiplexer
-
     from dexter_drake.systems.controllers import Controller, MotorUnitModel
     from dexter_drake.systems.perception import TargetProjection
 
@@ -415,16 +431,7 @@ def analyse_track(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
     builder.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     builder.Connect(ctrl.GetOutputPort("delta_tau"), motor.GetInputPort("delta_tau"))
     # The task output: both images' centroids (each vergence is seen only in its own image).
-    blobs = builder.AddSystem(Multiplexer([perception.BLOB_SIZE, perception.BLOB_SIZE]))
-    builder.Connect(proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
-    builder.Connect(proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
-    builder.ExportOutput(blobs.get_output_port(), "blobs")
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    motor.set_positions(motor.GetMyMutableContextFromRoot(context), q_a)
-    uv = [perception.BLOB_U, perception.BLOB_V]
-    rows = uv + [perception.BLOB_SIZE + k for k in uv]
-    _, modes = _linearise(diagram, context, 0, output_map=lambda C: C[rows])
+    modes = _head_task_modes(builder, proj, motor, q_a)
     rho = float(np.max(np.abs(modes)))
 
     def build_open(b, tgt):
@@ -694,7 +701,7 @@ def analyse_touch(gains=None, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> 
 def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> StabilityResult:
     """SEARCHTRACK = saccade ◁ track on the head: Linearize + sampled descent of phi_track."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
+    from pydrake.systems.primitives import ConstantVectorSource
 
     from dexter_drake.systems.controllers import HEAD_CONTROL_PERIOD as CONTROL_PERIOD
     from dexter_drake.systems.controllers import (
@@ -735,16 +742,7 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
     # The task output: both images' centroids, as for track. Fixating configurations
     # form a curve (pan and the eyes' conjugate turn are redundant): motion along it
     # leaves both images unchanged, a self-motion that is not part of the task.
-    blobs = builder.AddSystem(Multiplexer([perception.BLOB_SIZE, perception.BLOB_SIZE]))
-    builder.Connect(proj.GetOutputPort("left_blob"), blobs.get_input_port(0))
-    builder.Connect(proj.GetOutputPort("right_blob"), blobs.get_input_port(1))
-    builder.ExportOutput(blobs.get_output_port(), "blobs")
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    motor.set_positions(motor.GetMyMutableContextFromRoot(context), q_a)
-    uv = [perception.BLOB_U, perception.BLOB_V]
-    rows = uv + [perception.BLOB_SIZE + k for k in uv]
-    _, modes = _linearise(diagram, context, 0, output_map=lambda C: C[rows])
+    modes = _head_task_modes(builder, proj, motor, q_a)
     rho = float(np.max(np.abs(modes)))
 
     def build_open(b, tgt):
