@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.atomic_io import write_json
-from dexter_drake.errors import ConfigError
+from dexter_drake.errors import ConfigError, read_input_text
 
 #: How the "zero mean, unit variance" initialisation enters the estimate.
 #:   "pseudo":  the prior counts as `prior_weight` pseudo-observations with mean 0
@@ -279,10 +279,9 @@ def save_memory(path: str | Path, models: dict[str, GaussianAffordanceModel]) ->
 def load_memory(path: str | Path) -> dict[str, GaussianAffordanceModel]:
     """Reads a memory written by `save_memory`; ConfigError on a corrupt file."""
     file = str(path)
+    text = read_input_text(path)
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ConfigError(file, "", f"cannot read: {e.strerror or e}") from None
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise ConfigError(file, "", f"not valid JSON at line {e.lineno}: {e.msg}") from None
     if not isinstance(data, dict) or not isinstance(data.get("models"), dict):

@@ -23,3 +23,13 @@ class ConfigError(ValueError):
         self.reason = reason
         where = f"{self.file}: {field}" if field else self.file
         super().__init__(f"{where}: {reason}")
+
+
+def read_input_text(path) -> str:
+    """Reads a user's input file as UTF-8; a ConfigError naming the file if it cannot be read."""
+    from pathlib import Path
+
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(str(path), "", f"cannot read: {e.strerror or e}") from None

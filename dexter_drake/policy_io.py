@@ -24,7 +24,7 @@ import numpy as np
 
 from dexter_drake.atomic_io import write_json
 from dexter_drake.colours import COLOURS
-from dexter_drake.errors import ConfigError
+from dexter_drake.errors import ConfigError, read_input_text
 from dexter_drake.qlearning import QTable
 from dexter_drake.schema import SCHEMAS, SchemaSpec, check_state_key, matches_reference
 from dexter_drake.schema_learning import Learner, LearningParams
@@ -238,10 +238,7 @@ def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | Non
 def load_policy(path: str | Path, expect_schema: str | None = None) -> SchemaPolicy:
     """Reads and checks a policy file; ConfigError naming the file and field on any problem."""
     file = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(file, "", f"cannot read: {e.strerror or e}") from None
+    text = read_input_text(path)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:

@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from dexter_drake.errors import ConfigError
+from dexter_drake.errors import ConfigError, read_input_text
 
 T = TypeVar("T")
 
@@ -108,10 +108,7 @@ def load_typed(schema: type[T], *, filename: str | Path | None = None,
         raise TypeError("give exactly one of filename or data")
     file = str(filename) if filename is not None else name
     if filename is not None:
-        try:
-            data = Path(filename).read_text(encoding="utf-8")
-        except OSError as e:
-            raise ConfigError(file, "", f"cannot read: {e.strerror or e}") from None
+        data = read_input_text(filename)
     try:
         raw = yaml.safe_load(data)
     except yaml.YAMLError as e:
