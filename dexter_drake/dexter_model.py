@@ -247,7 +247,7 @@ def add_scene_objects(plant: "MultibodyPlant", objects: Sequence["SceneObject"])
     """
     from pydrake.geometry import Box, Sphere
     from pydrake.math import RigidTransform
-    from pydrake.multibody.tree import SpatialInertia, UnitInertia
+    from pydrake.multibody.tree import QuaternionFloatingJoint, SpatialInertia, UnitInertia
 
     out: dict[str, object] = {}
     for obj in objects:
@@ -278,8 +278,36 @@ def add_scene_objects(plant: "MultibodyPlant", objects: Sequence["SceneObject"])
             plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), obj.name, rgba)
             plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(radius), obj.name,
                                             _proximity())
-            plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform(p))
+            # An explicit floating joint, to carry the ball's rolling resistance.
+            joint = plant.AddJoint(QuaternionFloatingJoint(
+                f"{obj.name}{FLOATING_SUFFIX}", plant.world_frame(), body.body_frame(),
+                angular_damping=rolling_damping(obj.mass, radius)))
+            joint.SetDefaultPose(RigidTransform(p))
     return out
+
+
+#: A ball's floating joint is named after the ball with this suffix.
+FLOATING_SUFFIX = "_floating"
+
+#: A ball rolling freely on the table loses its speed with this time constant, s.
+#: Drake's point contact has no rolling resistance, so a ball nudged by a
+#: fingertip would roll until it fell off the table; a real rubber ball on a
+#: table deforms and stops within a few centimetres. 0.2 s stops a ball rolling
+#: at 0.1 m/s within 2 cm.
+ROLLING_TIME_CONSTANT = 0.2
+
+
+def rolling_damping(mass: float, radius: float, time_constant: float = ROLLING_TIME_CONSTANT) -> float:
+    """Viscous rolling resistance of a ball, N m s (angular damping on its floating joint).
+
+    A ball rolling without slipping turns about its contact point, where its
+    inertia is 7/5 m r^2; a torque -d omega then decays omega with time constant
+    7/5 m r^2 / d, so d = 7/5 m r^2 / time_constant.
+    """
+    if not (mass > 0.0 and radius > 0.0 and time_constant > 0.0):
+        raise ValueError(f"rolling_damping needs positive mass, radius and time constant, got "
+                         f"{mass}, {radius}, {time_constant}")
+    return 1.4 * mass * radius * radius / time_constant
 
 
 def exclude_robot_self_collisions(plant: "MultibodyPlant", scene_graph, robot_instances) -> None:
@@ -374,15 +402,15 @@ def add_station_plant(builder, scenario: "Scenario", *, with_pd_gains: bool = Tr
     return plant, scene_graph, SceneModel(robot, objects, balls, park_positions(scenario))
 
 
-def _ball_body(plant: "MultibodyPlant", name: str):
+def _ball_joint(plant: "MultibodyPlant", name: str):
+    """The floating joint of ball `name` (its six degrees of freedom)."""
     try:
         instance = plant.GetModelInstanceByName(name)
     except RuntimeError:
         raise KeyError(f"no scene object named {name!r}") from None
-    body = plant.GetBodyByName(name, instance)
-    if not body.is_floating_base_body():
+    if not plant.HasJointNamed(f"{name}{FLOATING_SUFFIX}", instance):
         raise ValueError(f"{name!r} is not a free object (a table cannot be moved)")
-    return body
+    return plant.GetJointByName(f"{name}{FLOATING_SUFFIX}", instance)
 
 
 def set_object_position(plant: "MultibodyPlant", plant_context: "Context", name: str,
@@ -397,15 +425,10 @@ def set_object_position(plant: "MultibodyPlant", plant_context: "Context", name:
     p = np.asarray(position, dtype=float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f"position of {name!r} must be 3 finite numbers, got {position!r}")
-    body = _ball_body(plant, name)
-    plant.SetFloatingBaseBodyPoseInWorldFrame(plant_context, body, RigidTransform(p))
-    plant.SetFreeBodySpatialVelocity(plant_context, body, _zero_velocity())
-
-
-def _zero_velocity():
-    from pydrake.multibody.math import SpatialVelocity
-
-    return SpatialVelocity(np.zeros(3), np.zeros(3))
+    joint = _ball_joint(plant, name)
+    joint.SetPose(plant_context, RigidTransform(p))
+    joint.set_angular_velocity(plant_context, np.zeros(3))
+    joint.set_translational_velocity(plant_context, np.zeros(3))
 
 
 def park_object(plant: "MultibodyPlant", plant_context: "Context", name: str,

@@ -225,6 +225,16 @@ def estimate_volume(area_px: float, depth: float, camera: CameraModel) -> float:
     return 4.0 / 3.0 * math.pi * r ** 3
 
 
+def equivalent_radius(volume: float) -> float:
+    """The radius of the sphere of volume gamma_x (m^3), m; 0 for no or bad volume.
+
+    The inverse of `estimate_volume`'s last step: r = (3 gamma / (4 pi))^(1/3).
+    """
+    if not (math.isfinite(volume) and volume > 0.0):
+        return 0.0
+    return (3.0 * volume / (4.0 * math.pi)) ** (1.0 / 3.0)
+
+
 def stereo_features(left: np.ndarray, right: np.ndarray, X_WL: np.ndarray, X_WR: np.ndarray,
                     camera: CameraModel, max_gap: float = 0.05) -> tuple[bool, np.ndarray, float]:
     """Triangulated position and volume from two blob feature vectors.

@@ -170,6 +170,10 @@ class PredicateSettings:
 #: from above instead of sweeping the object sideways.
 REACH_APPROACH = (0.0, 1.0, 0.15, 0.06)
 
+#: REACHTOUCH aims the touch point at the top of the object (x raised by the
+#: radius of the sphere of its estimated volume), not at its centre.
+REACH_ON_TOP = True
+
 
 def _reach_gains():
     from dexter_drake.systems.controllers import Gains
@@ -180,8 +184,12 @@ def _reach_gains():
 
 
 #: c_reach ◁ c_touch bounds the reach (inferior) to this fraction of the touch's
-#: increment once the touch is defined, so the arm stops pushing on contact.
-REACH_TOUCH_RATIO = 0.25
+#: increment once the touch is defined: 0, so the arm holds still from the first
+#: fingertip contact and only the fingers move (with 0.25 the reach, still
+#: pulling the touch point onto the ball's top while another fingertip was in
+#: contact, dragged that fingertip off the ball: 8 of 10 placements succeeded,
+#: against 10 of 10 with 0; docs/schemas.md).
+REACH_TOUCH_RATIO = 0.0
 
 
 #: The fingertip REACHTOUCH's reach brings to the target (finger 3, the thumb).
@@ -418,7 +426,7 @@ def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings:
     shoulder = station.plant.GetFrameByName("dh_base", res.model_instance).CalcPoseInWorld(
         station.plant.CreateDefaultContext()).translation()
     approach = builder.AddSystem(ApproachReference(*REACH_APPROACH, name=f"approach[{side}]",
-                                                   shoulder=shoulder, radius=REACH_RADIUS))
+                                                   shoulder=shoulder, radius=REACH_RADIUS, top=REACH_ON_TOP))
     builder.Connect(seen.GetOutputPort("stereo"), approach.GetInputPort("stereo"))
     builder.Connect(arm_kin.GetOutputPort("grasp_pose"), approach.GetInputPort("palm_pose"))
     builder.Connect(enable_reach, approach.GetInputPort("enable"))

@@ -280,7 +280,9 @@ class ApproachReference(LeafSystem):
     Inputs: `stereo` (the target's stereo sigma), `palm_pose` (12, the grasp
     point), `enable` (1: the reach runs; when it does not, the latch is released).
     Output: `stereo` (same layout, x replaced by the reference; unchanged when
-    not found). State: discrete [latched, x_ref (3)].
+    not found). State: discrete [latched, x (3), gamma_x]: the latch holds the
+    object's position, and the reference above it still follows h(d), so the
+    hand keeps coming down as it centres over the object.
 
     Args:
         offset: height of the reference above x when over it, m.
@@ -288,6 +290,11 @@ class ApproachReference(LeafSystem):
         rise: the largest extra rise, m.
         latch: horizontal distance under which the reference is held, m.
         period: update period, s.
+        top: aim at the top of the object, x raised by the radius of the
+            sphere of its estimated volume gamma_x (at most `max_radius`, m):
+            a fingertip pressing down on a ball's top holds it against the
+            table (the contact line to the table lies inside both friction
+            cones), where one pressing on its side rolls it away.
         shoulder, radius: the arm's shoulder centre (m, world) and reach: the
             reference is kept within `radius` of the shoulder, so an arm sent
             to a target beyond reach stretches towards it in the air and its
@@ -297,8 +304,9 @@ class ApproachReference(LeafSystem):
 
     def __init__(self, offset: float = 0.0, slope: float = 1.0, rise: float = 0.15, latch: float = 0.06,
                  period: float = DEFAULT_DECISION_PERIOD, name: str = "approach",
-                 shoulder=None, radius: float = math.inf):
+                 shoulder=None, radius: float = math.inf, top: bool = False, max_radius: float = 0.1):
         super().__init__()
+        self._top, self._max_radius = bool(top), float(max_radius)
         from dexter_drake import perception
 
         self.set_name(name)
@@ -309,15 +317,17 @@ class ApproachReference(LeafSystem):
         self._stereo = self.DeclareVectorInputPort("stereo", perception.STEREO_SIZE)
         self._palm = self.DeclareVectorInputPort("palm_pose", 12)
         self._enable = self.DeclareVectorInputPort("enable", 1)
-        self._state = self.DeclareDiscreteState(np.zeros(4))
+        self._state = self.DeclareDiscreteState(np.zeros(5))
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
         self.DeclareVectorOutputPort("stereo", perception.STEREO_SIZE, self._calc_stereo)
 
-    def raised(self, target: np.ndarray, palm: np.ndarray) -> np.ndarray:
-        """x raised by h(d) (m, world)."""
+    def raised(self, target: np.ndarray, palm: np.ndarray, volume: float = 0.0) -> np.ndarray:
+        """x raised by h(d), and with `top` by the object's radius (m, world)."""
         d = float(np.linalg.norm(np.asarray(palm[:2], float) - np.asarray(target[:2], float)))
         out = np.array(target, dtype=float, copy=True)
         beyond = self._shoulder is not None and float(np.linalg.norm(out - self._shoulder)) > self._radius
+        if self._top:
+            out[2] += min(self._p.equivalent_radius(volume), self._max_radius)
         # Beyond reach the hand never gets over the target: a fixed, fully raised
         # reference (not one that moves with the hand) lets the reach settle.
         out[2] += self._offset + (self._rise if beyond else min(self._slope * d, self._rise))
@@ -341,7 +351,7 @@ class ApproachReference(LeafSystem):
         elif state[0] < 0.5 and ok:
             x = s[self._p.STEREO_X]
             if np.linalg.norm(palm[:2] - x[:2]) < self._latch:
-                state[0], state[1:] = 1.0, self.raised(x, palm[:3])
+                state[0], state[1:4], state[4] = 1.0, x, s[self._p.STEREO_VOLUME]
         discrete_state.set_value(self._state, state)
 
     def _calc_stereo(self, context, output):
@@ -351,8 +361,9 @@ class ApproachReference(LeafSystem):
         out = np.array(s, copy=True) if np.all(np.isfinite(s)) else np.zeros(P.STEREO_SIZE)
         if state[0] > 0.5:
             out[P.STEREO_FOUND] = 1.0  # held: the hand hides the object now
-            out[P.STEREO_X] = state[1:]
+            out[P.STEREO_X] = self.raised(state[1:4], palm[:3], state[4]) if np.all(np.isfinite(palm[:3])) \
+                else state[1:4]
         elif ok:
-            out[P.STEREO_X] = self.raised(s[P.STEREO_X], palm[:3])
+            out[P.STEREO_X] = self.raised(s[P.STEREO_X], palm[:3], s[P.STEREO_VOLUME])
         output.SetFromVector(out)
 

@@ -235,3 +235,11 @@ def test_perception_system_finds_a_rendered_ball():
     stereo = dut.GetOutputPort("stereo").Eval(context)
     assert stereo[P.STEREO_FOUND] == 1.0
     assert np.linalg.norm(stereo[P.STEREO_X] - centre) < 0.01
+
+
+def test_equivalent_radius_inverts_the_sphere_volume():
+    r = 0.04
+    assert P.equivalent_radius(4.0 / 3.0 * math.pi * r ** 3) == pytest.approx(r, rel=1e-12)
+    assert P.equivalent_radius(0.0) == 0.0
+    assert P.equivalent_radius(float("nan")) == 0.0
+    assert P.equivalent_radius(-1.0) == 0.0

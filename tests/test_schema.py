@@ -187,3 +187,43 @@ def test_saccade_start_up_is_not_a_decision_state():
     runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.04, "--"), (0.08, "-X"), (0.12, "0X")])
     assert [r.decision for r in runs] == [1, 1, 1, 2]
     assert runs[-1].history[0].state == "XX" and runs[-1].history[0].next_state == "0X"
+
+
+def test_approach_reference_aims_at_the_top_and_keeps_descending_when_latched():
+    """REACHTOUCH's reach reference: over the ball it is the ball's top (x raised by
+    the radius of the sphere of gamma_x); the latch holds the ball's position, not
+    the raised reference of the moment it latched, so the hand still comes down."""
+    import math
+
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake import perception as P
+    from dexter_drake.systems.schema_policy import ApproachReference
+
+    x, r = np.array([0.5, 0.2, 0.79]), 0.04
+    stereo = np.zeros(P.STEREO_SIZE)
+    stereo[P.STEREO_FOUND], stereo[P.STEREO_X], stereo[P.STEREO_VOLUME] = 1.0, x, 4 / 3 * math.pi * r ** 3
+    dut = ApproachReference(0.0, 1.0, 0.15, 0.06, top=True)
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("enable").FixValue(context, [1.0])
+    dut.GetInputPort("stereo").FixValue(context, stereo)
+
+    def reference(palm_xyz):
+        palm = np.zeros(12)
+        palm[:3] = palm_xyz
+        dut.GetInputPort("palm_pose").FixValue(context, palm)
+        return dut.GetOutputPort("stereo").Eval(context)[P.STEREO_X]
+
+    far = reference([0.5, 0.3, 1.0])  # 10 cm away: raised by 10 cm more
+    np.testing.assert_allclose(far, x + [0, 0, r + 0.1], atol=1e-9)
+    near = reference([0.5, 0.25, 0.9])  # within the latch
+    Simulator(dut, context).AdvanceTo(0.1)  # its periodic update latches
+    assert context.get_discrete_state(0).get_value()[0] == 1.0
+    stereo_hidden = stereo.copy()
+    stereo_hidden[P.STEREO_FOUND] = 0.0  # the hand now hides the ball
+    dut.GetInputPort("stereo").FixValue(context, stereo_hidden)
+    over = reference([0.5, 0.2, 0.85])  # centred over it: the reference is the top
+    np.testing.assert_allclose(over, x + [0, 0, r], atol=1e-9)
+    assert near[2] > over[2]
+    plain = ApproachReference(0.0, 1.0, 0.15, 0.06)  # top=False: the centre
+    np.testing.assert_allclose(plain.raised(x, x, stereo[P.STEREO_VOLUME]), x, atol=1e-12)

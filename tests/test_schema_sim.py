@@ -78,9 +78,6 @@ def test_reachtouch_without_a_red_object_is_undefined():
     assert [t.action for t in dut.transitions][-1] == REACHTOUCH.action_index("searchtrack")
 
 
-@pytest.mark.xfail(run=False, reason="REACHTOUCH succeeds on about half of the reachable placements "
-                                     "(3 of 6 measured): the ball often rolls out from under the "
-                                     "fingertip (docs/schemas.md, 'Status on the robot')")
 def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runner):
     rng = np.random.default_rng(4)
     results = []

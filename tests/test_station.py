@@ -216,6 +216,43 @@ def test_scene_helpers_leave_balls_at_rest():
         dut.set_object_position(context, "blue_ball", [np.nan, 0.0, 0.8])
 
 
+def test_rolling_damping_gives_the_time_constant():
+    from dexter_drake.dexter_model import rolling_damping
+
+    d = rolling_damping(0.1, 0.04, 0.2)
+    assert d == pytest.approx(1.4 * 0.1 * 0.04 ** 2 / 0.2)
+    with pytest.raises(ValueError):
+        rolling_damping(0.1, 0.0)
+
+
+@pytest.mark.physics
+def test_a_pushed_ball_rolls_a_few_centimetres_and_stops():
+    """Rolling resistance: 0.1 m/s of rolling dies within 0.2 s * 0.1 m/s = 2 cm
+    (plus the slip while the contact settles); without it the ball keeps going."""
+    from dexter_drake.dexter_model import FLOATING_SUFFIX
+    from dexter_drake.systems.ground_truth import unpack_object_poses
+
+    dut = _station(cameras=False)
+    context = dut.diagram.CreateDefaultContext()
+    dut.hold(context)
+    start = np.array([0.55, -0.10, 0.79])
+    dut.set_object_position(context, "blue_ball", start)
+    plant_context = dut.plant.GetMyMutableContextFromRoot(context)
+    instance = dut.plant.GetModelInstanceByName("blue_ball")
+    joint = dut.plant.GetJointByName(f"blue_ball{FLOATING_SUFFIX}", instance)
+    v = 0.1
+    joint.set_translational_velocity(plant_context, [v, 0.0, 0.0])
+    joint.set_angular_velocity(plant_context, [0.0, v / 0.04, 0.0])  # rolling without slip along +x
+    simulator = _simulator(dut, context)
+    simulator.AdvanceTo(1.0)
+    poses = unpack_object_poses(dut.diagram.GetOutputPort("object_poses").Eval(context), dut.info.object_names)
+    rolled = poses["blue_ball"].translation() - start
+    assert 0.005 < rolled[0] < 0.04, rolled
+    assert abs(rolled[1]) < 0.005 and abs(rolled[2]) < 2e-3
+    speed = np.linalg.norm(joint.get_translational_velocity(dut.plant.GetMyContextFromRoot(context)))
+    assert speed < 0.005  # at rest after five time constants
+
+
 def _ik_fingertip(plant, res, arm, hand, tip, p_target, q_seed):
     from pydrake.multibody.inverse_kinematics import InverseKinematics
     from pydrake.solvers import Solve
