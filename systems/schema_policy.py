@@ -291,10 +291,12 @@ class ApproachReference(LeafSystem):
         latch: horizontal distance under which the reference is held, m.
         period: update period, s.
         top: aim at the top of the object, x raised by the radius of the
-            sphere of its estimated volume gamma_x (at most `max_radius`, m):
-            a fingertip pressing down on a ball's top holds it against the
-            table (the contact line to the table lies inside both friction
-            cones), where one pressing on its side rolls it away.
+            sphere of its estimated volume gamma_x: a fingertip pressing down
+            on a ball's top holds it against the table (the contact line to
+            the table lies inside both friction cones), where one pressing on
+            its side rolls it away. An object whose radius would exceed
+            `max_radius` (m) is an extended surface (the table), whose x
+            perception measures on the surface itself: no offset.
         shoulder, radius: the arm's shoulder centre (m, world) and reach: the
             reference is kept within `radius` of the shoulder, so an arm sent
             to a target beyond reach stretches towards it in the air and its
@@ -326,8 +328,9 @@ class ApproachReference(LeafSystem):
         d = float(np.linalg.norm(np.asarray(palm[:2], float) - np.asarray(target[:2], float)))
         out = np.array(target, dtype=float, copy=True)
         beyond = self._shoulder is not None and float(np.linalg.norm(out - self._shoulder)) > self._radius
-        if self._top:
-            out[2] += min(self._p.equivalent_radius(volume), self._max_radius)
+        radius = self._p.equivalent_radius(volume)
+        if self._top and radius <= self._max_radius:
+            out[2] += radius  # a compact object: its top; a larger one is a surface x lies on
         # Beyond reach the hand never gets over the target: a fixed, fully raised
         # reference (not one that moves with the hand) lets the reach settle.
         out[2] += self._offset + (self._rise if beyond else min(self._slope * d, self._rise))

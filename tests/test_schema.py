@@ -225,5 +225,7 @@ def test_approach_reference_aims_at_the_top_and_keeps_descending_when_latched():
     over = reference([0.5, 0.2, 0.85])  # centred over it: the reference is the top
     np.testing.assert_allclose(over, x + [0, 0, r], atol=1e-9)
     assert near[2] > over[2]
+    # A surface (sphere-equivalent radius above max_radius, e.g. the table): x itself.
+    np.testing.assert_allclose(dut.raised(x, x, 4 / 3 * math.pi * 0.3 ** 3), x, atol=1e-12)
     plain = ApproachReference(0.0, 1.0, 0.15, 0.06)  # top=False: the centre
     np.testing.assert_allclose(plain.raised(x, x, stereo[P.STEREO_VOLUME]), x, atol=1e-12)
