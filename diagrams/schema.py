@@ -577,17 +577,22 @@ def _scenario(name_or_path, schema: str):
     return resolve_scenario(name_or_path or default), str(name_or_path or default)
 
 
+def random_head(seed: int, episode: int) -> list[float]:
+    """A seeded random head pose (pan, tilt; rad) over `HEAD_START`."""
+    from dexter_drake.qlearning import rng_stream
+
+    rng = rng_stream(seed, episode, 0, PURPOSE_PLACEMENT)
+    return [rng.uniform(*HEAD_START[0]), rng.uniform(*HEAD_START[1])]
+
+
 def prepare_start(ss: SchemaStation, context, seed: int, episode: int, *, head=None, placement=None) -> None:
     """Puts the robot at its start: home posture, preshaped hands, and for learning
     SEARCHTRACK a random head pose; for REACHTOUCH the target object at `placement`."""
-    from dexter_drake.qlearning import rng_stream
-
     for name, res in ss.station.info.resources.items():
         q = HAND_PRESHAPE if name.endswith("_hand") and ss.policy.spec.name == "REACHTOUCH" else res.home
         ss.set_positions(context, name, q)
     if head is None and ss.policy.spec.name == "SEARCHTRACK":
-        rng = rng_stream(seed, episode, 0, PURPOSE_PLACEMENT)
-        head = [rng.uniform(*HEAD_START[0]), rng.uniform(*HEAD_START[1])]
+        head = random_head(seed, episode)
     if head is not None:
         ss.set_positions(context, "head", head)
     if placement is not None:
@@ -694,7 +699,8 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
 
     Each episode starts from a fresh Context (the learner carried over into
     its abstract state) with a seeded random start (SEARCHTRACK: head pose;
-    REACHTOUCH: the target's placement on the table), and runs one execution.
+    REACHTOUCH: head pose and the target's placement on the table), and runs
+    one execution.
     """
     import sys
 
@@ -706,10 +712,12 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
     curve, transitions, results = [], [], []
     for episode in range(1, episodes + 1):
         simulator, context = _fresh_simulator(ss, learner)
-        placement = None
+        placement = head = None
         if spec.name == "REACHTOUCH":
-            placement = random_placement(ss, seed, episode)
-        prepare_start(ss, context, seed, episode, placement=placement)
+            # A random head pose too, so the ball is out of view in some starts
+            # and the learner meets Fig. 2's (X--), where SEARCHTRACK is the action.
+            placement, head = random_placement(ss, seed, episode), random_head(seed, episode)
+        prepare_start(ss, context, seed, episode, head=head, placement=placement)
         simulator.Initialize()
         executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
         result = executor.run(f"{spec.name}({colour})", episode, arm=lambda: ss.arm(simulator.get_context()))
