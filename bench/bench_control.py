@@ -4,8 +4,9 @@ Rows:
     * `step.<key>`: CPU ms per evaluation of each controller's output (its law,
       its kinematics and the damped pseudo-inverse), at the shipped scenario's
       home posture with the ball in view;
-    * `perception.stereo_frame`: CPU ms per stereo frame (segment both
-      320 x 240 images, blobs, triangulation, volume, velocities);
+    * `perception.stereo_frame`: CPU ms per stereo frame (both 320 x 240
+      images to HSV once, three colour classes segmented, blobs,
+      triangulation, volume, velocities);
     * `station_alone`, `station_with_control`: CPU s per simulated second of the
       station (motor units, cameras at 10 Hz) holding still, and of the station
       with the control layer running track and reach on the red ball; `ratio`
@@ -72,10 +73,10 @@ def run(quick: bool = False) -> list[dict]:
     # Perception per stereo frame at 320 x 240, on the images just rendered.
     from dexter_drake import perception as P
     from dexter_drake.colours import colour
-    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.perception import StereoPerception
 
     cam = cs.station.info.cameras["left_camera"]
-    per = StereoBlobPerception(colour("red"), P.CameraModel(cam.width, cam.height, cam.fov_y), 0.1)
+    per = StereoPerception([colour(c) for c in ("red", "yellow", "blue")], P.CameraModel(cam.width, cam.height, cam.fov_y), 0.1)
     pctx = per.CreateDefaultContext()
     head = cs.layer.kinematics["head"]
     hctx = head.GetMyContextFromRoot(context)

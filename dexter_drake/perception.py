@@ -100,12 +100,22 @@ def rgb_to_hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return hue, sat, cmax / 255.0
 
 
-def segment(rgb: np.ndarray, colour: ColourClass) -> np.ndarray:
-    """Boolean mask of the pixels in a colour class's hue/saturation/value band."""
-    hue, sat, val = rgb_to_hsv(rgb)
+def segment_hsv(hsv: tuple[np.ndarray, np.ndarray, np.ndarray], colour: ColourClass) -> np.ndarray:
+    """Boolean mask of the pixels of an HSV image (`rgb_to_hsv`) in a colour class's band.
+
+    Converting an image to HSV costs more than thresholding it, so a perception
+    that segments several colour classes converts each image once and calls
+    this per class.
+    """
+    hue, sat, val = hsv
     lo, hi = colour.hue_range_deg
     in_hue = (hue >= lo) & (hue <= hi) if lo <= hi else (hue >= lo) | (hue <= hi)
     return in_hue & (sat >= colour.min_saturation) & (val >= colour.min_value)
+
+
+def segment(rgb: np.ndarray, colour: ColourClass) -> np.ndarray:
+    """Boolean mask of the pixels in a colour class's hue/saturation/value band."""
+    return segment_hsv(rgb_to_hsv(rgb), colour)
 
 
 def blob(mask: np.ndarray, min_area: float) -> tuple[bool, np.ndarray, float]:
@@ -135,6 +145,82 @@ def blob_features(rgb: np.ndarray, colour: ColourClass, min_area: float) -> tupl
     if img.ndim != 3 or img.shape[2] < 3 or img.size == 0:
         return False, np.zeros(2), 0.0
     return blob(segment(img, colour), min_area)
+
+
+def touches_border(mask: np.ndarray) -> bool:
+    """Whether any pixel of `mask` lies on the image border.
+
+    A blob cut by the border continues out of view: an extended surface (the
+    table top), not a compact object wholly in view.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.ndim != 2 or m.size == 0:
+        return False
+    return bool(m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
+
+
+@dataclasses.dataclass(frozen=True)
+class ColourBlob:
+    """One colour class's blob in one image.
+
+    Attributes:
+        found: at least `min_area` pixels matched.
+        uv: centroid (u, v), px ((0, 0) when not found).
+        area: matching pixels, px^2.
+        extended: the blob touches the image border (see `touches_border`).
+        pixel: (row, col) of the blob pixel nearest the centroid (the
+            centroid's own pixel when it is in the blob), or None.
+    """
+
+    found: bool
+    uv: np.ndarray
+    area: float
+    extended: bool = False
+    pixel: tuple[int, int] | None = None
+
+
+def nearest_blob_pixel(mask: np.ndarray, uv: np.ndarray) -> tuple[int, int] | None:
+    """(row, col) of the mask pixel nearest pixel `uv` = (u, v); None for an empty mask.
+
+    The centroid of a non-convex blob (a table top with a ball on it) need not
+    lie on the blob; its nearest blob pixel does.
+    """
+    m = np.asarray(mask, dtype=bool)
+    col, row = int(round(float(uv[0]))), int(round(float(uv[1])))
+    if 0 <= row < m.shape[0] and 0 <= col < m.shape[1] and m[row, col]:
+        return row, col
+    rows, cols = np.nonzero(m)
+    if rows.size == 0:
+        return None
+    k = int(np.argmin((rows - float(uv[1])) ** 2 + (cols - float(uv[0])) ** 2))
+    return int(rows[k]), int(cols[k])
+
+
+def colour_blobs(rgb: np.ndarray, colours, min_area: float) -> list[ColourBlob]:
+    """Every colour class's blob in one image, converting it to HSV once.
+
+    Args:
+        rgb: H x W x 3 (or 4) 8-bit image.
+        colours: the ColourClasses, in output order.
+        min_area: fewer pixels than this is "no stimulus", px^2.
+
+    Returns:
+        One ColourBlob per colour. A missing, empty or misshapen image gives
+        "no stimulus" for every colour (perception must not stop the robot).
+    """
+    img = np.asarray(rgb)
+    if img.ndim != 3 or img.shape[2] < 3 or img.size == 0:
+        return [ColourBlob(False, np.zeros(2), 0.0) for _ in colours]
+    hsv = rgb_to_hsv(img)
+    out = []
+    for colour in colours:
+        mask = segment_hsv(hsv, colour)
+        found, uv, area = blob(mask, min_area)
+        if found:
+            out.append(ColourBlob(True, uv, area, touches_border(mask), nearest_blob_pixel(mask, uv)))
+        else:
+            out.append(ColourBlob(False, uv, area))
+    return out
 
 
 # A velocity filter's state: previous value (k), filtered velocity (k), has-previous flag.
@@ -249,3 +335,55 @@ def stereo_features(left: np.ndarray, right: np.ndarray, X_WL: np.ndarray, X_WR:
     depths = [float((X[:3, :3].T @ (x - X[:3, 3]))[2]) for X in (X_WL, X_WR)]
     area = 0.5 * (left[BLOB_AREA] + right[BLOB_AREA])
     return True, x, estimate_volume(area, float(np.mean(depths)), camera)
+
+
+def back_project(pixel: tuple[int, int], depth: float, X_WC: np.ndarray, camera: CameraModel) -> np.ndarray:
+    """World point seen at pixel (row, col) at `depth` (m along the optical axis, as Drake's
+    32-bit depth images), camera pose X_WC (4x4)."""
+    row, col = pixel
+    p_C = camera.ray(np.array([float(col), float(row)])) * float(depth)
+    return X_WC[:3, :3] @ p_C + X_WC[:3, 3]
+
+
+def depth_at(depth_image: np.ndarray, pixel: tuple[int, int]) -> float | None:
+    """Depth (m) at pixel (row, col) of an H x W (x 1) depth image; None where it is not a
+    measurement (out of the image, NaN, 0 = nearer than the near plane, inf = beyond range)."""
+    d = np.asarray(depth_image)
+    if d.ndim == 3:
+        d = d[..., 0]
+    row, col = pixel
+    if d.ndim != 2 or not (0 <= row < d.shape[0] and 0 <= col < d.shape[1]):
+        return None
+    z = float(d[row, col])
+    return z if (math.isfinite(z) and z > 0.0) else None
+
+
+def surface_point(pixels, depth_images, poses, camera: CameraModel) -> np.ndarray | None:
+    """3-D point of an extended blob from depth: the mean of each camera's back-projection.
+
+    An extended surface (the table top filling the view) has image centroids
+    that are different physical points in the two cameras, so triangulating
+    them is meaningless; the depth at each centroid pixel is a point on the
+    surface itself. The result is the average over the cameras that measured
+    a depth there.
+
+    Args:
+        pixels: per camera, the blob pixel (row, col) at the centroid (or None).
+        depth_images: per camera, the depth image (m) (or None).
+        poses: per camera, X_WC (4x4) (or None).
+        camera: the (shared) intrinsics.
+
+    Returns:
+        x_W (m), or None if no camera measured a depth at its blob pixel.
+    """
+    points = []
+    for pixel, depth, X in zip(pixels, depth_images, poses):
+        if pixel is None or depth is None or X is None or not np.all(np.isfinite(X)):
+            continue
+        z = depth_at(depth, pixel)
+        if z is not None:
+            points.append(back_project(pixel, z, X, camera))
+    if not points:
+        return None
+    x = np.mean(points, axis=0)
+    return x if np.all(np.isfinite(x)) else None

@@ -3,8 +3,9 @@
 `add_control_layer(builder, station)` wires, into a builder that already holds
 the station's Diagram:
 
-* perception: one `StereoBlobPerception` per colour class on the head cameras
-  (camera poses from the head's own kinematics);
+* perception: one `StereoPerception` on the head cameras segmenting every
+  colour class (camera poses from the head's own kinematics; depth for
+  extended blobs);
 * kinematics: `ResourceKinematics` for the head (camera frames), the arm (palm
   point) and the hand (fingertips, carried by the arm);
 * controllers: `track(sigma=left_image.<c>+right_image.<c>, tau=head)` and
@@ -103,11 +104,16 @@ class ControlLayer:
     """Handles to everything `add_control_layer` added."""
 
     controllers: dict[str, ControllerHandle]
-    perception: dict[str, object]
+    perception: object  # the StereoPerception (ports `{c}_left_blob`, `{c}_right_blob`, `{c}_stereo`)
     kinematics: dict[str, object]
     composites: dict[str, object]
     integrators: dict[str, object]
     side: str
+
+    @property
+    def colours(self) -> tuple[str, ...]:
+        """The colour classes perceived, tracked and reached."""
+        return tuple(c.name for c in self.perception.colours)
 
 
 def add_control_layer(builder, station, station_system=None, *, colours: Sequence[str] | None = None,
@@ -134,7 +140,7 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     from dexter_drake.systems.controllers import (
         ARM_CONTROL_PERIOD, HEAD_NULLSPACE_DAMPING, Controller, Coupling, FramePoint, LevelSpec,
         PrioritizedComposite, ReachLaw, ReferenceIntegrator, ResourceKinematics, SaccadeLaw, TouchLaw, TrackLaw)
-    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.perception import StereoPerception, connect_perception
     from dexter_drake.systems.predicates import PredicateEvaluator
 
     if side not in ("left", "right"):
@@ -169,14 +175,10 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     builder.Connect(sta.GetOutputPort(f"{hand}.position_measured"), hand_kin.GetInputPort("position"))
     builder.Connect(sta.GetOutputPort(f"{arm}.position_measured"), hand_kin.GetInputPort("base_position"))
 
-    # Perception, one per colour.
-    perceptions = {}
-    for c in colours:
-        per = builder.AddSystem(StereoBlobPerception(colour_class(c), camera, head_period, offset=PERCEPTION_OFFSET))
-        for s in ("left", "right"):
-            builder.Connect(sta.GetOutputPort(f"{s}_camera.rgb_image"), per.GetInputPort(f"{s}_image"))
-            builder.Connect(head_kin.GetOutputPort(f"{s}_camera_pose"), per.GetInputPort(f"{s}_camera_pose"))
-        perceptions[c] = per
+    # Perception: one system for the stereo pair, every colour.
+    perception = builder.AddSystem(StereoPerception([colour_class(c) for c in colours], camera, head_period,
+                                                    offset=PERCEPTION_OFFSET))
+    connect_perception(builder, perception, sta, head_kin)
 
     handles: dict[str, ControllerHandle] = {}
 
@@ -191,13 +193,12 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
     for c in colours:
         ctrl = add(f"track.{c}", TrackLaw(len(HEAD_JOINTS), camera, sigma=c), head_period, HEAD_OFFSET, "head",
                    "track")
-        per = perceptions[c]
         for s in ("left", "right"):
-            builder.Connect(per.GetOutputPort(f"{s}_blob"), ctrl.GetInputPort(f"{s}_sigma"))
+            builder.Connect(perception.sigma_port(c, f"{s}_blob"), ctrl.GetInputPort(f"{s}_sigma"))
             builder.Connect(head_kin.GetOutputPort(f"{s}_camera_pose"), ctrl.GetInputPort(f"{s}_camera_pose"))
             builder.Connect(head_kin.GetOutputPort(f"{s}_camera_jacobian"),
                             ctrl.GetInputPort(f"{s}_camera_jacobian"))
-        builder.Connect(per.GetOutputPort("stereo"), ctrl.GetInputPort("stereo_sigma"))
+        builder.Connect(perception.sigma_port(c, "stereo"), ctrl.GetInputPort("stereo_sigma"))
     head_lo, head_hi = res["head"].position_lower, res["head"].position_upper
     grid_margin = 0.1
     from dexter_drake.potentials import SaccadeGrid
@@ -210,7 +211,7 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
         ctrl = add(f"reach.{c}", ReachLaw(len(ARM_JOINTS), sigma=f"stereo.{c}", tau=arm,
                                           target_offset=reach_target_offset, approach=REACH_APPROACH),
                    arm_period, 0.0, arm, "reach")
-        builder.Connect(perceptions[c].GetOutputPort("stereo"), ctrl.GetInputPort("sigma"))
+        builder.Connect(perception.sigma_port(c, "stereo"), ctrl.GetInputPort("sigma"))
         builder.Connect(arm_kin.GetOutputPort("palm_pose"), ctrl.GetInputPort("hand_pose"))
         builder.Connect(arm_kin.GetOutputPort("palm_jacobian"), ctrl.GetInputPort("hand_jacobian"))
     closed = tuple(float(v) for v in res[hand].position_upper[1:4])
@@ -261,7 +262,7 @@ def add_control_layer(builder, station, station_system=None, *, colours: Sequenc
         builder.Connect(sta.GetOutputPort(f"{r}.position_measured"), integ.GetInputPort("position_measured"))
         builder.Connect(integ.GetOutputPort("position"), sta.GetInputPort(f"{r}.position"))
 
-    return ControlLayer(controllers=handles, perception=perceptions,
+    return ControlLayer(controllers=handles, perception=perception,
                         kinematics={"head": head_kin, arm: arm_kin, hand: hand_kin},
                         composites={"SEARCHTRACK": head_comp, "REACHTOUCH": limb_comp},
                         integrators=integrators, side=side)
@@ -348,9 +349,9 @@ def make_controlled_station(scenario, meshcat=None, *, colours: Sequence[str] | 
             builder.ExportOutput(h.controller.GetOutputPort(port), f"{key}.{port}")
         for port in ("predicate", "phi_dot"):
             builder.ExportOutput(h.predicate.GetOutputPort(port), f"{key}.{port}")
-    for c, per in layer.perception.items():
+    for c in layer.colours:
         for port in ("left_blob", "right_blob", "stereo"):
-            builder.ExportOutput(per.GetOutputPort(port), f"perception.{c}.{port}")
+            builder.ExportOutput(layer.perception.sigma_port(c, port), f"perception.{c}.{port}")
     for r, integ in layer.integrators.items():
         builder.ExportOutput(integ.GetOutputPort("position"), f"{r}.reference")
     for i in range(sta.num_input_ports()):

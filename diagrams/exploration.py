@@ -1,12 +1,12 @@
 """The exploration diagram: model exploration programs driving simulated Dexter.
 
-One Diagram holds the station, perception (one `StereoBlobPerception` per
-colour explored), the control basis and the schema policies (one SEARCHTRACK
+One Diagram holds the station, perception (one `StereoPerception` of the
+stereo pair, segmenting every colour explored), the control basis and the schema policies (one SEARCHTRACK
 head layer and, when a REACHTOUCH is explored, REACHTOUCH with both arm
 layers), the affordance memories, the model exploration program, the robot
 world and the scenario director:
 
-    station.rgb images --> perception.<c> --> sigma_selector --> schema layer --> station
+    station images --> perception.<c>_* --> sigma_selector --> schema layer --> station
                                           \\-> sigma_rows ----> robot_world
     explorer.action_request --> robot_world --> <schema>_run --> schema policy
     schema policy.run_state --> robot_world --> colour_index --> sigma_selector
@@ -55,7 +55,7 @@ class PhysicsExploration:
     memories: list
     explorer: object
     policies: dict
-    perceptions: dict
+    perception: object
     behaviours: Behaviours
     policy_source: str
     period: float
@@ -118,7 +118,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     from dexter_drake.schema_learning import LearningParams
     from dexter_drake.systems.affordance_memory import AffordanceMemory
     from dexter_drake.systems.explorer import ModelExplorer
-    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.perception import SIGMA_PORTS, StereoPerception, connect_perception
     from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
     from dexter_drake.systems.scenario_director import ScenarioDirector
     from dexter_drake.systems.schema_policy import ArmBinding, SchemaPolicy
@@ -126,8 +126,9 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     behaviours = Behaviours(config.actions)
     learners, source = schema_learners(learners)
     settings = settings or S.PredicateSettings.default()
-    # Perception segments colour only (paper, Sec. IV-A): depth is rendered
-    # only if something reads it, never at the camera rate.
+    # Perception segments colour (paper, Sec. IV-A); it reads depth only for
+    # extended blobs (surfaces), so depth is rendered on demand, never at the
+    # camera rate.
     station = make_station(dataclasses.replace(scenario, cameras=dataclasses.replace(
         scenario.cameras, sample_depth=False)), meshcat)
     builder = DiagramBuilder()
@@ -141,17 +142,14 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     st, _ = S._add_searchtrack(builder, station, sd, "selected", settings, learners["SEARCHTRACK"], None,
                                learn=False, seed=seed, name="SEARCHTRACK", seen=selector)
     head_kin = builder.GetSubsystemByName("head_kinematics")
-    perceptions = {}
+    seen = builder.AddSystem(StereoPerception([colour_class(c) for c in behaviours.colours], camera,
+                                              period=1.0 / cam.rate))
+    connect_perception(builder, seen, sd, head_kin)
     for c in behaviours.colours:
-        seen = builder.AddSystem(StereoBlobPerception(colour_class(c), camera, period=1.0 / cam.rate))
-        for side in ("left", "right"):
-            builder.Connect(sd.GetOutputPort(f"{side}_camera.rgb_image"), seen.GetInputPort(f"{side}_image"))
-            builder.Connect(head_kin.GetOutputPort(f"{side}_camera_pose"), seen.GetInputPort(f"{side}_camera_pose"))
-        for name in ("left_blob", "right_blob", "stereo"):
-            builder.Connect(seen.GetOutputPort(name), selector.GetInputPort(f"{c}_{name}"))
-        builder.Connect(seen.GetOutputPort("left_blob"), rows.GetInputPort(f"{c}_left_blob"))
-        builder.Connect(seen.GetOutputPort("stereo"), rows.GetInputPort(f"{c}_stereo"))
-        perceptions[c] = seen
+        for name in SIGMA_PORTS:
+            builder.Connect(seen.sigma_port(c, name), selector.GetInputPort(f"{c}_{name}"))
+        builder.Connect(seen.sigma_port(c, "left_blob"), rows.GetInputPort(f"{c}_left_blob"))
+        builder.Connect(seen.sigma_port(c, "stereo"), rows.GetInputPort(f"{c}_stereo"))
     policies = {"SEARCHTRACK": st}
     st_run_sources = []
     if "REACHTOUCH" in behaviours.schemas:
@@ -232,7 +230,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         if diagram.HasSubsystemNamed(f"{res}_reference"):
             integrators[res] = diagram.GetSubsystemByName(f"{res}_reference")
     director.bind(station, integrators)
-    return PhysicsExploration(diagram, station, world, director, memories, explorer, policies, perceptions,
+    return PhysicsExploration(diagram, station, world, director, memories, explorer, policies, seen,
                               behaviours, source, period)
 
 

@@ -208,7 +208,7 @@ class SchemaStation:
         station: the Station inside it.
         policy: the top-level SchemaPolicy.
         sub_policies: sub-schema policies by name (REACHTOUCH: {"SEARCHTRACK": ...}).
-        perception: the StereoBlobPerception of the schema's colour.
+        perception: the schema's sigma: `left_blob`, `right_blob`, `stereo` of its colour.
         binding: the ArmBinding (REACHTOUCH) or None.
         colour: the colour class.
     """
@@ -309,24 +309,30 @@ def _add_searchtrack(builder, station, sd, colour: str, settings: PredicateSetti
     outputs to use as sigma instead of a new perception of `colour` (the
     exploration diagram's sigma selector, diagrams/exploration.py).
     """
-    from pydrake.systems.primitives import Demultiplexer, Multiplexer
+    from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
 
     from dexter_drake import perception as P
     from dexter_drake.colours import colour as colour_class
     from dexter_drake.schema import SEARCHTRACK
     from dexter_drake.systems.controllers import (HEAD_NULLSPACE_DAMPING, Controller, LevelSpec,
                                                   PrioritizedComposite, SaccadeLaw, TrackLaw)
-    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.perception import SIGMA_PORTS, StereoPerception, connect_perception
+    from dexter_drake.systems.robot_world import SigmaSelector
 
     cam = station.info.cameras["left_camera"]
     camera = P.CameraModel(cam.width, cam.height, cam.fov_y)
     head = station.info.resources["head"]
     kin = _kinematics(builder, station, "head", ["left_camera", "right_camera"])
     if seen is None:
-        seen = builder.AddSystem(StereoBlobPerception(colour_class(colour), camera, period=1.0 / cam.rate))
-        for side in ("left", "right"):
-            builder.Connect(sd.GetOutputPort(f"{side}_camera.rgb_image"), seen.GetInputPort(f"{side}_image"))
-            builder.Connect(kin.GetOutputPort(f"{side}_camera_pose"), seen.GetInputPort(f"{side}_camera_pose"))
+        # One colour's sigma: the stereo pair's perception of that colour,
+        # through a one-colour selector (the exploration diagram's interface).
+        perception = builder.AddSystem(StereoPerception([colour_class(colour)], camera, period=1.0 / cam.rate))
+        connect_perception(builder, perception, sd, kin)
+        seen = builder.AddNamedSystem("sigma_selector", SigmaSelector([colour]))
+        only = builder.AddNamedSystem("sigma_colour_index", ConstantVectorSource([0.0]))
+        builder.Connect(only.get_output_port(), seen.GetInputPort("colour_index"))
+        for port in SIGMA_PORTS:
+            builder.Connect(perception.sigma_port(colour, port), seen.GetInputPort(f"{colour}_{port}"))
     saccade = builder.AddSystem(Controller(SaccadeLaw(head.size)))
     builder.Connect(sd.GetOutputPort("head.position_measured"), saccade.GetInputPort("sigma"))
     track = builder.AddSystem(Controller(TrackLaw(head.size, camera, sigma=colour)))

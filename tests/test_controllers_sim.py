@@ -239,7 +239,7 @@ def _assert_no_nan(cs, context):
 
     checked = 0
     for system in [h.controller for h in cs.layer.controllers.values()] + \
-            [h.predicate for h in cs.layer.controllers.values()] + list(cs.layer.perception.values()) + \
+            [h.predicate for h in cs.layer.controllers.values()] + [cs.layer.perception] + \
             list(cs.layer.composites.values()) + list(cs.layer.integrators.values()):
         sub = system.GetMyContextFromRoot(context)
         for i in range(system.num_output_ports()):
@@ -263,7 +263,7 @@ def test_blank_images_and_nan_sigma_leave_no_nan(rig):
     for key in cs.keys:
         cs.enable(context, key, True)
     simulator.AdvanceTo(0.5)
-    for c in cs.layer.perception:
+    for c in cs.layer.colours:
         for port in ("left_blob", "right_blob", "stereo"):
             assert _out(cs, context, f"perception.{c}.{port}")[0] == 0.0
     _assert_no_nan(cs, context)

@@ -160,7 +160,7 @@ def test_graph_of_the_full_exploration_diagram(tmp_path):
     out = tmp_path / "exploration.dot"
     assert main(["graph", "exploration", "--out", str(out)]) == 0
     dot = out.read_text()
-    for part in ("station", "perception.red", "perception.blue", "sigma_selector", "SEARCHTRACK",
+    for part in ("station", "perception", "red_stereo", "blue_stereo", "sigma_selector", "SEARCHTRACK",
                  "REACHTOUCH", "robot_world", "scenario_director", "explorer", "memory_REACHTOUCH(yellow)"):
         assert part in dot, part
 

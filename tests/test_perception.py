@@ -196,9 +196,9 @@ def test_image_jacobian_matches_finite_differences():
 def test_perception_system_blank_images_and_nan_poses_give_no_nan():
     from pydrake.systems.sensors import ImageRgba8U
 
-    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.perception import StereoPerception
 
-    dut = StereoBlobPerception(COLOURS["red"], CAMERA, 0.1)
+    dut = StereoPerception([COLOURS["red"], COLOURS["blue"]], CAMERA, 0.1)
     context = dut.CreateDefaultContext()
     X_WL, X_WR = _camera_poses()
     blank = ImageRgba8U(CAMERA.width, CAMERA.height)
@@ -209,19 +209,20 @@ def test_perception_system_blank_images_and_nan_poses_give_no_nan():
     dut.GetInputPort("right_camera_pose").FixValue(context, nan_pose)
     state = dut.EvalUniquePeriodicDiscreteUpdate(context)
     context.SetDiscreteState(state)
-    for port in ("left_blob", "right_blob", "stereo"):
-        value = dut.GetOutputPort(port).Eval(context)
-        assert np.all(np.isfinite(value)) and np.all(value == 0.0)
+    for c in ("red", "blue"):
+        for port in ("left_blob", "right_blob", "stereo"):
+            value = dut.GetOutputPort(f"{c}_{port}").Eval(context)
+            assert np.all(np.isfinite(value)) and np.all(value == 0.0)
 
 
 def test_perception_system_finds_a_rendered_ball():
     from pydrake.systems.sensors import ImageRgba8U
 
     from dexter_drake.systems.controllers import pose_vector
-    from dexter_drake.systems.perception import StereoBlobPerception
+    from dexter_drake.systems.perception import StereoPerception
     from pydrake.math import RigidTransform, RotationMatrix
 
-    dut = StereoBlobPerception(COLOURS["red"], CAMERA, 0.1)
+    dut = StereoPerception([COLOURS["red"], COLOURS["blue"]], CAMERA, 0.1)
     context = dut.CreateDefaultContext()
     X_WL, X_WR = _camera_poses()
     centre = X_WL[:3, 3] + X_WL[:3, :3] @ np.array([0.05, 0.02, 1.0])
@@ -232,6 +233,92 @@ def test_perception_system_finds_a_rendered_ball():
         dut.GetInputPort(f"{side}_camera_pose").FixValue(
             context, pose_vector(RigidTransform(RotationMatrix(X[:3, :3]), X[:3, 3])))
     context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
-    stereo = dut.GetOutputPort("stereo").Eval(context)
+    stereo = dut.GetOutputPort("red_stereo").Eval(context)
     assert stereo[P.STEREO_FOUND] == 1.0
     assert np.linalg.norm(stereo[P.STEREO_X] - centre) < 0.01
+    assert dut.GetOutputPort("blue_stereo").Eval(context)[P.STEREO_FOUND] == 0.0
+
+
+def test_colour_blobs_convert_once_and_match_each_colour_segmented_alone():
+    """One HSV conversion for every colour gives the same blobs as segmenting each alone."""
+    X_WL, _ = _camera_poses()
+    forward = X_WL[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    img = _render(X_WL, X_WL[:3, 3] + 1.0 * forward, 0.04, rgba=COLOURS["red"].rgba)
+    blue = _render(X_WL, X_WL[:3, 3] + X_WL[:3, :3] @ np.array([-0.2, 0.1, 1.2]), 0.05, rgba=COLOURS["blue"].rgba)
+    img = np.where((blue == (np.asarray(COLOURS["blue"].rgba) * 255).astype(np.uint8)).all(-1, keepdims=True),
+                   blue, img)
+    colours = [COLOURS[c] for c in ("red", "yellow", "blue")]
+    dut = P.colour_blobs(img, colours, 12.0)
+    for colour, got in zip(colours, dut):
+        found, uv, area = P.blob_features(img, colour, 12.0)
+        assert got.found == found and got.area == area
+        np.testing.assert_array_equal(got.uv, uv)
+        assert not got.extended
+    assert dut[0].found and dut[2].found and not dut[1].found
+    assert [b.found for b in P.colour_blobs(np.zeros((0, 0, 4), np.uint8), colours, 12.0)] == [False] * 3
+
+
+def test_touches_border_and_nearest_blob_pixel():
+    dut = np.zeros((20, 30), dtype=bool)
+    assert not P.touches_border(dut) and P.nearest_blob_pixel(dut, np.array([5.0, 5.0])) is None
+    dut[5:10, 5:10] = True
+    assert not P.touches_border(dut)
+    assert P.nearest_blob_pixel(dut, np.array([7.0, 6.0])) == (6, 7)  # (u, v) -> (row, col)
+    for edge in (np.s_[0, 3], np.s_[-1, 3], np.s_[3, 0], np.s_[3, -1]):
+        m = dut.copy()
+        m[edge] = True
+        assert P.touches_border(m)
+    ring = np.zeros((20, 30), dtype=bool)
+    ring[2:18, 2:28] = True
+    ring[6:14, 8:22] = False  # a hole at the centroid (a ball on the table)
+    found, uv, _ = P.blob(ring, 1.0)
+    row, col = P.nearest_blob_pixel(ring, uv)
+    assert ring[row, col] and abs(col - uv[0]) + abs(row - uv[1]) < 6.0
+
+
+def _plane_depth(X_WC, height, extent=((-10, 10), (-10, 10))):
+    """Depth image (m along the optical axis) of the plane z = height inside `extent`; inf elsewhere."""
+    v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
+    c = CAMERA.principal_point
+    rays = np.stack([(u - c[0]) / CAMERA.focal, (v - c[1]) / CAMERA.focal, np.ones(u.shape)], -1)
+    d_W = rays @ X_WC[:3, :3].T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (height - X_WC[2, 3]) / d_W[..., 2]
+    p = X_WC[:3, 3] + t[..., None] * d_W
+    inside = (t > 0) & (p[..., 0] >= extent[0][0]) & (p[..., 0] <= extent[0][1]) & \
+        (p[..., 1] >= extent[1][0]) & (p[..., 1] <= extent[1][1])
+    return np.where(inside, t, np.inf).astype(np.float32), inside
+
+
+def test_back_projection_inverts_projection():
+    X_WL, _ = _camera_poses(yaw=0.3)
+    p_W = np.array([0.9, 0.4, 0.8])
+    p_C = X_WL[:3, :3].T @ (p_W - X_WL[:3, 3])
+    u, v = CAMERA.project(p_C)
+    # At an exact pixel centre the back-projection returns the point itself.
+    dut = P.back_project((7, 11), 1.3, X_WL, CAMERA)
+    q_C = X_WL[:3, :3].T @ (dut - X_WL[:3, 3])
+    np.testing.assert_allclose(CAMERA.project(q_C), [11.0, 7.0], atol=1e-9)
+    assert q_C[2] == pytest.approx(1.3)
+    assert P.depth_at(np.full((4, 4), np.inf, np.float32), (1, 1)) is None
+    assert P.depth_at(np.zeros((4, 4), np.float32), (1, 1)) is None
+    assert P.depth_at(np.ones((4, 4, 1), np.float32), (9, 1)) is None
+    assert P.depth_at(np.full((4, 4, 1), 0.5, np.float32), (1, 1)) == 0.5
+    del u, v
+
+
+def test_surface_point_of_a_table_top_lies_on_it_from_several_head_poses():
+    """The table filling the view: the depth point at the blob centroids lies on the top."""
+    height, extent = 0.75, ((0.4, 1.6), (-0.8, 0.8))
+    for yaw, pitch in ((0.0, -0.6), (0.25, -0.5), (-0.3, -0.7)):
+        X_WL, X_WR = _camera_poses(yaw=yaw, pitch=pitch)
+        images, masks = zip(*(_plane_depth(X, height, extent) for X in (X_WL, X_WR)))
+        blobs = [P.blob(m, 12.0) for m in masks]
+        assert all(b[0] for b in blobs) and all(P.touches_border(m) for m in masks)
+        pixels = [P.nearest_blob_pixel(m, b[1]) for m, b in zip(masks, blobs)]
+        dut = P.surface_point(pixels, images, [X_WL, X_WR], CAMERA)
+        assert abs(dut[2] - height) < 1e-3
+        assert extent[0][0] <= dut[0] <= extent[0][1] and extent[1][0] <= dut[1] <= extent[1][1]
+    # No depth measured at the blob pixels: no point.
+    assert P.surface_point(pixels, [np.full_like(images[0], np.inf)] * 2, [X_WL, X_WR], CAMERA) is None
+    assert P.surface_point([None, None], images, [X_WL, X_WR], CAMERA) is None
