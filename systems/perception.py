@@ -49,9 +49,9 @@ SIGMA_PORTS = ("left_blob", "right_blob", "stereo")
 class StereoPerception(LeafSystem):
     """sigma for every colour class: left/right image blobs and their 3-D position.
 
-    Inputs: `left_image`, `right_image` (ImageRgba8U); `left_depth`,
-    `right_depth` (ImageDepth32F, m; optional: without them an extended blob
-    is triangulated like a compact one); `left_camera_pose`,
+    Inputs: `left_image`, `right_image` (ImageRgba8U); with `depth`,
+    `left_depth`, `right_depth` (ImageDepth32F, m; without them an extended
+    blob is triangulated like a compact one); `left_camera_pose`,
     `right_camera_pose` (12-vectors [p_WC, R_WC row-major], the robot's own
     kinematics of its camera frames, e.g. from `ResourceKinematics`).
 
@@ -67,11 +67,14 @@ class StereoPerception(LeafSystem):
         offset: update time offset, s: a little after the cameras sample, so
             each update segments the image just taken, with the pose it was
             taken from.
+        depth: declare the depth inputs (they must then be connected). They
+            are evaluated only when an extended blob is seen (never merely
+            checked: `HasValue` on a port fed by a camera would render it).
     """
 
     def __init__(self, colours: Sequence[ColourClass], camera: P.CameraModel, period: float = 0.1,
                  min_area: float = 12.0, velocity_time_constant: float = 0.1, max_gap: float = 0.05,
-                 offset: float = 0.0):
+                 offset: float = 0.0, depth: bool = True):
         super().__init__()
         self.set_name("perception")
         self._colours = tuple(colours)
@@ -81,9 +84,10 @@ class StereoPerception(LeafSystem):
         self._camera, self._period = camera, period
         self._min_area, self._tau, self._max_gap = min_area, velocity_time_constant, max_gap
         image = AbstractValue.Make(ImageRgba8U())
-        depth = AbstractValue.Make(ImageDepth32F())
+        depth_value = AbstractValue.Make(ImageDepth32F())
         self._images = {s: self.DeclareAbstractInputPort(f"{s}_image", image) for s in SIDES}
-        self._depths = {s: self.DeclareAbstractInputPort(f"{s}_depth", depth) for s in SIDES}
+        self._depths = ({s: self.DeclareAbstractInputPort(f"{s}_depth", depth_value) for s in SIDES}
+                        if depth else {})
         self._poses = {s: self.DeclareVectorInputPort(f"{s}_camera_pose", 12) for s in SIDES}
         n = len(self._colours)
         self._features = self.DeclareDiscreteState(n * _FEATURES)
@@ -102,6 +106,11 @@ class StereoPerception(LeafSystem):
     @property
     def colours(self) -> tuple[ColourClass, ...]:
         return self._colours
+
+    @property
+    def uses_depth(self) -> bool:
+        """Whether the system has (and reads) the depth inputs."""
+        return bool(self._depths)
 
     def sigma_port(self, colour: str, name: str):
         """The output port `name` (left_blob, right_blob or stereo) of colour `colour`."""
@@ -142,7 +151,6 @@ class StereoPerception(LeafSystem):
             blobs[side] = (P.colour_blobs(img, self._colours, self._min_area) if img is not None else
                            [P.ColourBlob(False, np.zeros(2), 0.0) for _ in self._colours])
         poses = {side: self._pose(context, side) for side in SIDES}
-        has_depth = all(self._depths[side].HasValue(context) for side in SIDES)
         depths: dict[str, np.ndarray | None] = {}  # rendered on first need, once per update
         for k in range(len(self._colours)):
             f0, s0 = k * _FEATURES, k * _FILTERS
@@ -161,7 +169,7 @@ class StereoPerception(LeafSystem):
             left, right = blobs["left"][k], blobs["right"][k]
             found, x, volume = False, np.zeros(3), 0.0
             if poses["left"] is not None and poses["right"] is not None and left.found and right.found:
-                if has_depth and (left.extended or right.extended):
+                if self._depths and (left.extended or right.extended):
                     for side in SIDES:
                         if side not in depths:
                             depths[side] = self._depth(context, side)
@@ -201,8 +209,9 @@ def connect_perception(builder, perception: StereoPerception, station_system, ca
     for side in SIDES:
         builder.Connect(station_system.GetOutputPort(f"{side}_camera.rgb_image"),
                         perception.GetInputPort(f"{side}_image"))
-        builder.Connect(station_system.GetOutputPort(f"{side}_camera.depth_image"),
-                        perception.GetInputPort(f"{side}_depth"))
+        if perception.uses_depth:
+            builder.Connect(station_system.GetOutputPort(f"{side}_camera.depth_image"),
+                            perception.GetInputPort(f"{side}_depth"))
         builder.Connect(camera_poses.GetOutputPort(f"{side}_camera_pose"),
                         perception.GetInputPort(f"{side}_camera_pose"))
 
