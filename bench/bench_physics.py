@@ -3,7 +3,8 @@ a profile split between physics, rendering, perception, control and learning, an
 the speed-up of `--jobs 2` over `--jobs 1`.
 
 The profile: the Python callbacks are timed with cProfile and attributed by the
-module they live in (perception, control, learning); the rest of the run is
+module they live in (perception, control, learning), with the numpy and other
+calls they make (cumulative time of each call into the category); the rest of the run is
 C++ inside the Simulator (the MultibodyPlant step and the VTK renders), split
 between them by the measured cost of one colour render per camera frame times
 the frames rendered (2 cameras at the scenario's rate).
@@ -41,14 +42,33 @@ def _spec(actions: int, seed: int = 0):
                    str(shipped_scenario_path("three-objects")), seed, actions).spec
 
 
+def _category(filename: str) -> str | None:
+    for name, fragments in CATEGORIES:
+        if any(filename.endswith(f) for f in fragments):
+            return name
+    return None
+
+
 def _category_times(stats: pstats.Stats) -> dict[str, float]:
-    """Own (tottime) seconds of the Python functions, per category."""
+    """Seconds spent inside each category's Python functions, numpy and callees included.
+
+    Each call entering a category from outside it (a Drake callback from the
+    Simulator's C++, or a call from another module) counts with its cumulative
+    time, so numpy work done for perception counts as perception, not as
+    C++ physics; a call from one category into another counts in the callee's
+    only. (Own time alone, `tottime`, missed the numpy kernels.)
+    """
     out = {name: 0.0 for name, _ in CATEGORIES}
-    for (filename, _, _), (_, _, tottime, _, _) in stats.stats.items():
-        for name, fragments in CATEGORIES:
-            if any(filename.endswith(f) for f in fragments):
-                out[name] += tottime
-                break
+    for (filename, _, _), (_, _, _, _, callers) in stats.stats.items():
+        cat = _category(filename)
+        if cat is None:
+            continue
+        for (caller_file, _, _), (_, _, _, cumtime) in callers.items():
+            other = _category(caller_file)
+            if other != cat:
+                out[cat] += cumtime
+                if other is not None:  # e.g. a controller projecting with the camera model
+                    out[other] -= cumtime
     return out
 
 

@@ -211,16 +211,40 @@ def colour_blobs(rgb: np.ndarray, colours, min_area: float) -> list[ColourBlob]:
     img = np.asarray(rgb)
     if img.ndim != 3 or img.shape[2] < 3 or img.size == 0:
         return [ColourBlob(False, np.zeros(2), 0.0) for _ in colours]
-    hsv = rgb_to_hsv(img)
+    height, width = img.shape[:2]
+    idx = saturated_pixels(img, min(c.min_saturation for c in colours), min(c.min_value for c in colours))
+    hsv = rgb_to_hsv(img.reshape(-1, img.shape[2])[idx])  # exactly the full image's HSV at those pixels
     out = []
     for colour in colours:
-        mask = segment_hsv(hsv, colour)
-        found, uv, area = blob(mask, min_area)
-        if found:
-            out.append(ColourBlob(True, uv, area, touches_border(mask), nearest_blob_pixel(mask, uv)))
-        else:
-            out.append(ColourBlob(False, uv, area))
+        sel = idx[segment_hsv(hsv, colour)]  # flat indices, row-major, as np.nonzero(mask)
+        area = float(sel.size)
+        if area < max(min_area, 1.0):
+            out.append(ColourBlob(False, np.zeros(2), area))
+            continue
+        rows, cols = np.divmod(sel, width)
+        uv = np.array([cols.mean(), rows.mean()])
+        mask = np.zeros(height * width, dtype=bool)
+        mask[sel] = True
+        mask = mask.reshape(height, width)
+        out.append(ColourBlob(True, uv, area, touches_border(mask), nearest_blob_pixel(mask, uv)))
     return out
+
+
+def saturated_pixels(rgb: np.ndarray, min_saturation: float, min_value: float) -> np.ndarray:
+    """Flat (row-major) indices of the pixels that may pass a band with these minima.
+
+    A cheap 8-bit pre-selection with a margin of one intensity level, so it
+    keeps every pixel whose exact HSV (`rgb_to_hsv`) passes `sat >=
+    min_saturation` and `val >= min_value`; only those are converted to HSV.
+    On the station's images most pixels (the grey robot, floor and sky) are
+    unsaturated and drop out here.
+    """
+    img = np.asarray(rgb)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    cmax = np.maximum(np.maximum(r, g), b).astype(np.float32)
+    cmin = np.minimum(np.minimum(r, g), b).astype(np.float32)
+    keep = (cmax >= 255.0 * min_value - 1.0) & (cmax - cmin >= min_saturation * cmax - 1.0)
+    return np.flatnonzero(keep)
 
 
 # A velocity filter's state: previous value (k), filtered velocity (k), has-previous flag.

@@ -57,13 +57,16 @@ class WorldParams:
     Attributes:
         settle: rest after a scene change before the context is read (>= two
             camera periods, and 5 time constants of perception's velocity filter).
-        noop_duration: how long NOOP lets time pass.
+        noop_duration: how long NOOP lets time pass (two camera frames: the
+            robot stays at rest, and the settle that follows every action
+            already gives perception five frames of the next scene, so a
+            longer NOOP only costs simulated time; docs/closing_the_loop.md).
         limits: per schema name, its time limit (the schema's own).
         slack: extra time beyond a schema's limit before it is stopped.
     """
 
     settle: float = 0.5
-    noop_duration: float = 0.5
+    noop_duration: float = 0.2
     limits: tuple[tuple[str, float], ...] = ()
     slack: float = 1.0
 

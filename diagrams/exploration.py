@@ -292,6 +292,7 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     context = simulator.get_mutable_context()
     explorer_context = built.explorer.GetMyContextFromRoot(context)
     world_context = built.world.GetMyContextFromRoot(context)
+    director_context = built.director.GetMyContextFromRoot(context)
     records: list[StepRecord] = []
     outcomes: list[Outcome] = []
     started: dict[int, float] = {}
@@ -311,7 +312,7 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
                 on_action(len(records), rec)
         if len(records) >= actions:
             return EventStatus.ReachedTermination(built.diagram, "trial done")
-        if built.director.pending(root_context) is not None:
+        if built.director.pending_in(director_context) is not None:
             return EventStatus.ReachedTermination(built.diagram, "scene change")
         return EventStatus.DidNothing()
 

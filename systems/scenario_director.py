@@ -68,7 +68,11 @@ class ScenarioDirector(LeafSystem):
 
     def pending(self, root_context) -> int | None:
         """The requested scene step if it has not been applied yet, else None."""
-        context = self.GetMyContextFromRoot(root_context)
+        return self.pending_in(self.GetMyContextFromRoot(root_context))
+
+    def pending_in(self, context) -> int | None:
+        """As `pending`, given this system's own context (a Simulator monitor
+        runs every step, so it looks the subcontext up once)."""
         value = float(self._request.Eval(context)[0])
         if not np.isfinite(value):
             return None

@@ -322,3 +322,22 @@ def test_surface_point_of_a_table_top_lies_on_it_from_several_head_poses():
     # No depth measured at the blob pixels: no point.
     assert P.surface_point(pixels, [np.full_like(images[0], np.inf)] * 2, [X_WL, X_WR], CAMERA) is None
     assert P.surface_point([None, None], images, [X_WL, X_WR], CAMERA) is None
+
+
+def test_colour_blobs_equal_full_image_segmentation_on_random_images():
+    """The saturation pre-selection drops no pixel the full HSV segmentation keeps."""
+    rng = np.random.default_rng(3)
+    colours = list(COLOURS.values())
+    for k in range(6):
+        img = rng.integers(0, 256, size=(24, 32, 4), dtype=np.uint8)
+        if k % 2:  # near the saturation/value thresholds
+            img[..., :3] = np.clip(img[..., :3] // 4 + 30, 0, 255).astype(np.uint8)
+        dut = P.colour_blobs(img, colours, 1.0)
+        for colour, got in zip(colours, dut):
+            mask = P.segment(img, colour)
+            found, uv, area = P.blob(mask, 1.0)
+            assert (got.found, got.area) == (found, area), colour.name
+            np.testing.assert_array_equal(got.uv, uv)
+            if found:
+                assert got.extended == P.touches_border(mask)
+                assert got.pixel == P.nearest_blob_pixel(mask, uv)
