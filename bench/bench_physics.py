@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import cProfile
 import os
+import pickle
 import pstats
 import time
 
@@ -56,20 +57,28 @@ def _category_times(stats: pstats.Stats) -> dict[str, float]:
     Simulator's C++, or a call from another module) counts with its cumulative
     time, so numpy work done for perception counts as perception, not as
     C++ physics; a call from one category into another counts in the callee's
-    only. (Own time alone, `tottime`, missed the numpy kernels.)
+    only; a callback entered through another callback's port `Eval` is
+    already in that callback's time and is not counted again. (Own time
+    alone, `tottime`, missed the numpy kernels.)
     """
     out = {name: 0.0 for name, _ in CATEGORIES}
     for (filename, _, _), (_, _, _, _, callers) in stats.stats.items():
         cat = _category(filename)
         if cat is None:
             continue
-        for (caller_file, _, _), (_, _, _, cumtime) in callers.items():
+        for (caller_file, _, caller), (_, _, _, cumtime) in callers.items():
+            if caller_file == "~" and not any(k in caller for k in _TOP_LEVEL):
+                continue  # nested: a callback's port Eval, already inside its caller's time
             other = _category(caller_file)
             if other != cat:
                 out[cat] += cumtime
                 if other is not None:  # e.g. a controller projecting with the camera model
                     out[other] -= cumtime
     return out
+
+
+#: The built-in calls through which the Simulator enters the Python callbacks.
+_TOP_LEVEL = ("AdvanceTo", "Initialize")
 
 
 def _render_ms(scenario) -> float:
@@ -116,12 +125,13 @@ def run(quick: bool) -> list[dict]:
 
     actions = 3 if quick else 12
     pin_one_core()
-    trial, cpu, stats = _trial(actions, profile=True)
+    trial, _, _ = _trial(actions, profile=False)  # the wall figures, without the profiler's overhead
     per_action = trial.wall_s / actions
     rtf = trial.sim_s / trial.wall_s
+    profiled, cpu, stats = _trial(actions, profile=True)  # the same trial again, for the split
     cats = _category_times(stats)
     cam = _spec(1).scenario.cameras
-    frames = 2 * cam.rate * trial.sim_s
+    frames = 2 * cam.rate * profiled.sim_s
     render_s = frames * _render_ms(_spec(1).scenario) / 1e3
     python_s = sum(cats.values())
     physics_s = max(cpu - python_s - render_s, 0.0)
@@ -139,6 +149,9 @@ def run(quick: bool) -> list[dict]:
          "unit": "fraction of cpu"},
         {"name": "profile: learning (memories, explorer, director)", "value": cats["learning"] / cpu,
          "unit": "fraction of cpu"},
+        {"name": "profiled trial equals the unprofiled one (outcomes, simulated time)",
+         "value": bool(pickle.dumps(trial.outcomes) == pickle.dumps(profiled.outcomes)
+                       and trial.sim_s == profiled.sim_s), "unit": ""},
         {"name": "schema policies", "value": trial.policy_source, "unit": ""},
         {"name": "MMI successes in the trial", "value": int(trial.result.success.sum()), "unit": "of "
          f"{int((trial.result.action < len(trial.result.executions) - 1).sum())} behaviours"},
