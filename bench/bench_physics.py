@@ -106,17 +106,23 @@ def _render_ms(scenario) -> float:
 
 
 def _trial(actions: int, profile: bool):
-    from dexter_drake.diagrams.exploration import run_physics_trial
+    """(trial, build wall s, cpu s of the run, stats): the diagram is built first, outside the
+    run's wall time (a fixed cost per trial, not per action)."""
+    from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
 
     spec = _spec(actions)
+    t0 = time.perf_counter()
+    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
+    build_s = time.perf_counter() - t0
     profiler = cProfile.Profile() if profile else None
     cpu0 = time.process_time()
     if profiler:
         profiler.enable()
-    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions)
+    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions,
+                          built=built)
     if profiler:
         profiler.disable()
-    return t, time.process_time() - cpu0, (pstats.Stats(profiler) if profiler else None)
+    return t, build_s, time.process_time() - cpu0, (pstats.Stats(profiler) if profiler else None)
 
 
 def run(quick: bool) -> list[dict]:
@@ -125,10 +131,10 @@ def run(quick: bool) -> list[dict]:
 
     actions = 3 if quick else 12
     pin_one_core()
-    trial, _, _ = _trial(actions, profile=False)  # the wall figures, without the profiler's overhead
+    trial, build_s, _, _ = _trial(actions, profile=False)  # the wall figures, without the profiler's overhead
     per_action = trial.wall_s / actions
     rtf = trial.sim_s / trial.wall_s
-    profiled, cpu, stats = _trial(actions, profile=True)  # the same trial again, for the split
+    profiled, _, cpu, stats = _trial(actions, profile=True)  # the same trial again, for the split
     cats = _category_times(stats)
     cam = _spec(1).scenario.cameras
     frames = 2 * cam.rate * profiled.sim_s
@@ -136,9 +142,11 @@ def run(quick: bool) -> list[dict]:
     python_s = sum(cats.values())
     physics_s = max(cpu - python_s - render_s, 0.0)
     rows = [
-        {"name": f"wall per physics action ({actions} actions, 1 core)", "value": per_action, "unit": "s"},
-        {"name": "wall per 100-action physics trial (extrapolated)", "value": 100 * per_action, "unit": "s",
-         "target": "<= 300"},
+        {"name": f"wall per physics action ({actions} actions, 1 core, build excluded)", "value": per_action,
+         "unit": "s"},
+        {"name": "diagram build per trial", "value": build_s, "unit": "s"},
+        {"name": "wall per 100-action physics trial (build + 100 x per action)", "value": build_s + 100 * per_action,
+         "unit": "s", "target": "<= 300"},
         {"name": "simulated time per action", "value": trial.sim_s / actions, "unit": "s"},
         {"name": "real-time factor", "value": rtf, "unit": "sim s / wall s"},
         {"name": "profile: physics (plant step, C++)", "value": physics_s / cpu, "unit": "fraction of cpu"},
