@@ -3,7 +3,8 @@ a profile split between physics, rendering, perception, control and learning, an
 the speed-up of `--jobs 2` over `--jobs 1`.
 
 The profile: the Python callbacks are timed with cProfile and attributed by the
-module they live in (perception, control, learning); the rest of the run is
+module they live in (perception, control, learning), with the numpy and other
+calls they make (cumulative time of each call into the category); the rest of the run is
 C++ inside the Simulator (the MultibodyPlant step and the VTK renders), split
 between them by the measured cost of one colour render per camera frame times
 the frames rendered (2 cameras at the scenario's rate).
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import cProfile
 import os
+import pickle
 import pstats
 import time
 
@@ -41,15 +43,42 @@ def _spec(actions: int, seed: int = 0):
                    str(shipped_scenario_path("three-objects")), seed, actions).spec
 
 
+def _category(filename: str) -> str | None:
+    for name, fragments in CATEGORIES:
+        if any(filename.endswith(f) for f in fragments):
+            return name
+    return None
+
+
 def _category_times(stats: pstats.Stats) -> dict[str, float]:
-    """Own (tottime) seconds of the Python functions, per category."""
+    """Seconds spent inside each category's Python functions, numpy and callees included.
+
+    Each call entering a category from outside it (a Drake callback from the
+    Simulator's C++, or a call from another module) counts with its cumulative
+    time, so numpy work done for perception counts as perception, not as
+    C++ physics; a call from one category into another counts in the callee's
+    only; a callback entered through another callback's port `Eval` is
+    already in that callback's time and is not counted again. (Own time
+    alone, `tottime`, missed the numpy kernels.)
+    """
     out = {name: 0.0 for name, _ in CATEGORIES}
-    for (filename, _, _), (_, _, tottime, _, _) in stats.stats.items():
-        for name, fragments in CATEGORIES:
-            if any(filename.endswith(f) for f in fragments):
-                out[name] += tottime
-                break
+    for (filename, _, _), (_, _, _, _, callers) in stats.stats.items():
+        cat = _category(filename)
+        if cat is None:
+            continue
+        for (caller_file, _, caller), (_, _, _, cumtime) in callers.items():
+            if caller_file == "~" and not any(k in caller for k in _TOP_LEVEL):
+                continue  # nested: a callback's port Eval, already inside its caller's time
+            other = _category(caller_file)
+            if other != cat:
+                out[cat] += cumtime
+                if other is not None:  # e.g. a controller projecting with the camera model
+                    out[other] -= cumtime
     return out
+
+
+#: The built-in calls through which the Simulator enters the Python callbacks.
+_TOP_LEVEL = ("AdvanceTo", "Initialize")
 
 
 def _render_ms(scenario) -> float:
@@ -77,17 +106,23 @@ def _render_ms(scenario) -> float:
 
 
 def _trial(actions: int, profile: bool):
-    from dexter_drake.diagrams.exploration import run_physics_trial
+    """(trial, build wall s, cpu s of the run, stats): the diagram is built first, outside the
+    run's wall time (a fixed cost per trial, not per action)."""
+    from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
 
     spec = _spec(actions)
+    t0 = time.perf_counter()
+    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
+    build_s = time.perf_counter() - t0
     profiler = cProfile.Profile() if profile else None
     cpu0 = time.process_time()
     if profiler:
         profiler.enable()
-    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions)
+    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions,
+                          built=built)
     if profiler:
         profiler.disable()
-    return t, time.process_time() - cpu0, (pstats.Stats(profiler) if profiler else None)
+    return t, build_s, time.process_time() - cpu0, (pstats.Stats(profiler) if profiler else None)
 
 
 def run(quick: bool) -> list[dict]:
@@ -96,19 +131,22 @@ def run(quick: bool) -> list[dict]:
 
     actions = 3 if quick else 12
     pin_one_core()
-    trial, cpu, stats = _trial(actions, profile=True)
+    trial, build_s, _, _ = _trial(actions, profile=False)  # the wall figures, without the profiler's overhead
     per_action = trial.wall_s / actions
     rtf = trial.sim_s / trial.wall_s
+    profiled, _, cpu, stats = _trial(actions, profile=True)  # the same trial again, for the split
     cats = _category_times(stats)
     cam = _spec(1).scenario.cameras
-    frames = 2 * cam.rate * trial.sim_s
+    frames = 2 * cam.rate * profiled.sim_s
     render_s = frames * _render_ms(_spec(1).scenario) / 1e3
     python_s = sum(cats.values())
     physics_s = max(cpu - python_s - render_s, 0.0)
     rows = [
-        {"name": f"wall per physics action ({actions} actions, 1 core)", "value": per_action, "unit": "s"},
-        {"name": "wall per 100-action physics trial (extrapolated)", "value": 100 * per_action, "unit": "s",
-         "target": "<= 300"},
+        {"name": f"wall per physics action ({actions} actions, 1 core, build excluded)", "value": per_action,
+         "unit": "s"},
+        {"name": "diagram build per trial", "value": build_s, "unit": "s"},
+        {"name": "wall per 100-action physics trial (build + 100 x per action)", "value": build_s + 100 * per_action,
+         "unit": "s", "target": "<= 300"},
         {"name": "simulated time per action", "value": trial.sim_s / actions, "unit": "s"},
         {"name": "real-time factor", "value": rtf, "unit": "sim s / wall s"},
         {"name": "profile: physics (plant step, C++)", "value": physics_s / cpu, "unit": "fraction of cpu"},
@@ -119,6 +157,9 @@ def run(quick: bool) -> list[dict]:
          "unit": "fraction of cpu"},
         {"name": "profile: learning (memories, explorer, director)", "value": cats["learning"] / cpu,
          "unit": "fraction of cpu"},
+        {"name": "profiled trial equals the unprofiled one (outcomes, simulated time)",
+         "value": bool(pickle.dumps(trial.outcomes) == pickle.dumps(profiled.outcomes)
+                       and trial.sim_s == profiled.sim_s), "unit": ""},
         {"name": "schema policies", "value": trial.policy_source, "unit": ""},
         {"name": "MMI successes in the trial", "value": int(trial.result.success.sum()), "unit": "of "
          f"{int((trial.result.action < len(trial.result.executions) - 1).sum())} behaviours"},
