@@ -42,7 +42,7 @@ system-deps:
 test: system-deps $(STAMP)
 	$(PY) -m pytest -q
 
-DEMO_MODE ?= sampled
+DEMO_MODE ?= paper
 CLI := $(PY) -m dexter_drake.cli
 
 demo: system-deps $(STAMP)

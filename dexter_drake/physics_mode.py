@@ -71,7 +71,18 @@ def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callabl
     in a pool: a whole trial at a time). `record` (an .html path) records the
     first trial in Meshcat.
     """
-    tasks = [(spec, t, record if k == 0 else None) for k, t in enumerate(trials)]
+    return run_physics_tasks([(spec, t, record if k == 0 else None) for k, t in enumerate(trials)], jobs,
+                             progress)
+
+
+def run_physics_tasks(tasks: list[tuple], jobs: int = 1,
+                      progress: Callable[[int], None] | None = None) -> list[dict]:
+    """Runs physics trials given as (spec, trial, record or None) tasks, possibly of
+    several experiments, in `jobs` spawned processes; results in task order.
+
+    Each trial depends only on its (spec, trial), so the pool changes nothing in
+    the results, only when they arrive.
+    """
     if jobs <= 1 or len(tasks) <= 1:
         results = []
         for task in tasks:
@@ -80,11 +91,17 @@ def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callabl
     ctx = multiprocessing.get_context("spawn")
     results = []
     with ctx.Pool(processes=min(jobs, len(tasks))) as pool:
-        for r in pool.imap(_physics_one, tasks, chunksize=1):
+        for task, r in zip(tasks, pool.imap(_physics_one, tasks, chunksize=1)):
             results.append(r)
             if progress:
-                progress(spec.actions)
+                progress(task[0].actions)
     return results
+
+
+def physics_tasks(prepared, mode: str, trials: int, record: str | None = None) -> list[tuple]:
+    """The physics trials an experiment runs in `mode`: all in physics mode, trial 0 in paper mode."""
+    indices = list(range(trials)) if mode == "physics" else [0]
+    return [(prepared.spec, t, record if k == 0 else None) for k, t in enumerate(indices)]
 
 
 def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[int], None] | None = None) -> list[dict]:
@@ -147,7 +164,7 @@ def _physics_summary(physics: list[dict], names) -> dict:
 
 
 def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_progress: bool = True,
-            record: str | None = None) -> dict:
+            record: str | None = None, physics: list[dict] | None = None) -> dict:
     """Runs a prepared experiment in `physics` or `paper` mode; writes OUT/<experiment>/.
 
     Args:
@@ -158,27 +175,32 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
         out: output folder (None: nothing written).
         show_progress: draw a progress bar on stderr.
         record: record the (first) physics trial in Meshcat to this .html file.
+        physics: the physics trials' results when they were already run
+            (`run_physics_tasks` on `physics_tasks`, e.g. several experiments'
+            in one pool); None runs them here.
     """
     from dexter_drake import reproduce as R
 
     spec = prepared.spec
+    if mode not in ("physics", "paper"):
+        raise ValueError(f"physics_mode.execute: mode {mode!r} is not physics or paper")
     # The bar counts actions: a physics action takes seconds, a sampled trial milliseconds.
     bar = R.ProgressBar(trials * spec.actions, f"{prepared.experiment:>15} ({mode}, actions)") if show_progress else None
     tick = bar.update if bar else None
     extra: dict = {}
+    if physics is None:
+        physics = run_physics_tasks(physics_tasks(prepared, mode, trials, record), jobs, tick)
+    elif tick:
+        tick(len(physics) * spec.actions)
     if mode == "physics":
-        physics = run_physics_trials(spec, list(range(trials)), jobs, tick, record)
         results = physics
         fitted = None
-    elif mode == "paper":
-        physics = run_physics_trials(spec, [0], 1, tick, record)
+    else:
         fitted = fitted_calibration(spec, physics[0]["physics"])
         sampled_spec = dataclasses.replace(spec, calibration=fitted)
         sampled = sampled_trials(sampled_spec, list(range(1, trials)), jobs, tick)
         results = physics + sampled
         extra["fitted_calibration"] = dataclasses.asdict(fitted)
-    else:
-        raise ValueError(f"physics_mode.execute: mode {mode!r} is not physics or paper")
     if bar:
         bar.close()
     arrays = [{k: r[k] for k in r if k != "physics"} for r in results]

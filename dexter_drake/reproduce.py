@@ -410,17 +410,19 @@ def prepare(experiment: str, scenario: Scenario, file: str, seed: int, actions: 
 
 
 def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | None,
-            show_progress: bool = True, record: str | None = None, pool: Any = None) -> dict:
+            show_progress: bool = True, record: str | None = None, pool: Any = None,
+            physics: list[dict] | None = None) -> dict:
     """Runs a prepared experiment; writes OUT/<experiment>/ if `out` is given.
 
     `physics` and `paper` modes run in `dexter_drake.physics_mode` (`record`:
-    a Meshcat HTML replay of the first physics trial). `pool`: a sampled-mode
-    `worker_pool` shared by several experiments.
+    a Meshcat HTML replay of the first physics trial; `physics`: its physics
+    trials when already run). `pool`: a sampled-mode `worker_pool` shared by
+    several experiments.
     """
     if mode in ("physics", "paper"):
         from dexter_drake import physics_mode
 
-        return physics_mode.execute(prepared, mode, trials, jobs, out, show_progress, record)
+        return physics_mode.execute(prepared, mode, trials, jobs, out, show_progress, record, physics)
     bar = ProgressBar(trials, f"{prepared.experiment:>15}") if show_progress else None
     results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None, pool)
     if bar:
@@ -452,10 +454,36 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
             raise ConfigError("--experiment", "experiment", f"unknown {name!r}; known: {', '.join(EXPERIMENTS)}")
         prepared.append(prepare(name, resolve_scenario(name), str(shipped_scenario_path(name)), seed,
                                 actions, cal, overrides))
+    physics = {p.experiment: None for p in prepared}
+    if mode in ("physics", "paper") and jobs > 1 and len(prepared) > 1:
+        physics = _physics_of_all(prepared, mode, trials, jobs, show_progress, record)
     with worker_pool(jobs if mode == "sampled" else 1) as pool:
         return {p.experiment: execute(p, mode, trials, jobs, out, show_progress,
-                                      _record_path(record, p.experiment, len(prepared)), pool)
+                                      _record_path(record, p.experiment, len(prepared)), pool,
+                                      physics[p.experiment])
                 for p in prepared}
+
+
+def _physics_of_all(prepared: Sequence[Prepared], mode: str, trials: int, jobs: int, show_progress: bool,
+                    record: str | None) -> dict[str, list[dict]]:
+    """Every experiment's physics trials in one pool (in paper mode one trial each, so
+    `--jobs 2` runs two experiments' robot trials at once); by experiment, in trial order."""
+    from dexter_drake import physics_mode
+
+    tasks, owners = [], []
+    for p in prepared:
+        mine = physics_mode.physics_tasks(p, mode, trials, _record_path(record, p.experiment, len(prepared)))
+        tasks += mine
+        owners += [p.experiment] * len(mine)
+    total = sum(task[0].actions for task in tasks)
+    bar = ProgressBar(total, f"{'robot trials':>15} ({mode}, actions)") if show_progress else None
+    results = physics_mode.run_physics_tasks(tasks, jobs, bar.update if bar else None)
+    if bar:
+        bar.close()
+    out: dict[str, list[dict]] = {p.experiment: [] for p in prepared}
+    for owner, r in zip(owners, results):
+        out[owner].append(r)
+    return out
 
 
 def _record_path(record: str | None, experiment: str, count: int) -> str | None:

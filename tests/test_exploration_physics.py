@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import json
+
 import numpy as np
 import pytest
 
@@ -151,6 +153,32 @@ def test_parallel_physics_trials_equal_serial():
         assert a["physics"]["outcomes"] == b["physics"]["outcomes"]
         assert a["physics"]["action_sim_s"] == b["physics"]["action_sim_s"]
     assert serial[0]["physics"]["outcomes"] != serial[1]["physics"]["outcomes"]
+
+
+def test_paper_mode_runs_several_experiments_robot_trials_in_one_pool(tmp_path):
+    """`reproduce --mode paper --jobs 2` over two experiments runs their robot trials
+    side by side and gives what `--jobs 1` gives, file for file."""
+    from dexter_drake.reproduce import reproduce
+
+    kwargs = dict(mode="paper", trials=2, actions=1, seed=5, show_progress=False)
+    serial = reproduce(["three-objects", "novel-surprise"], jobs=1, out=tmp_path / "serial", **kwargs)
+    parallel = reproduce(["three-objects", "novel-surprise"], jobs=2, out=tmp_path / "parallel", **kwargs)
+    assert set(parallel) == {"three-objects", "novel-surprise"}
+    for name in parallel:
+        a, b = serial[name], parallel[name]
+        assert a["physics"]["trials"] == b["physics"]["trials"] == [0]
+        assert a["fitted_calibration"] == b["fitted_calibration"]
+        sa, sb = (np.load(tmp_path / run / name / "trials.npz") for run in ("serial", "parallel"))
+        assert sorted(sa.files) == sorted(sb.files)
+        for key in sa.files:
+            np.testing.assert_array_equal(sa[key], sb[key])
+        ja, jb = (json.loads((tmp_path / run / name / "physics_outcomes.json").read_text())
+                  for run in ("serial", "parallel"))
+        for trial in ja + jb:
+            trial.pop("wall_s")  # the one thing that may differ
+        assert ja == jb
+        assert (tmp_path / "serial" / name / "calibration_fitted.yaml").read_text() == \
+            (tmp_path / "parallel" / name / "calibration_fitted.yaml").read_text()
 
 
 def test_graph_of_the_full_exploration_diagram(tmp_path):
