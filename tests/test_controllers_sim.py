@@ -308,10 +308,15 @@ def test_station_perception_matches_ground_truth(rig):
             blob = _out(cs, context, f"perception.red.{side}_blob")
             assert np.linalg.norm(blob[P.BLOB_U:P.BLOB_V + 1] - CAMERA.project(p_C)) < CAMERA.focal * 0.01 / p_C[2]
         assert stereo[P.STEREO_VOLUME] == pytest.approx(4 / 3 * math.pi * BALL_RADIUS ** 3, rel=0.35)
-    # A rolling ball: the triangulated velocity within 10 % of the true one.
+    # A rolling ball: the triangulated velocity within 10 % of the true one. The ball's
+    # rolling resistance is switched off in this context, so it rolls at a steady speed
+    # (the velocity filter lags a decelerating ball).
     ball = np.array([0.8, -0.2, TABLE_TOP + BALL_RADIUS])
     _start(rig, ball=ball, head=_looking_at(np.array([0.8, 0.0, 0.79]), rng, 0.0))
     body = plant.GetBodyByName("red_ball")
+    from dexter_drake.dexter_model import FLOATING_SUFFIX
+    joint = plant.GetJointByName(f"red_ball{FLOATING_SUFFIX}", body.model_instance())
+    joint.SetDampingVector(cs.station.plant_context(context), np.zeros(6))
     v = np.array([0.0, 0.2, 0.0])
     from pydrake.multibody.math import SpatialVelocity
     omega = np.cross(np.array([0.0, 0.0, 1.0]), v) / BALL_RADIUS  # rolling without slipping
