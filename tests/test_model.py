@@ -86,8 +86,19 @@ def test_model_parses_with_expected_joints(station_plant):
     assert dut["head"].joint_names == ("pan", "tilt", "left_vergence", "right_vergence")
     # 26 actuators: 7 + 7 + 4 + 4 + 4.
     assert plant.num_actuators() == 26
-    free = sorted(plant.get_body(b).name() for b in plant.GetFloatingBaseBodies())
+    # The balls are free: each hangs from the world on a quaternion floating joint, which
+    # carries its rolling resistance (dexter_model.rolling_damping), and nothing else is.
+    from dexter_drake.dexter_model import rolling_damping
+
+    free = sorted(plant.get_joint(j).child_body().name() for j in plant.GetJointIndices()
+                  if plant.get_joint(j).type_name() == "quaternion_floating")
     assert free == sorted(scene.balls) == ["blue_ball", "red_ball", "yellow_ball"]
+    for name in scene.balls:
+        joint = plant.GetJointByName(f"{name}_floating", plant.GetModelInstanceByName(name))
+        assert joint.parent_body().index() == plant.world_body().index()
+        assert joint.default_angular_damping() == pytest.approx(rolling_damping(0.1, 0.04))
+        assert joint.default_translational_damping() == 0.0
+    assert not plant.GetFloatingBaseBodies()  # no joint Drake would add at Finalize
 
 
 @pytest.mark.parametrize("arm", resources.ARMS)
