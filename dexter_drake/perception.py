@@ -366,9 +366,14 @@ def stereo_features(left: np.ndarray, right: np.ndarray, X_WL: np.ndarray, X_WR:
     x, gap = triangulate(left[BLOB_U:BLOB_V + 1], right[BLOB_U:BLOB_V + 1], X_WL, X_WR, camera)
     if not (gap <= max_gap and np.all(np.isfinite(x))):
         return False, np.zeros(3), 0.0
-    depths = [float((X[:3, :3].T @ (x - X[:3, 3]))[2]) for X in (X_WL, X_WR)]
-    area = 0.5 * (left[BLOB_AREA] + right[BLOB_AREA])
-    return True, x, estimate_volume(area, float(np.mean(depths)), camera)
+    return True, x, volume_at(x, 0.5 * (left[BLOB_AREA] + right[BLOB_AREA]), (X_WL, X_WR), camera)
+
+
+def volume_at(x: np.ndarray, area_px: float, poses, camera: CameraModel) -> float:
+    """gamma_x of a blob of mean area `area_px` (px^2) whose 3-D point is x (m, world):
+    `estimate_volume` at x's mean depth along the cameras' optical axes (poses X_WC, 4x4)."""
+    depths = [float((X[:3, :3].T @ (x - X[:3, 3]))[2]) for X in poses]
+    return estimate_volume(area_px, float(np.mean(depths)), camera)
 
 
 def back_project(pixel: tuple[int, int], depth: float, X_WC: np.ndarray, camera: CameraModel) -> np.ndarray:
@@ -421,3 +426,18 @@ def surface_point(pixels, depth_images, poses, camera: CameraModel) -> np.ndarra
         return None
     x = np.mean(points, axis=0)
     return x if np.all(np.isfinite(x)) else None
+
+
+def surface_features(left: ColourBlob, right: ColourBlob, depth_images, poses,
+                     camera: CameraModel) -> tuple[bool, np.ndarray, float]:
+    """Position and volume of an extended blob seen in both images, from depth.
+
+    As `stereo_features` for compact blobs: (found, x_W m, volume m^3), with x
+    from `surface_point` at each blob's centroid pixel (depth images and poses
+    X_WC per camera, left then right). Not found when neither camera measured
+    a depth there.
+    """
+    x = surface_point([left.pixel, right.pixel], depth_images, poses, camera)
+    if x is None:
+        return False, np.zeros(3), 0.0
+    return True, x, volume_at(x, 0.5 * (left.area + right.area), poses, camera)

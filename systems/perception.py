@@ -170,16 +170,10 @@ class StereoPerception(LeafSystem):
             found, x, volume = False, np.zeros(3), 0.0
             if poses["left"] is not None and poses["right"] is not None and left.found and right.found:
                 if self._depths and (left.extended or right.extended):
-                    for side in SIDES:
-                        if side not in depths:
-                            depths[side] = self._depth(context, side)
-                    x = P.surface_point([left.pixel, right.pixel], [depths[s] for s in SIDES],
-                                        [poses[s] for s in SIDES], self._camera)
-                    found = x is not None
-                    if found:
-                        z = [float((poses[s][:3, :3].T @ (x - poses[s][:3, 3]))[2]) for s in SIDES]
-                        volume = P.estimate_volume(0.5 * (left.area + right.area), float(np.mean(z)),
-                                                   self._camera)
+                    if not depths:
+                        depths = {side: self._depth(context, side) for side in SIDES}
+                    found, x, volume = P.surface_features(left, right, [depths[s] for s in SIDES],
+                                                          [poses[s] for s in SIDES], self._camera)
                 else:
                     found, x, volume = P.stereo_features(vectors["left"], vectors["right"], poses["left"],
                                                          poses["right"], self._camera, self._max_gap)
