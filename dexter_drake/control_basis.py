@@ -111,7 +111,8 @@ def saturate_each(delta: np.ndarray, max_step: float | None) -> np.ndarray:
 
 
 def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: float,
-                         max_step: float | None = None, per_joint: bool = False) -> np.ndarray:
+                         max_step: float | None = None, per_joint: bool = False,
+                         weights: np.ndarray | None = None) -> np.ndarray:
     """The controller law delta_tau = -gain * J# grad_y phi, saturated to `max_step`.
 
     Args:
@@ -124,10 +125,17 @@ def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: 
         max_step: largest joint increment per control period (rad), or None.
         per_joint: clip each joint separately instead of scaling the whole
             increment (keeps decoupled fingers from slowing each other down).
+        weights: w, n (> 0), or None: the weighted pseudo-inverse
+            W (J W)# with W = diag(w), the increment of least |W^-1 delta|, so a
+            motor variable with a small weight takes a small share of it.
 
     Returns:
         delta_tau, n.
     """
+    if weights is not None:
+        w = np.asarray(weights, dtype=float)
+        delta = -gain * w * (damped_pinv(np.asarray(J) * w, damping) @ np.asarray(grad))
+        return saturate_each(delta, max_step) if per_joint else saturate(delta, max_step)
     delta = -gain * (damped_pinv(J, damping) @ np.asarray(grad))
     return saturate_each(delta, max_step) if per_joint else saturate(delta, max_step)
 

@@ -110,6 +110,13 @@ class TouchParameters:
             as k * lever per rad of closing), so the finger closes until it
             meets the surface: a guarded move. It sets the closing speed,
             about gain * reference_force / (k * lever) rad per control period.
+        base_servo_stiffness: the servo stiffness (kp, N m/rad) of each joint
+            carrying the hand (the arm), for Jacobians with base columns after
+            the hand's: a fingertip pinned against something fixed is then
+            held by the arm's servos in series too, k = 1 / (1 / k_c +
+            (n^T J_j)^2 / kp + sum_b (n^T J_b)^2 / kp_b), which is what a
+            touch that also moves the arm needs (docs/schemas.md). None: the
+            arm is taken as rigid.
     """
 
     reference_force: float = 2.0
@@ -117,6 +124,7 @@ class TouchParameters:
     stiffness: float = 2000.0
     closing_lever: float = 0.01
     servo_stiffness: float | None = None
+    base_servo_stiffness: tuple[float, ...] | None = None
 
 
 def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: list[int],
@@ -171,9 +179,15 @@ def touch_task(forces: np.ndarray, tip_jacobians: np.ndarray, closing_joints: li
             y[i] = magnitude
             row = normal @ Jt[3 * i:3 * i + 3, :]
             k = params.stiffness
-            if params.servo_stiffness:
-                lever = row[closing_joints[i]]
-                k = 1.0 / (1.0 / params.stiffness + lever * lever / params.servo_stiffness)
+            if params.servo_stiffness or params.base_servo_stiffness:
+                compliance = 1.0 / params.stiffness
+                if params.servo_stiffness:
+                    lever = row[closing_joints[i]]
+                    compliance = compliance + lever * lever / params.servo_stiffness
+                if params.base_servo_stiffness:
+                    base = row[n - len(params.base_servo_stiffness):]
+                    compliance = compliance + sum(b * b / kb for b, kb in zip(base, params.base_servo_stiffness))
+                k = 1.0 / compliance
             J[i, :] = -k * row
         else:
             slope = params.stiffness * params.closing_lever

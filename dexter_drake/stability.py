@@ -569,10 +569,13 @@ TIP_RADIUS = 0.0085
 CONTACT_STIFFNESS = 2000.0  # N/m, also the touch law's estimate
 
 
-def touch_law(gains=None, n_base: int = 0):
+def touch_law(gains=None, n_base: int = 0, base_weight: float | None = None):
+    """touch on the right hand; with `base_weight` it also moves the arm (drive_base)."""
     from dexter_drake.systems.controllers import TouchLaw
 
     kw = {} if gains is None else {"gains": gains}
+    if base_weight is not None:
+        kw.update(drive_base=True, base_weight=base_weight, tau="right_hand+right_arm")
     return TouchLaw(len(HAND_JOINTS), closing_joints=[1, 2, 3], n_base=n_base, **kw)
 
 
@@ -768,8 +771,14 @@ def analyse_searchtrack(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> S
         eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
 
 
-def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> StabilityResult:
-    """REACHTOUCH = reach ◁ touch on arm + hand: Linearize at the grip + sampled descent of phi_touch."""
+def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0, ratio: float = RATIO,
+                       arm_weight: float | None = None) -> StabilityResult:
+    """REACHTOUCH = reach ◁ touch on arm + hand: Linearize at the grip + sampled descent of phi_touch.
+
+    `ratio` bounds the reach below the touch; with `arm_weight` the touch
+    moves the arm too, with that weight (the schema's REACHTOUCH,
+    diagrams.schema TOUCH_MOVES_ARM).
+    """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 
@@ -780,7 +789,8 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
 
     plant = _arm_hand_plant()
     X_palm = _fk_pose(plant, REACH_POSTURE)
-    touch, reach = touch_law(n_base=len(ARM_JOINTS)), reach_law(approach=X_palm.rotation().matrix()[:, 2])
+    touch = touch_law(n_base=len(ARM_JOINTS), base_weight=arm_weight)
+    reach = reach_law(approach=X_palm.rotation().matrix()[:, 2])
     ball = X_palm.multiply(np.asarray(BALL_IN_HAND))
     # The reach's target is where the palm face is at the grip: REACHTOUCH's attractor has both
     # potentials at rest, and the perturbed samples below set both in motion.
@@ -799,8 +809,9 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
         builder.Connect(_stereo_source(builder, reach_target).get_output_port(), c_reach.GetInputPort("sigma"))
         builder.Connect(arm_kin.GetOutputPort("hand_pose"), c_reach.GetInputPort("hand_pose"))
         builder.Connect(arm_kin.GetOutputPort("hand_jacobian"), c_reach.GetInputPort("hand_jacobian"))
-        comp = builder.AddSystem(PrioritizedComposite(11, [LevelSpec("touch", 3, (*range(7, 11), *range(7)), 4),
-                                                           LevelSpec("reach", reach.m, tuple(range(7)))], ratio=RATIO))
+        comp = builder.AddSystem(PrioritizedComposite(11, [LevelSpec("touch", 3, (*range(7, 11), *range(7)),
+                                                                     touch.n),
+                                                           LevelSpec("reach", reach.m, tuple(range(7)))], ratio=ratio))
         for name, c in (("touch", c_touch), ("reach", c_reach)):
             builder.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
             builder.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
@@ -847,8 +858,9 @@ def analyse_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> St
             pairs.append(q)
     ok, worst, used = _reduced_descent(evaluate, pairs, 1e-4)
     verdict = _verdict(rho, ok)
+    label = "REACHTOUCH" if arm_weight is None else "REACHTOUCH[schema]"
     return StabilityResult(
-        controller=f"REACHTOUCH: {reach.name} ◁ {touch.name}", method="Linearize + sampled Lyapunov (phi_touch)",
+        controller=f"{label}: {reach.name} ◁ {touch.name}", method="Linearize + sampled Lyapunov (phi_touch)",
         stable=verdict == "stable", verdict=verdict, margin=1.0 - rho if math.isfinite(rho) else None,
         region=f"{used} random arm+hand poses near the grip with all fingertips on the ball",
         eigenvalues=_eig_list(modes),
@@ -927,6 +939,14 @@ def _Fanout(n: int):
 # The report.
 # ----------------------------------------------------------------------------------------------
 
+def analyse_schema_reachtouch(samples: int = DEFAULT_SAMPLES // 4, seed: int = 0) -> StabilityResult:
+    """The schema's REACHTOUCH: its ratio, and its touch on hand and arm (diagrams.schema)."""
+    from dexter_drake.diagrams import schema
+
+    return analyse_reachtouch(samples, seed, ratio=schema.REACH_TOUCH_RATIO,
+                              arm_weight=schema.TOUCH_ARM_WEIGHT if schema.TOUCH_MOVES_ARM else None)
+
+
 ANALYSES = {
     "saccade": analyse_saccade,
     "track": analyse_track,
@@ -934,6 +954,7 @@ ANALYSES = {
     "touch": analyse_touch,
     "SEARCHTRACK": analyse_searchtrack,
     "REACHTOUCH": analyse_reachtouch,
+    "REACHTOUCH[schema]": analyse_schema_reachtouch,
 }
 
 

@@ -64,18 +64,21 @@ HAND_MAX_LEAD = 0.6
 CONTACT_STIFFNESS = 5000.0  # N/m: estimate of the station's fingertip point contact
 
 
-def touch_parameters(hand: str):
+def touch_parameters(hand: str, arm: str | None = None):
     """Touch's parameters on the station: the stiffness estimate is the PD servo's.
 
     A fingertip pressed against a surface is held by the finger's PD servo
     (kp, soft: 0.8 N m/rad) in series with the contact (stiff: the station's
-    point contact gives a few kN/m), so touch is told both.
+    point contact gives a few kN/m), so touch is told both; with `arm` (a
+    touch that also moves the arm) the arm's servos too.
     """
     from dexter_drake.potentials import TouchParameters
     from dexter_drake.resources import pd_gains
 
     kp = float(pd_gains(hand)[0][1])
-    return TouchParameters(stiffness=CONTACT_STIFFNESS, servo_stiffness=kp, closing_lever=0.005)
+    base = None if arm is None else tuple(float(k) for k in pd_gains(arm)[0])
+    return TouchParameters(stiffness=CONTACT_STIFFNESS, servo_stiffness=kp, closing_lever=0.005,
+                           base_servo_stiffness=base)
 
 
 @dataclasses.dataclass

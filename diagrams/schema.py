@@ -191,6 +191,15 @@ def _reach_gains():
 #: against 10 of 10 with 0; docs/schemas.md).
 REACH_TOUCH_RATIO = 0.0
 
+#: REACHTOUCH's touch moves the arm as well as the fingers (TouchLaw
+#: drive_base): it regulates the fingertip forces through hand and arm, so a
+#: fingertip the arm has pinned against the table is relieved by lifting the
+#: hand (with the fingers alone it was held at 16 N and the touch never
+#: quiesced; docs/schemas.md). False: the touch moves the fingers only.
+TOUCH_MOVES_ARM = True
+#: ... with this weight on the arm's joints in its increment (the fingers' is 1).
+TOUCH_ARM_WEIGHT = 0.05
+
 
 #: The fingertip REACHTOUCH's reach brings to the target (finger 3, the thumb).
 TOUCH_POINT = "finger3_tip"
@@ -442,8 +451,9 @@ def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings:
 
     closed = tuple(float(v) for v in hres.position_upper[1:4])
     touch = builder.AddSystem(Controller(TouchLaw(
-        nh, closing_joints=[1, 2, 3], sigma=f"fingertips.{side}", tau=hand, n_base=na, closed=closed,
-        params=control.touch_parameters(hand))))
+        nh, closing_joints=[1, 2, 3], sigma=f"fingertips.{side}", tau=f"{hand}+{arm}" if TOUCH_MOVES_ARM else hand,
+        n_base=na, closed=closed, drive_base=TOUCH_MOVES_ARM, base_weight=TOUCH_ARM_WEIGHT,
+        params=control.touch_parameters(hand, arm if TOUCH_MOVES_ARM else None))))
     builder.Connect(sd.GetOutputPort(f"{hand}.fingertip_forces"), touch.GetInputPort("sigma"))
     builder.Connect(sd.GetOutputPort(f"{hand}.position_measured"), touch.GetInputPort("position"))
     for i in (1, 2, 3):
@@ -453,7 +463,7 @@ def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings:
 
     hand_cols = tuple(range(na, na + nh))
     composite = builder.AddNamedSystem(f"c_reach◁c_touch[{side}]", PrioritizedComposite(
-        na + nh, [LevelSpec("touch", 3, (*hand_cols, *range(na)), nh),
+        na + nh, [LevelSpec("touch", 3, (*hand_cols, *range(na)), na + nh if TOUCH_MOVES_ARM else nh),
                   LevelSpec("reach", 3, tuple(range(na)))], REACH_TOUCH_RATIO))
     for lv, ctrl in (("touch", touch), ("reach", reach)):
         builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))

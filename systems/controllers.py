@@ -123,6 +123,8 @@ class ControlLaw:
             motor variables first, then any joints that carry the resource
             (e.g. touch reports d|f|/dq for the arm too, so that a composite
             can keep an inferior reach out of the fingertip forces).
+        increment_weights: per motor variable, how much it takes part in the
+            increment (see control_basis.controller_increment); None: all equally.
     """
 
     name: str = "controller"
@@ -131,6 +133,7 @@ class ControlLaw:
     inputs: dict[str, int] = {}
     gains: Gains = Gains(0.3, 0.01, None)
     state_size: int = 0
+    increment_weights: np.ndarray | None = None
 
     @property
     def jacobian_columns(self) -> int:
@@ -303,20 +306,32 @@ class TouchLaw(ControlLaw):
     contact; `closed` are their fully closed positions) and
     `tip{i}_jacobian` (6 x n) for each fingertip i = 1..fingers; with
     `n_base` > 0 also `tip{i}_base_jacobian` (6 x n_base: the fingertips'
-    Jacobians with respect to the arm carrying the hand). The increment acts
-    on the hand only; the reported task Jacobian covers hand and arm, so
-    reach ◁ touch projects the reach out of the fingertip forces.
+    Jacobians with respect to the arm carrying the hand). The reported task
+    Jacobian covers hand and arm, so reach ◁ touch projects the reach out of
+    the fingertip forces. The increment acts on the hand only, or with
+    `drive_base` on hand and arm (tau = [hand, arm]): a fingertip pinned by
+    the arm against something fixed is then relieved by moving the arm back,
+    not only by bending the finger. `base_weight` (< 1) makes the arm take a
+    smaller share of each increment than the fingers (a weighted
+    pseudo-inverse), so the fingers regulate quickly and the arm relieves
+    only what they cannot.
     """
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
                  tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
                  gains: Gains = Gains(0.08, 0.5, 0.03, per_joint=True), n_base: int = 0,
-                 closed: Sequence[float] = (2.44, 2.44, 2.44)):
+                 closed: Sequence[float] = (2.44, 2.44, 2.44), drive_base: bool = False,
+                 base_weight: float = 1.0):
+        if drive_base and not n_base:
+            raise ValueError("TouchLaw: drive_base needs the base's joints (n_base > 0)")
         self.name = f"touch(sigma={sigma}, tau={tau})"
         self.closed = np.asarray(closed, dtype=float)
         self.fingers = len(closing_joints)
-        self.n, self.m = n, self.fingers
+        self.n_hand, self.m = n, self.fingers
+        self.n = n + n_base if drive_base else n
         self.n_base = n_base
+        if drive_base:
+            self.increment_weights = np.concatenate([np.ones(n), np.full(n_base, base_weight)])
         self.closing_joints = list(closing_joints)
         self.params = params
         self.inputs = {"sigma": 3 * self.fingers, "position": n}
@@ -327,12 +342,12 @@ class TouchLaw(ControlLaw):
 
     @property
     def jacobian_columns(self) -> int:
-        return self.n + self.n_base
+        return self.n_hand + self.n_base
 
     def evaluate(self, u, state):
         rows = []
         for i in range(self.fingers):
-            J_hand = u[f"tip{i + 1}_jacobian"].reshape(6, self.n)[3:6, :]
+            J_hand = u[f"tip{i + 1}_jacobian"].reshape(6, self.n_hand)[3:6, :]
             if self.n_base:
                 J_hand = np.hstack([J_hand, u[f"tip{i + 1}_base_jacobian"].reshape(6, self.n_base)[3:6, :]])
             rows.append(J_hand)
@@ -525,7 +540,7 @@ def Controller_(T):
                 if defined and _finite(grad) and _finite(J) and _finite([phi]):
                     g = law.gains
                     delta = control_basis.controller_increment(J[:, :law.n], grad, g.gain, g.damping,
-                                                               g.max_step, g.per_joint)
+                                                               g.max_step, g.per_joint, law.increment_weights)
                     if _finite(delta):
                         result = _Result(True, phi, delta, J)
             abstract.set_value(result)

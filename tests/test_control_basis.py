@@ -49,6 +49,23 @@ def test_controller_increment_is_a_gauss_newton_step_and_saturates():
     np.testing.assert_allclose(big / np.linalg.norm(big), unsat / np.linalg.norm(unsat), atol=1e-12)
 
 
+def test_weighted_increment_keeps_the_task_step_and_shifts_it_off_light_joints():
+    rng = np.random.default_rng(5)
+    J = _random_jacobian(rng, 2, 6)
+    e = np.array([0.01, -0.02])
+    w = np.array([1.0, 1.0, 1.0, 0.05, 0.05, 0.05])
+    dut = cb.controller_increment(J, e, gain=0.5, damping=0.0, weights=w)
+    plain = cb.controller_increment(J, e, gain=0.5, damping=0.0)
+    np.testing.assert_allclose(J @ dut, -0.5 * e, atol=1e-12)  # the same task step ...
+    # ... with a smaller share on the lightly weighted joints than the unweighted step's
+    assert np.linalg.norm(dut[3:]) < 0.1 * np.linalg.norm(plain[3:])
+    # and it is the least |W^-1 delta| among the steps that achieve it
+    N = np.eye(6) - np.linalg.pinv(J) @ J
+    other = dut + N @ rng.normal(size=6) * 1e-3
+    assert np.linalg.norm(dut / w) < np.linalg.norm(other / w)
+    np.testing.assert_allclose(cb.controller_increment(J, e, 0.5, 0.0, weights=np.ones(6)), plain, atol=1e-12)
+
+
 def test_compose_keeps_the_superior_task_and_bounds_the_inferior():
     rng = np.random.default_rng(4)
     J_sup, J_inf = _random_jacobian(rng, 3, 7), _random_jacobian(rng, 2, 7)

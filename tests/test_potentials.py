@@ -77,6 +77,24 @@ def test_touch_jacobian_and_guarded_move():
     assert step[1] < 0  # finger 1 presses too hard (3 N > 2 N): it opens
 
 
+def test_touch_stiffness_includes_the_arm_servos_in_series():
+    # One fingertip pressing along +z; its tip moves -0.05 m/rad with the flexion joint
+    # (column 1) and -0.5 m/rad with the one base joint (column 4, the arm).
+    forces = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    tips = np.zeros((9, 5))
+    tips[0:3, 1] = [0.0, 0.0, -0.05]
+    tips[0:3, 4] = [0.0, 0.0, -0.5]
+    hand_only = pot.TouchParameters(stiffness=1000.0, servo_stiffness=0.8)
+    with_arm = pot.TouchParameters(stiffness=1000.0, servo_stiffness=0.8, base_servo_stiffness=(50.0,))
+    _, _, _, J_hand = pot.touch_task(forces, tips, [1, 2, 3], hand_only)
+    _, _, _, J_arm = pot.touch_task(forces, tips, [1, 2, 3], with_arm)
+    k_hand = 1.0 / (1.0 / 1000.0 + 0.05 ** 2 / 0.8)
+    k_arm = 1.0 / (1.0 / 1000.0 + 0.05 ** 2 / 0.8 + 0.5 ** 2 / 50.0)
+    assert J_hand[0, 1] == pytest.approx(k_hand * 0.05)
+    assert J_arm[0, 1] == pytest.approx(k_arm * 0.05) and J_arm[0, 4] == pytest.approx(k_arm * 0.5)
+    assert k_arm < k_hand  # the arm's servo makes the pinned fingertip softer
+
+
 def test_saccade_grid_visits_every_cell_before_repeating():
     dut = pot.SaccadeGrid((-1.0, 1.0), (-0.5, 0.5), (3, 2))
     visits = np.zeros(dut.size)

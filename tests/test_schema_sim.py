@@ -89,6 +89,27 @@ def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runn
     assert sum(results) >= 9
 
 
+def test_reachtouch_green_touches_the_table_and_the_touch_lifts_the_pinned_fingertip():
+    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.schema_learning import reference_learner
+
+    policy = SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "green", 0, 0, "model")
+    runner = RobotSchemaRunner(policy, "green", "table")
+    dut = runner.run()
+    assert dut.outcome == Outcome.SUCCESS and dut.mmi_reward == 1.0
+    assert dut.arm in ("left_arm", "right_arm")
+    assert dut.transitions[-1].next_state[1:] == "11"  # c_reach and c_touch quiesced
+    # The success is a contact force from the physics: a fingertip presses on the table
+    # with about the reference force (2 N), not the 16 N the arm pinned it with when the
+    # touch moved the fingers only.
+    station = runner.station.station
+    context = station.diagram.GetMyContextFromRoot(runner.last_simulator.get_context())
+    hand = dut.arm.replace("_arm", "_hand")
+    forces = np.linalg.norm(np.reshape(station.diagram.GetOutputPort(f"{hand}.fingertip_forces").Eval(context),
+                                       (-1, 3)), axis=1)
+    assert forces.max() == pytest.approx(2.0, abs=1.0), forces
+
+
 def test_run_schema_json_line(capsys):
     import json
 
