@@ -15,7 +15,7 @@ JOBS ?= 2
 export DRAKE_ALLOW_NETWORK := meshcat
 export MPLBACKEND := Agg
 
-.PHONY: all demo test bench system-deps venv clean
+.PHONY: all demo test bench system-deps venv venv-check clean
 
 all: test
 
@@ -26,6 +26,13 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 venv: $(STAMP)
+
+# An editable install remembers the folder it was made from: a .venv copied or
+# kept from another checkout would import that checkout's code. Reinstall then.
+venv-check: $(STAMP)
+	@$(PY) -c "import dexter_drake, pathlib, sys; sys.exit(pathlib.Path(dexter_drake.__file__).resolve().parent != pathlib.Path('$(CURDIR)/dexter_drake').resolve())" \
+	  || { echo ".venv imports dexter_drake from another folder: reinstalling it from $(CURDIR)"; \
+	       $(PY) -m pip install --quiet --no-deps -e .; }
 
 system-deps:
 	@missing=""; \
@@ -39,18 +46,18 @@ system-deps:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
 
-test: system-deps $(STAMP)
+test: system-deps venv-check
 	$(PY) -m pytest -q
 
 DEMO_MODE ?= paper
 CLI := $(PY) -m dexter_drake.cli
 
-demo: system-deps $(STAMP)
+demo: system-deps venv-check
 	$(CLI) view station --duration 3 --rate 0 --record out/station.html --images out
 	$(CLI) graph station --out out/station.svg --depth 1
 	$(CLI) reproduce --experiment all --mode $(DEMO_MODE) --trials 25 --actions 100 --jobs $(JOBS) --out out
 
-bench: system-deps $(STAMP)
+bench: system-deps venv-check
 	$(PY) -m bench.run
 
 clean:

@@ -6,6 +6,9 @@ dict is one row with at least `name`, `value` and `unit`, and optionally
 `bench/results/<name>.json` (atomically).
 
     python -m bench.run [--only NAME ...] [--quick]
+
+A module may set `DEFAULT = False` (a run of an hour or more, e.g. orderings):
+it runs only when named with --only.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ def main(argv: list[str] | None = None) -> int:
                    if m.name.startswith("bench_"))
     if args.only:
         names = [n for n in names if n in args.only]
+    else:  # a module with DEFAULT = False (a long run) runs only when named
+        names = [n for n in names if getattr(importlib.import_module(f"bench.bench_{n}"), "DEFAULT", True)]
     rows_all = []
     for name in names:
         module = importlib.import_module(f"bench.bench_{name}")

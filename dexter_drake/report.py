@@ -100,15 +100,52 @@ def _rows(experiment: str, paper: Mapping, runs: Mapping[str, dict]) -> list[tup
     return rows
 
 
-def _orderings_agree(runs: Mapping[str, dict]) -> str | None:
-    """Physics vs sampled: the same order of executions before quiescence?"""
+def orderings(experiment: str, summary: Mapping) -> dict[str, Any]:
+    """The qualitative results of an experiment, the ones two worlds should share.
+
+    table: which behaviour's model quiesces first (executions before
+    quiescence) and whether REACHTOUCH's variance change overtakes
+    SEARCHTRACK's; three-objects: the order of executions before quiescence;
+    novel-surprise: the novel blue ball selected more than red in actions
+    26-35, and red selected more in 51-60 than in 41-50 (surprise). A value
+    is None when the run does not define it (a model never quiesced).
+    """
+    h = summary.get("headline", {})
+    abq = summary.get("actions_before_quiescence", {})
+    names = list(summary.get("action_names", []))[:-1]
+    out: dict[str, Any] = {}
+    if experiment == "three-objects":
+        out["order_by_count"] = h.get("order_by_count")
+    if experiment == "table":
+        counts = {n: abq.get(n) for n in names}
+        out["order_by_count"] = (sorted(counts, key=lambda n: counts[n])
+                                 if counts and all(v is not None for v in counts.values()) else None)
+    if experiment == "table":
+        out["reachtouch_overtakes_searchtrack"] = h.get("reachtouch_overtakes_searchtrack_at_step") is not None
+    if experiment == "novel-surprise" and len(names) >= 2:
+        red, blue = names[0], names[1]
+        nov, sur = h.get("novelty_selection_26_35"), h.get("surprise_red_selection")
+        out["novel_blue_selected_over_red"] = None if not nov else nov[blue] > nov[red]
+        out["surprise_red_selected_more"] = None if not sur else sur["51_60"] > sur["41_50"]
+    return out
+
+
+def orderings_agree(experiment: str, a: Mapping, b: Mapping) -> dict[str, bool | None]:
+    """Per ordering of `orderings`: the same in summaries a and b (None: undefined in one)."""
+    oa, ob = orderings(experiment, a), orderings(experiment, b)
+    return {k: None if oa[k] is None or ob.get(k) is None else oa[k] == ob[k] for k in oa}
+
+
+def _orderings_agree(experiment: str, runs: Mapping[str, dict]) -> str | None:
+    """Physics vs sampled, as a sentence for the report."""
     if "physics" not in runs or "sampled" not in runs:
         return None
-    a = runs["physics"].get("headline", {}).get("order_by_count")
-    b = runs["sampled"].get("headline", {}).get("order_by_count")
-    if a is None or b is None:
-        return "not comparable (a model never quiesced in one of the runs)"
-    return "yes" if a == b else f"no (physics {a}, sampled {b})"
+    agree = orderings_agree(experiment, runs["physics"], runs["sampled"])
+    op, osm = orderings(experiment, runs["physics"]), orderings(experiment, runs["sampled"])
+    if all(v is True for v in agree.values()):
+        return "yes (" + ", ".join(agree) + ")"
+    parts = [f"{k}: physics {op[k]}, sampled {osm[k]}" for k, v in agree.items() if v is not True]
+    return "no (" + "; ".join(parts) + ")"
 
 
 def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tuple[str, str], list[str]],
@@ -142,7 +179,7 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
             f"`dexter-drake reproduce --experiment {exp} --mode {m} --trials {r['trials']} --actions "
             f"{r['actions']} --seed {r['seed']}`" for m, r in runs.items()) + ".")
         lines.append("")
-        agree = _orderings_agree(runs)
+        agree = _orderings_agree(exp, runs)
         if agree is not None:
             lines += [f"Physics shows the sampled world's ordering: **{agree}**.", ""]
         for m in modes:

@@ -59,3 +59,28 @@ def test_report_rejects_missing_folders(tmp_path):
         load_summaries(tmp_path / "empty", "--paper")
     with pytest.raises(ConfigError):
         write_report({}, tmp_path / "r.md")
+
+
+def test_orderings_of_each_experiment_and_their_agreement():
+    from dexter_drake.report import orderings, orderings_agree
+
+    table = {"action_names": ["SEARCHTRACK(green)", "REACHTOUCH(green)", "NOOP"],
+             "actions_before_quiescence": {"SEARCHTRACK(green)": 3.0, "REACHTOUCH(green)": 7.5},
+             "headline": {"reachtouch_overtakes_searchtrack_at_step": 4}}
+    assert orderings("table", table) == {"order_by_count": ["SEARCHTRACK(green)", "REACHTOUCH(green)"],
+                                         "reachtouch_overtakes_searchtrack": True}
+    never = dict(table, headline={"reachtouch_overtakes_searchtrack_at_step": None},
+                 actions_before_quiescence={"SEARCHTRACK(green)": 3.0, "REACHTOUCH(green)": None})
+    assert orderings_agree("table", table, never) == {"order_by_count": None,
+                                                      "reachtouch_overtakes_searchtrack": False}
+    names = ["REACHTOUCH(red)", "REACHTOUCH(blue)", "NOOP"]
+    novel = {"action_names": names, "headline": {
+        "novelty_selection_26_35": {"REACHTOUCH(blue)": 0.6, "REACHTOUCH(red)": 0.2},
+        "surprise_red_selection": {"41_50": 0.3, "51_60": 0.8}}}
+    flat = {"action_names": names, "headline": {
+        "novelty_selection_26_35": {"REACHTOUCH(blue)": 0.3, "REACHTOUCH(red)": 0.4},
+        "surprise_red_selection": {"41_50": 0.3, "51_60": 0.8}}}
+    assert orderings("novel-surprise", novel) == {"novel_blue_selected_over_red": True,
+                                                  "surprise_red_selected_more": True}
+    assert orderings_agree("novel-surprise", novel, flat) == {"novel_blue_selected_over_red": False,
+                                                              "surprise_red_selected_more": True}
