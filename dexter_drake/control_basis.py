@@ -132,11 +132,11 @@ def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: 
     Returns:
         delta_tau, n.
     """
-    if weights is not None:
+    if weights is None:
+        delta = -gain * (damped_pinv(J, damping) @ np.asarray(grad))
+    else:
         w = np.asarray(weights, dtype=float)
         delta = -gain * w * (damped_pinv(np.asarray(J) * w, damping) @ np.asarray(grad))
-        return saturate_each(delta, max_step) if per_joint else saturate(delta, max_step)
-    delta = -gain * (damped_pinv(J, damping) @ np.asarray(grad))
     return saturate_each(delta, max_step) if per_joint else saturate(delta, max_step)
 
 

@@ -66,6 +66,34 @@ def test_weighted_increment_keeps_the_task_step_and_shifts_it_off_light_joints()
     np.testing.assert_allclose(cb.controller_increment(J, e, 0.5, 0.0, weights=np.ones(6)), plain, atol=1e-12)
 
 
+def test_touch_on_hand_and_arm_relieves_a_pinned_fingertip_mostly_through_the_fingers():
+    from dexter_drake.potentials import TouchParameters
+    from dexter_drake.systems.controllers import TouchLaw
+
+    with pytest.raises(ValueError, match="drive_base"):
+        TouchLaw(4, [1, 2, 3], drive_base=True)
+    params = TouchParameters(stiffness=2000.0, servo_stiffness=0.8, base_servo_stiffness=(50.0,) * 7)
+    rng = np.random.default_rng(6)
+    u = {"sigma": np.array([0.0, 0.0, 16.0] + [0.0] * 6),  # fingertip 1 pinned with 16 N along +z
+         "position": np.array([0.0, 0.5, 0.5, 0.5])}
+    for i in (1, 2, 3):
+        u[f"tip{i}_jacobian"] = rng.normal(scale=0.05, size=(6, 4)).ravel()
+        u[f"tip{i}_base_jacobian"] = rng.normal(scale=0.3, size=(6, 7)).ravel()
+    hand_only = TouchLaw(4, [1, 2, 3], n_base=7, params=params)
+    for weight in (1.0, 0.05):
+        dut = TouchLaw(4, [1, 2, 3], n_base=7, params=params, drive_base=True, base_weight=weight)
+        assert (dut.n, dut.jacobian_columns, hand_only.n) == (11, 11, 4)
+        defined, phi, grad, J = dut.evaluate(u, np.zeros(0))
+        assert defined
+        delta = cb.controller_increment(J[:, :dut.n], grad, 0.1, 0.0, weights=dut.increment_weights)
+        relief = J[0] @ delta
+        assert relief < 0  # the pinned fingertip's force falls ...
+        arm_share = (J[0, 4:] @ delta[4:]) / relief
+        # ... mostly through the arm (its Jacobian entries are larger) at weight 1, mostly
+        # through the fingers at 0.05, with the arm still taking part
+        assert (arm_share > 0.5) if weight == 1.0 else (0.0 < arm_share < 0.2), (weight, arm_share)
+
+
 def test_compose_keeps_the_superior_task_and_bounds_the_inferior():
     rng = np.random.default_rng(4)
     J_sup, J_inf = _random_jacobian(rng, 3, 7), _random_jacobian(rng, 2, 7)
