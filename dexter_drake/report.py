@@ -101,25 +101,21 @@ def _rows(experiment: str, paper: Mapping, runs: Mapping[str, dict]) -> list[tup
 
 
 def orderings(experiment: str, summary: Mapping) -> dict[str, Any]:
-    """The qualitative results of an experiment, the ones two worlds should share.
+    """The qualitative results the paper reports for an experiment, which two worlds should share.
 
-    table: which behaviour's model quiesces first (executions before
-    quiescence) and whether REACHTOUCH's variance change overtakes
-    SEARCHTRACK's; three-objects: the order of executions before quiescence;
+    table: REACHTOUCH's variance change overtakes SEARCHTRACK's (Fig. 3b; the
+    paper gives no order of their quiescence); three-objects: the order of
+    executions before quiescence;
     novel-surprise: the novel blue ball selected more than red in actions
-    26-35, and red selected more in 51-60 than in 41-50 (surprise). A value
+    26-35, red selected more in 51-60 than in 41-50 and the mean reward
+    higher there (surprise, after red is displaced at action 50). A value
     is None when the run does not define it (a model never quiesced).
     """
     h = summary.get("headline", {})
-    abq = summary.get("actions_before_quiescence", {})
     names = list(summary.get("action_names", []))[:-1]
     out: dict[str, Any] = {}
     if experiment == "three-objects":
         out["order_by_count"] = h.get("order_by_count")
-    if experiment == "table":
-        counts = {n: abq.get(n) for n in names}
-        out["order_by_count"] = (sorted(counts, key=lambda n: counts[n])
-                                 if counts and all(v is not None for v in counts.values()) else None)
     if experiment == "table":
         out["reachtouch_overtakes_searchtrack"] = h.get("reachtouch_overtakes_searchtrack_at_step") is not None
     if experiment == "novel-surprise" and len(names) >= 2:
@@ -127,6 +123,8 @@ def orderings(experiment: str, summary: Mapping) -> dict[str, Any]:
         nov, sur = h.get("novelty_selection_26_35"), h.get("surprise_red_selection")
         out["novel_blue_selected_over_red"] = None if not nov else nov[blue] > nov[red]
         out["surprise_red_selected_more"] = None if not sur else sur["51_60"] > sur["41_50"]
+        rew = h.get("surprise_mean_reward")
+        out["surprise_reward_rises"] = None if not rew else rew["51_60"] > rew["41_50"]
     return out
 
 

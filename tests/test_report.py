@@ -67,20 +67,22 @@ def test_orderings_of_each_experiment_and_their_agreement():
     table = {"action_names": ["SEARCHTRACK(green)", "REACHTOUCH(green)", "NOOP"],
              "actions_before_quiescence": {"SEARCHTRACK(green)": 3.0, "REACHTOUCH(green)": 7.5},
              "headline": {"reachtouch_overtakes_searchtrack_at_step": 4}}
-    assert orderings("table", table) == {"order_by_count": ["SEARCHTRACK(green)", "REACHTOUCH(green)"],
-                                         "reachtouch_overtakes_searchtrack": True}
-    never = dict(table, headline={"reachtouch_overtakes_searchtrack_at_step": None},
-                 actions_before_quiescence={"SEARCHTRACK(green)": 3.0, "REACHTOUCH(green)": None})
-    assert orderings_agree("table", table, never) == {"order_by_count": None,
-                                                      "reachtouch_overtakes_searchtrack": False}
+    assert orderings("table", table) == {"reachtouch_overtakes_searchtrack": True}
+    never = dict(table, headline={"reachtouch_overtakes_searchtrack_at_step": None})
+    assert orderings_agree("table", table, never) == {"reachtouch_overtakes_searchtrack": False}
+    unordered = {"headline": {"habituation_step": 31}}  # a model never quiesced: no order
+    assert orderings_agree("three-objects", unordered, {"headline": {"order_by_count": ["a", "b"]}}) == {
+        "order_by_count": None}
     names = ["REACHTOUCH(red)", "REACHTOUCH(blue)", "NOOP"]
     novel = {"action_names": names, "headline": {
         "novelty_selection_26_35": {"REACHTOUCH(blue)": 0.6, "REACHTOUCH(red)": 0.2},
-        "surprise_red_selection": {"41_50": 0.3, "51_60": 0.8}}}
+        "surprise_red_selection": {"41_50": 0.3, "51_60": 0.8},
+        "surprise_mean_reward": {"41_50": 0.01, "51_60": 0.4}}}
     flat = {"action_names": names, "headline": {
         "novelty_selection_26_35": {"REACHTOUCH(blue)": 0.3, "REACHTOUCH(red)": 0.4},
         "surprise_red_selection": {"41_50": 0.3, "51_60": 0.8}}}
     assert orderings("novel-surprise", novel) == {"novel_blue_selected_over_red": True,
-                                                  "surprise_red_selected_more": True}
+                                                  "surprise_red_selected_more": True, "surprise_reward_rises": True}
     assert orderings_agree("novel-surprise", novel, flat) == {"novel_blue_selected_over_red": False,
-                                                              "surprise_red_selected_more": True}
+                                                              "surprise_red_selected_more": True,
+                                                              "surprise_reward_rises": None}
