@@ -28,11 +28,12 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # An editable install remembers the folder it was made from: a .venv copied or
-# kept from another checkout would import that checkout's code. Reinstall then.
+# kept from another checkout would import that checkout's code (from any other
+# working directory: the check runs from /). Reinstall then.
 venv-check: $(STAMP)
-	@$(PY) -c "import dexter_drake, pathlib, sys; sys.exit(pathlib.Path(dexter_drake.__file__).resolve().parent != pathlib.Path('$(CURDIR)/dexter_drake').resolve())" \
+	@cd / && $(CURDIR)/$(PY) -c "import dexter_drake, pathlib, sys; sys.exit(pathlib.Path(dexter_drake.__file__).resolve().parent != pathlib.Path('$(CURDIR)/dexter_drake').resolve())" \
 	  || { echo ".venv imports dexter_drake from another folder: reinstalling it from $(CURDIR)"; \
-	       $(PY) -m pip install --quiet --no-deps -e .; }
+	       $(CURDIR)/$(PY) -m pip install --quiet --no-deps -e $(CURDIR); }
 
 system-deps:
 	@missing=""; \
