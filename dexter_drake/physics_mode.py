@@ -71,8 +71,12 @@ def run_physics_trials(spec, trials: list[int], jobs: int = 1, progress: Callabl
     in a pool: a whole trial at a time). `record` (an .html path) records the
     first trial in Meshcat.
     """
-    return run_physics_tasks([(spec, t, record if k == 0 else None) for k, t in enumerate(trials)], jobs,
-                             progress)
+    return run_physics_tasks(_tasks(spec, trials, record), jobs, progress)
+
+
+def _tasks(spec, trials: list[int], record: str | None) -> list[tuple]:
+    """(spec, trial, record) tasks; only the first trial is recorded."""
+    return [(spec, t, record if k == 0 else None) for k, t in enumerate(trials)]
 
 
 def run_physics_tasks(tasks: list[tuple], jobs: int = 1,
@@ -100,8 +104,7 @@ def run_physics_tasks(tasks: list[tuple], jobs: int = 1,
 
 def physics_tasks(prepared, mode: str, trials: int, record: str | None = None) -> list[tuple]:
     """The physics trials an experiment runs in `mode`: all in physics mode, trial 0 in paper mode."""
-    indices = list(range(trials)) if mode == "physics" else [0]
-    return [(prepared.spec, t, record if k == 0 else None) for k, t in enumerate(indices)]
+    return _tasks(prepared.spec, list(range(trials)) if mode == "physics" else [0], record)
 
 
 def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[int], None] | None = None) -> list[dict]:

@@ -463,7 +463,7 @@ def _add_arm_layer(builder, station, sd, side: str, seen, colour: str, settings:
 
     hand_cols = tuple(range(na, na + nh))
     composite = builder.AddNamedSystem(f"c_reach◁c_touch[{side}]", PrioritizedComposite(
-        na + nh, [LevelSpec("touch", 3, (*hand_cols, *range(na)), na + nh if TOUCH_MOVES_ARM else nh),
+        na + nh, [LevelSpec("touch", 3, (*hand_cols, *range(na)), touch.law.n),
                   LevelSpec("reach", 3, tuple(range(na)))], REACH_TOUCH_RATIO))
     for lv, ctrl in (("touch", touch), ("reach", reach)):
         builder.Connect(ctrl.GetOutputPort("delta_tau"), composite.GetInputPort(f"{lv}_delta_tau"))
