@@ -13,6 +13,11 @@ Semantics (a semi-Markov decision process over predicate states):
   it runs is transient) and the state has not changed for `dwell_timeout`
   seconds, so that an action that achieves nothing can be abandoned. A busy
   action (something it runs is converging) is given until the state changes.
+* A signal lost for a moment is not an event: when the only change is that
+  controllers defined at the last decision now read "-" (a fingertip contact
+  broken, a blob dropped for a frame), the decision waits until the loss has
+  lasted `signal_loss_hold` seconds, and none happens if the signal returns.
+  A termination rule that such a loss matches (REACHTOUCH's failure) waits too.
 * The reward of a decision step is the MMI reward of the state change
   (`dexter_drake.mmi.mmi_reward`); the discount applies per decision.
 * An execution ends when a termination rule of the schema matches (success,
@@ -68,6 +73,8 @@ class LearningParams:
             preferable, which is what orders the Fig. 2 actions.
         epsilon: epsilon-greedy exploration while learning.
         dwell_timeout: s without a predicate change before a new decision.
+        signal_loss_hold: s a controller that was defined must read "-"
+            before that loss alone is a decision (0: at once).
         time_limit: s of one execution; None uses the schema's default.
         initial_q: Q value of unvisited (state, action) pairs: 1, the largest
             return of an MMI schema, is optimistic and makes the learner try
@@ -79,6 +86,7 @@ class LearningParams:
     discount: float = 0.7
     epsilon: float = 0.2
     dwell_timeout: float = 2.0
+    signal_loss_hold: float = 0.5
     time_limit: float | None = None
     initial_q: float = 1.0
 
@@ -89,6 +97,7 @@ class LearningParams:
             "discount": 0.0 <= self.discount < 1.0,
             "epsilon": 0.0 <= self.epsilon <= 1.0,
             "dwell_timeout": self.dwell_timeout > 0.0 and math.isfinite(self.dwell_timeout),
+            "signal_loss_hold": 0.0 <= self.signal_loss_hold < self.dwell_timeout,
             "time_limit": self.time_limit is None or (self.time_limit > 0.0 and math.isfinite(self.time_limit)),
             "initial_q": math.isfinite(self.initial_q),
         }
@@ -139,6 +148,8 @@ class RunState:
         stimulus_seen: the schema's stimulus component was defined (0 or 1)
             at some point of this execution.
         invocation: number of sub-schema invocations in this execution.
+        lost_since: simulated time since which the state has differed from
+            the last decision's only by signals lost (None: it has not).
         commands: per component, 0 = not running, 1 = running (primitive), or
             the episode number given to a running sub-schema.
         last: the decision step completed at the last observation, or None.
@@ -157,6 +168,7 @@ class RunState:
     mmi_reward: float = 0.0
     stimulus_seen: bool = False
     invocation: int = 0
+    lost_since: float | None = None
     commands: tuple[float, ...] = ()
     last: Transition | None = None
     history: tuple[Transition, ...] = ()
@@ -283,6 +295,22 @@ def busy(spec: SchemaSpec, key: str, action: int) -> bool:
     return any(m and s == Predicate.TRANSIENT.symbol for m, s in zip(mask, key))
 
 
+def only_signal_lost(spec: SchemaSpec, before: str, after: str) -> bool:
+    """Do `before` and `after` differ only by controllers that were defined (0 or 1) and read "-"?
+
+    Sub-schemas are left out: their "-" is an outcome, not a dropped signal.
+    """
+    defined = (Predicate.TRANSIENT.symbol, Predicate.QUIESCENT.symbol)
+    lost = False
+    for c, b, a in zip(spec.components, before, after):
+        if b == a:
+            continue
+        if c.is_schema or b not in defined or a != Predicate.UNDEFINED.symbol:
+            return False
+        lost = True
+    return lost
+
+
 def settling(spec: SchemaSpec, key: str, action: int) -> bool:
     """Is the running action still starting up, or running a sub-schema as an option?
 
@@ -342,9 +370,14 @@ def schema_step(spec: SchemaSpec, learner: Learner, run: RunState, key: str, t: 
     stalled = not busy(spec, key, run.action) and t - run.decided_at >= params.dwell_timeout - 1e-12
     if settling(spec, key, run.action) and not over_time:
         changed = stalled = False  # the action is starting up, or a sub-schema (an option) runs
+    lost_since = None
+    if changed and params.signal_loss_hold > 0.0 and only_signal_lost(spec, run.key, key):
+        lost_since = float(t) if run.lost_since is None else run.lost_since
+        if t - lost_since < params.signal_loss_hold - 1e-12:
+            changed = False  # a momentary loss (contact chatter): wait for it to last
     if not changed and not stalled and not over_time:
-        if seen != run.stimulus_seen or run.last is not None:
-            return dataclasses.replace(run, stimulus_seen=seen, last=None)
+        if seen != run.stimulus_seen or run.last is not None or lost_since != run.lost_since:
+            return dataclasses.replace(run, stimulus_seen=seen, last=None, lost_since=lost_since)
         return run
 
     reward = mmi_reward(spec, run.key, key)
@@ -363,7 +396,7 @@ def schema_step(spec: SchemaSpec, learner: Learner, run: RunState, key: str, t: 
     total = run.mmi_reward + reward
     if outcome is not None:
         return dataclasses.replace(run, running=False, outcome=outcome, key=key, action=-1,
-                                   ended_at=float(t), mmi_reward=total, stimulus_seen=seen,
+                                   ended_at=float(t), mmi_reward=total, stimulus_seen=seen, lost_since=None,
                                    commands=(0.0,) * len(spec.components), last=step,
                                    history=run.history + (step,))
     decision = run.decision + 1
@@ -371,7 +404,7 @@ def schema_step(spec: SchemaSpec, learner: Learner, run: RunState, key: str, t: 
                            episode=run.episode, decision=decision, current=run.action)
     commands, invocation = _commands(spec, run, action)
     return dataclasses.replace(run, decision=decision, key=key, action=action, decided_at=float(t),
-                               mmi_reward=total, stimulus_seen=seen, commands=commands,
+                               mmi_reward=total, stimulus_seen=seen, commands=commands, lost_since=None,
                                invocation=invocation, last=step, history=run.history + (step,))
 
 

@@ -574,6 +574,13 @@ PURPOSE_PLACEMENT = 11  # rng_stream purpose of start poses and placements
 #: the whole range the head allows, so the stimulus is in view or not.
 HEAD_START = ((-1.2, 1.2), (-0.6, 0.4))
 
+#: Share of REACHTOUCH learning episodes that start from the home gaze (the
+#: target in view); the others start from a random head pose over HEAD_START.
+#: Fig. 2's (XXX) -> c_reach ◁ c_touch is the better first action only if the
+#: target is often in view at the start: from random poses alone it rarely is
+#: (the second session's 80 episodes: never), and SEARCHTRACK first wins.
+REACHTOUCH_START_IN_VIEW = 0.5
+
 
 @dataclasses.dataclass
 class RobotLearning:
@@ -599,6 +606,16 @@ def random_head(seed: int, episode: int) -> list[float]:
 
     rng = rng_stream(seed, episode, 0, PURPOSE_PLACEMENT)
     return [rng.uniform(*HEAD_START[0]), rng.uniform(*HEAD_START[1])]
+
+
+def reachtouch_start_head(ss: "SchemaStation", seed: int, episode: int) -> list[float]:
+    """A REACHTOUCH learning episode's head pose: home (target in view) in a share
+    `REACHTOUCH_START_IN_VIEW` of episodes, else `random_head`."""
+    from dexter_drake.qlearning import rng_stream
+
+    if rng_stream(seed, episode, 2, PURPOSE_PLACEMENT).random() < REACHTOUCH_START_IN_VIEW:
+        return [float(v) for v in ss.station.info.resources["head"].home]
+    return random_head(seed, episode)
 
 
 def prepare_start(ss: SchemaStation, context, seed: int, episode: int, *, head=None, placement=None) -> None:
@@ -730,9 +747,9 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
         simulator, context = _fresh_simulator(ss, learner)
         placement = head = None
         if spec.name == "REACHTOUCH":
-            # A random head pose too, so the ball is out of view in some starts
-            # and the learner meets Fig. 2's (X--), where SEARCHTRACK is the action.
-            placement, head = random_placement(ss, seed, episode), random_head(seed, episode)
+            # The ball in view in some starts, out of view in others, so the learner
+            # meets both Fig. 2's (X0-) and its (X--), where SEARCHTRACK is the action.
+            placement, head = random_placement(ss, seed, episode), reachtouch_start_head(ss, seed, episode)
         prepare_start(ss, context, seed, episode, head=head, placement=placement)
         simulator.Initialize()
         executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
