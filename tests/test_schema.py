@@ -229,3 +229,42 @@ def test_approach_reference_aims_at_the_top_and_keeps_descending_when_latched():
     np.testing.assert_allclose(dut.raised(x, x, 4 / 3 * math.pi * 0.3 ** 3), x, atol=1e-12)
     plain = ApproachReference(0.0, 1.0, 0.15, 0.06)  # top=False: the centre
     np.testing.assert_allclose(plain.raised(x, x, stereo[P.STEREO_VOLUME]), x, atol=1e-12)
+
+
+def test_a_momentary_signal_loss_is_not_a_decision_and_a_lasting_one_is():
+    # Track defined (00), then its blob drops for 0.2 s and returns: no decision. A loss
+    # that lasts signal_loss_hold (0.5 s) is one, at the first observation after it.
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.1, "00"), (0.3, "0-"), (0.5, "00"),
+                                (1.0, "0-"), (1.2, "0-"), (1.6, "0-")])
+    assert [r.decision for r in runs] == [1, 2, 2, 2, 2, 2, 3]
+    assert [s.next_state for s in runs[-1].history] == ["00", "0-"]
+    assert runs[-1].history[-1].duration == pytest.approx(1.5)
+    # Any other change decides at once, the loss included in it.
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.1, "00"), (0.3, "0-"), (0.4, "1-")])
+    assert [r.decision for r in runs] == [1, 2, 2, 3]
+    # signal_loss_hold 0 is the first sessions' rule: every change is a decision.
+    runs = _steps(SEARCHTRACK, [(0.0, "XX"), (0.1, "00"), (0.3, "0-"), (0.5, "00")],
+                  LearningParams(dwell_timeout=1.0, signal_loss_hold=0.0))
+    assert [r.decision for r in runs] == [1, 2, 3, 4]
+
+
+def test_reachtouch_failure_waits_for_the_contact_loss_to_last():
+    from dexter_drake.schema_learning import reference_learner
+
+    def ends(observations, hold):
+        params = LearningParams(signal_loss_hold=hold)
+        learner, run = reference_learner(REACHTOUCH), start_execution(REACHTOUCH, 1, 0.0)
+        for t, key in observations:
+            run = schema_step(REACHTOUCH, learner, run, key, t, params, learn=False, explore=False, seed=0)
+            if not run.running:
+                return t, run.outcome
+        return None, None
+
+    # The reach has quiesced (X10) and a fingertip contact flickers off for 0.3 s.
+    flicker = [(0.0, "XXX"), (0.08, "X0-"), (1.0, "X00"), (1.5, "X10"), (2.0, "X1-"), (2.3, "X10"),
+               (5.0, "X11")]
+    assert ends(flicker, 0.5) == (5.0, Outcome.SUCCESS)
+    assert ends(flicker, 0.0) == (2.0, Outcome.FAILURE)
+    lost = [(0.0, "XXX"), (0.08, "X0-"), (1.0, "X00"), (1.5, "X10"), (2.0, "X1-"), (2.3, "X1-"),
+            (2.52, "X1-")]
+    assert ends(lost, 0.5) == (2.52, Outcome.FAILURE)
