@@ -608,13 +608,13 @@ def random_head(seed: int, episode: int) -> list[float]:
     return [rng.uniform(*HEAD_START[0]), rng.uniform(*HEAD_START[1])]
 
 
-def reachtouch_start_head(ss: "SchemaStation", seed: int, episode: int) -> list[float]:
-    """A REACHTOUCH learning episode's head pose: home (target in view) in a share
-    `REACHTOUCH_START_IN_VIEW` of episodes, else `random_head`."""
+def reachtouch_start_head(home, seed: int, episode: int) -> list[float]:
+    """A REACHTOUCH learning episode's head pose (pan, tilt; rad): `home` (the target
+    in view) in a share `REACHTOUCH_START_IN_VIEW` of episodes, else `random_head`."""
     from dexter_drake.qlearning import rng_stream
 
     if rng_stream(seed, episode, 2, PURPOSE_PLACEMENT).random() < REACHTOUCH_START_IN_VIEW:
-        return [float(v) for v in ss.station.info.resources["head"].home]
+        return [float(v) for v in home]
     return random_head(seed, episode)
 
 
@@ -749,7 +749,7 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
         if spec.name == "REACHTOUCH":
             # The ball in view in some starts, out of view in others, so the learner
             # meets both Fig. 2's (X0-) and its (X--), where SEARCHTRACK is the action.
-            placement, head = random_placement(ss, seed, episode), reachtouch_start_head(ss, seed, episode)
+            placement, head = random_placement(ss, seed, episode), reachtouch_start_head(ss.station.info.resources["head"].home, seed, episode)
         prepare_start(ss, context, seed, episode, head=head, placement=placement)
         simulator.Initialize()
         executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
