@@ -477,6 +477,41 @@ class TransitionModel:
         return cls(spec.name, counts)
 
 
+def model_values(spec: SchemaSpec, model: TransitionModel, params: LearningParams | None = None,
+                 iterations: int = 500, tol: float = 1e-12) -> dict[str, np.ndarray]:
+    """Q values that the recorded transitions imply: value iteration on the model.
+
+    Q(s, a) = sum_s' p(s' | s, a) [r(s, s') + gamma V(s')], with V(s') = 0 when
+    s' ends the execution (a rule, or the rewarding event), the same backup as
+    `schema_step`'s but with the empirical expectation instead of samples. It
+    separates what the robot's data favour from what Q-learning's sampling noise
+    leaves. Unrecorded (state, action) pairs are NaN; V is the max over recorded.
+
+    Returns:
+        state -> Q per action (NaN where unrecorded), for every state with a recorded action.
+    """
+    params = params or LearningParams()
+    states = sorted({s for s, _ in model.counts})
+    values = {s: 0.0 for s in states}
+    q: dict[str, np.ndarray] = {}
+    for _ in range(iterations):
+        q = {s: np.full(len(spec.actions), np.nan) for s in states}
+        for (s, a), rows in model.counts.items():
+            total = sum(c for _, _, c in rows)
+            acc = 0.0
+            for nxt, _, c in rows:
+                r = mmi_reward(spec, s, nxt)
+                end = r > 0.0 or spec.outcome(nxt) is not None
+                acc += c / total * (r + (0.0 if end else params.discount * values.get(nxt, 0.0)))
+            q[s][a] = acc
+        new = {s: float(np.nanmax(row)) for s, row in q.items()}
+        delta = max(abs(new[s] - values[s]) for s in states) if states else 0.0
+        values = new
+        if delta < tol:
+            break
+    return q
+
+
 @dataclasses.dataclass
 class LearningResult:
     """What a learning run produced.

@@ -108,3 +108,20 @@ def test_recorded_robot_transitions_relearn_fig2_in_8_of_10_seeds(schema, tmp_pa
     again = load_policy(out, expect_schema=schema)
     assert again.mode == "recorded" and len(again.curve) == EPISODES
     assert out.with_suffix(".png").stat().st_size > 1000
+
+
+def test_model_values_of_recorded_transitions_give_fig2_on_the_double():
+    """Value iteration on the empirical transitions: what the data favour, without sampling noise."""
+    from dexter_drake.schema_learning import model_values
+
+    learned = learn_on_model(REACHTOUCH, ReachTouchWorldDouble(p_visible=0.75, p_reachable=0.8), EPISODES, 0)
+    model = TransitionModel.from_transitions(REACHTOUCH, learned.transitions)
+    q = model_values(REACHTOUCH, model)
+    best = {s: REACHTOUCH.actions[int(np.nanargmax(row))].name for s, row in q.items()}
+    assert matches_reference(REACHTOUCH, best), best
+    # (X00) -> (X01) is the reward in one step; (X0-) is one decision further.
+    assert q["X00"][REACHTOUCH.action_index("reach◁touch")] == pytest.approx(1.0)
+    assert np.nanmax(q["X0-"]) == pytest.approx(0.8 * 0.7 * 1.0, abs=0.1)
+    # With no discount every route that gets there is as good: the discount orders them.
+    flat = model_values(REACHTOUCH, model, LearningParams(discount=0.999))
+    assert np.nanmax(flat["X--"]) - np.nanmin(flat["X--"]) < np.nanmax(q["X--"]) - np.nanmin(q["X--"])
