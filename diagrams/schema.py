@@ -574,12 +574,15 @@ PURPOSE_PLACEMENT = 11  # rng_stream purpose of start poses and placements
 #: the whole range the head allows, so the stimulus is in view or not.
 HEAD_START = ((-1.2, 1.2), (-0.6, 0.4))
 
-#: Share of REACHTOUCH learning episodes that start from the home gaze (the
-#: target in view); the others start from a random head pose over HEAD_START.
-#: Fig. 2's (XXX) -> c_reach ◁ c_touch is the better first action only if the
-#: target is often in view at the start: from random poses alone it rarely is
-#: (the second session's 80 episodes: never), and SEARCHTRACK first wins.
-REACHTOUCH_START_IN_VIEW = 0.5
+#: Share of REACHTOUCH learning episodes that start with the head looking at the
+#: target (`gaze_at`); the others start from a random head pose over HEAD_START,
+#: where the target is rarely in view. Fig. 2's (XXX) -> c_reach ◁ c_touch is the
+#: better first action only if the target is often in view at the start; from
+#: random poses alone (the second session's 80 episodes: never in view) SEARCHTRACK
+#: first wins, and from the home gaze in half the episodes (27 % in view) the
+#: fourth session's two runs tied it with c_reach (docs/schemas.md). 0.75 is the
+#: share of the test double the learner was validated on (tests/schema_doubles.py).
+REACHTOUCH_START_IN_VIEW = 0.75
 
 
 @dataclasses.dataclass
@@ -608,14 +611,44 @@ def random_head(seed: int, episode: int) -> list[float]:
     return [rng.uniform(*HEAD_START[0]), rng.uniform(*HEAD_START[1])]
 
 
-def reachtouch_start_head(home, seed: int, episode: int) -> list[float]:
-    """A REACHTOUCH learning episode's head pose (pan, tilt; rad): `home` (the target
-    in view) in a share `REACHTOUCH_START_IN_VIEW` of episodes, else `random_head`."""
+def gaze_at(ss: "SchemaStation", context, point, start, iterations: int = 6) -> list[float]:
+    """The head pose (pan, tilt; rad) that centres `point` (m, world) in the two
+    cameras on average, by Gauss-Newton on the eyes' forward kinematics (no rendering), from `start`.
+
+    Leaves the head at the result in `context` (root). Used to start REACHTOUCH
+    learning episodes with the target in view; the camera frames ("left_camera",
+    "right_camera") follow Drake's convention (+z along the optical axis).
+    """
+    plant = ss.station.plant
+    pc = plant.GetMyContextFromRoot(context)
+    target = np.asarray(point, float)
+
+    def offset(q):
+        ss.set_positions(context, "head", q)
+        e = np.zeros(2)
+        for side in ("left", "right"):
+            X = plant.GetFrameByName(f"{side}_camera").CalcPoseInWorld(pc)
+            d = X.inverse().multiply(target)
+            e += 0.5 * np.array([d[0] / d[2], d[1] / d[2]])  # tangent of the angle off the axis
+        return e
+
+    res = ss.station.info.resources["head"]
+    lo, hi = np.asarray(res.position_lower[:2], float), np.asarray(res.position_upper[:2], float)
+    q = np.asarray(start, float).copy()
+    for _ in range(iterations):
+        e = offset(q)
+        jac = np.column_stack([(offset(q + h) - e) / 1e-4 for h in np.eye(2) * 1e-4])
+        q = np.clip(q - np.linalg.lstsq(jac, e, rcond=None)[0], lo, hi)
+    ss.set_positions(context, "head", q)
+    return [float(v) for v in q]
+
+
+def reachtouch_start_in_view(seed: int, episode: int) -> bool:
+    """Does REACHTOUCH learning episode `episode` start looking at the target?
+    (True in a share `REACHTOUCH_START_IN_VIEW` of episodes, seeded.)"""
     from dexter_drake.qlearning import rng_stream
 
-    if rng_stream(seed, episode, 2, PURPOSE_PLACEMENT).random() < REACHTOUCH_START_IN_VIEW:
-        return [float(v) for v in home]
-    return random_head(seed, episode)
+    return bool(rng_stream(seed, episode, 2, PURPOSE_PLACEMENT).random() < REACHTOUCH_START_IN_VIEW)
 
 
 def prepare_start(ss: SchemaStation, context, seed: int, episode: int, *, head=None, placement=None) -> None:
@@ -732,8 +765,9 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
 
     Each episode starts from a fresh Context (the learner carried over into
     its abstract state) with a seeded random start (SEARCHTRACK: head pose;
-    REACHTOUCH: head pose and the target's placement on the table), and runs
-    one execution.
+    REACHTOUCH: the target's placement on the table, and the head looking at it
+    in a share `REACHTOUCH_START_IN_VIEW` of episodes, else a random head pose),
+    and runs one execution.
     """
     import sys
 
@@ -746,11 +780,16 @@ def learn_on_robot(spec, colour: str, scenario, episodes: int, seed: int, params
     for episode in range(1, episodes + 1):
         simulator, context = _fresh_simulator(ss, learner)
         placement = head = None
+        in_view = False
         if spec.name == "REACHTOUCH":
             # The ball in view in some starts, out of view in others, so the learner
             # meets both Fig. 2's (X0-) and its (X--), where SEARCHTRACK is the action.
-            placement, head = random_placement(ss, seed, episode), reachtouch_start_head(ss.station.info.resources["head"].home, seed, episode)
+            placement = random_placement(ss, seed, episode)
+            in_view = reachtouch_start_in_view(seed, episode)
+            head = None if in_view else random_head(seed, episode)
         prepare_start(ss, context, seed, episode, head=head, placement=placement)
+        if in_view:
+            gaze_at(ss, context, placement, ss.station.info.resources["head"].home[:2])
         simulator.Initialize()
         executor = SchemaExecutor(simulator, ss.policy, ss.diagram.GetInputPort("run"))
         result = executor.run(f"{spec.name}({colour})", episode, arm=lambda: ss.arm(simulator.get_context()))

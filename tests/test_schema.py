@@ -270,14 +270,10 @@ def test_reachtouch_failure_waits_for_the_contact_loss_to_last():
     assert ends(lost, 0.5) == (2.52, Outcome.FAILURE)
 
 
-def test_reachtouch_learning_starts_half_its_episodes_with_the_target_in_view():
-    from dexter_drake.diagrams.schema import HEAD_START, REACHTOUCH_START_IN_VIEW, reachtouch_start_head
+def test_reachtouch_learning_starts_most_episodes_looking_at_the_target():
+    from dexter_drake.diagrams.schema import REACHTOUCH_START_IN_VIEW, reachtouch_start_in_view
 
-    home = [0.0, -0.35]
-    heads = [reachtouch_start_head(home, 0, episode) for episode in range(1, 201)]
-    at_home = sum(h == home for h in heads)
-    assert REACHTOUCH_START_IN_VIEW == 0.5 and 80 <= at_home <= 120
-    for pan, tilt in (h for h in heads if h != home):
-        assert HEAD_START[0][0] <= pan <= HEAD_START[0][1] and HEAD_START[1][0] <= tilt <= HEAD_START[1][1]
-    assert heads == [reachtouch_start_head(home, 0, episode) for episode in range(1, 201)]
-    assert heads != [reachtouch_start_head(home, 1, episode) for episode in range(1, 201)]
+    starts = [reachtouch_start_in_view(0, episode) for episode in range(1, 201)]
+    assert REACHTOUCH_START_IN_VIEW == 0.75 and 130 <= sum(starts) <= 170
+    assert starts == [reachtouch_start_in_view(0, episode) for episode in range(1, 201)]
+    assert starts != [reachtouch_start_in_view(1, episode) for episode in range(1, 201)]
