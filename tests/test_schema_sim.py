@@ -123,3 +123,26 @@ def test_run_schema_json_line(capsys):
     assert dut["schema"] == "SEARCHTRACK(green)" and dut["outcome"] == "success"
     assert dut["mmi_reward"] == 1.0 and dut["duration_s"] > 0 and dut["arm"] == ""
     assert len(dut["features"]) in (0, 5)
+
+
+def test_gaze_at_puts_the_target_in_both_images(reachtouch_runner):
+    """REACHTOUCH learning's in-view starts: the head turns to the placement and centres
+    it between the cameras, at the corners of PLACEMENT_RANGE too."""
+    from dexter_drake.diagrams.schema import PLACEMENT_RANGE, gaze_at
+
+    ss = reachtouch_runner.station
+    context = ss.diagram.CreateDefaultContext()
+    plant = ss.station.plant
+    home = ss.station.info.resources["head"].home[:2]
+    (x0, x1), (y0, y1) = PLACEMENT_RANGE
+    for target in ([x0, y1, 0.79], [x1, y0, 0.79], [x0, y0, 0.79]):
+        q = gaze_at(ss, context, target, home)
+        assert q != pytest.approx(list(home), abs=0.05)
+        pixels = []
+        for name, cam in ss.station.info.cameras.items():
+            X_WC = plant.GetFrameByName(cam.frame).CalcPoseInWorld(plant.GetMyContextFromRoot(context))
+            p = X_WC.inverse().multiply(np.asarray(target, float))
+            u, v = cam.fx * p[0] / p[2] + cam.cx, cam.fy * p[1] / p[2] + cam.cy
+            assert p[2] > 0 and 0 <= u < cam.width and 0 <= v < cam.height, (target, name, u, v)
+            pixels.append(u)
+        assert abs(np.mean(pixels) - cam.cx) < 0.1 * cam.width  # centred between the two cameras
