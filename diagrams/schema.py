@@ -580,10 +580,10 @@ HEAD_START = ((-1.2, 1.2), (-0.6, 0.4))
 #: better first action only if the target is often in view at the start; from
 #: random poses alone (the second session's 80 episodes: never in view) SEARCHTRACK
 #: first wins, and from the home gaze in half the episodes (the first reach found
-#: the target in 37 % of episodes: the home gaze misses some placements, which
-#: the arms hide) the fourth session's two runs tied it with c_reach
-#: (docs/schemas.md). 0.75 is the
-#: share of the test double the learner was validated on (tests/schema_doubles.py).
+#: the target in 37 % of them; perception misses 1 placement in 8 from the home
+#: gaze) the fourth session's two runs tied it with c_reach (docs/schemas.md).
+#: 0.75 is the share of the test double the learner was validated on
+#: (tests/schema_doubles.py).
 REACHTOUCH_START_IN_VIEW = 0.75
 
 
