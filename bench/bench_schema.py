@@ -41,8 +41,7 @@ def run(quick: bool) -> list[dict]:
     results = [st.run(head=[float(rng.uniform(-1.2, 1.2)), float(rng.uniform(0.15, 0.4))]) for _ in range(n)]
     rows += _execution_rows("SEARCHTRACK(green), blind start", results)
 
-    rt = RobotSchemaRunner(SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model"),
-                           "red", "station")
+    rt = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", "station")
     # Two reachable placements: the scenario's own, and one near a placement where an
     # earlier measurement succeeded (the outcome is sensitive to millimetres of placement:
     # docs/schemas.md). Executions are deterministic: repeats of one placement agree.

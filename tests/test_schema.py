@@ -178,7 +178,9 @@ def test_fig2_graphs_and_the_graph_command(tmp_path):
     assert text.count("r_mmi = +1") == 1  # one rewarding event: the touch
     out = tmp_path / "rt.dot"
     assert main(["graph", "schema", "reachtouch", "--out", str(out)]) == 0
-    assert "(X01)" in out.read_text()
+    learned = out.read_text()  # the shipped policy's observed greedy transitions
+    assert "learned (robot, seed 0, 150 episodes; matches Fig. 2)" in learned
+    assert learned.count("r_mmi = +1") == 1 and "s_Xmm -> s_1XX [label=SEARCHTRACK" in learned
 
 
 def test_saccade_start_up_is_not_a_decision_state():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dexter_drake.policy_io import SchemaPolicy, load_shipped_policy
+from dexter_drake.policy_io import load_shipped_policy
 from dexter_drake.predicate import Predicate
 from dexter_drake.schema import REACHTOUCH, SEARCHTRACK, Outcome, matches_reference
 
@@ -50,11 +50,16 @@ def test_searchtrack_features_are_f_s_when_in_view(searchtrack_runner):
 @pytest.fixture(scope="module")
 def reachtouch_runner():
     from dexter_drake.diagrams.schema import RobotSchemaRunner
-    from dexter_drake.schema_learning import reference_learner
 
-    # Fig. 2's REACHTOUCH policy (not learned: see docs/schemas.md) over the learned SEARCHTRACK.
-    policy = SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model")
-    return RobotSchemaRunner(policy, "red", "station")
+    # The shipped REACHTOUCH policy, learned on the robot, over the learned SEARCHTRACK.
+    return RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", "station")
+
+
+def test_shipped_reachtouch_policy_was_learned_on_the_robot_and_is_fig2():
+    dut = load_shipped_policy("REACHTOUCH")
+    assert dut.mode == "robot" and dut.colour == "red" and dut.episodes == len(dut.curve) == 150
+    assert matches_reference(REACHTOUCH, dut.greedy), dut.greedy
+    assert dut.params.signal_loss_hold == 0.5
 
 
 def test_reachtouch_beyond_reach_is_a_failure(reachtouch_runner):
@@ -69,10 +74,8 @@ def test_reachtouch_beyond_reach_is_a_failure(reachtouch_runner):
 
 def test_reachtouch_without_a_red_object_is_undefined():
     from dexter_drake.diagrams.schema import RobotSchemaRunner
-    from dexter_drake.schema_learning import reference_learner
 
-    policy = SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "red", 0, 0, "model")
-    dut = RobotSchemaRunner(policy, "red", "table").run()
+    dut = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", "table").run()
     assert dut.outcome == Outcome.UNDEFINED
     assert dut.features == [] and dut.mmi_reward == 0.0
     assert [t.action for t in dut.transitions][-1] == REACHTOUCH.action_index("searchtrack")
@@ -91,10 +94,9 @@ def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runn
 
 def test_reachtouch_green_touches_the_table_and_the_touch_lifts_the_pinned_fingertip():
     from dexter_drake.diagrams.schema import RobotSchemaRunner
-    from dexter_drake.schema_learning import reference_learner
 
-    policy = SchemaPolicy(REACHTOUCH, reference_learner(REACHTOUCH), "green", 0, 0, "model")
-    runner = RobotSchemaRunner(policy, "green", "table")
+    # The policy learned on red balls, run on the table's green (as in experiment 1).
+    runner = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "green", "table")
     dut = runner.run()
     assert dut.outcome == Outcome.SUCCESS and dut.mmi_reward == 1.0
     assert dut.arm in ("left_arm", "right_arm")
