@@ -1,6 +1,6 @@
 """Schema executions on the simulated station: wall time, simulated time, real-time factor.
 
-Rows: per schema execution (SEARCHTRACK from blind starts, REACHTOUCH on two
+Rows: per schema execution (SEARCHTRACK from blind starts, REACHTOUCH with the shipped learned policy on two
 reachable placements, REACHTOUCH on a ball beyond reach), the wall time, the
 simulated time and their ratio (the real-time factor during the execution),
 with the outcome in the row's name; and the cost of the decision machine
@@ -30,9 +30,9 @@ def _execution_rows(name: str, results) -> list[dict]:
 
 def run(quick: bool) -> list[dict]:
     from dexter_drake.diagrams.schema import RobotSchemaRunner
-    from dexter_drake.policy_io import SchemaPolicy, load_shipped_policy
-    from dexter_drake.schema import REACHTOUCH, SEARCHTRACK
-    from dexter_drake.schema_learning import LearningParams, new_learner, reference_learner, schema_step, start_execution
+    from dexter_drake.policy_io import load_shipped_policy
+    from dexter_drake.schema import SEARCHTRACK
+    from dexter_drake.schema_learning import LearningParams, new_learner, schema_step, start_execution
 
     n = 1 if quick else 3
     rows: list[dict] = []

@@ -485,7 +485,8 @@ def model_values(spec: SchemaSpec, model: TransitionModel, params: LearningParam
     s' ends the execution (a rule, or the rewarding event), the same backup as
     `schema_step`'s but with the empirical expectation instead of samples. It
     separates what the robot's data favour from what Q-learning's sampling noise
-    leaves. Unrecorded (state, action) pairs are NaN; V is the max over recorded.
+    leaves. Unrecorded (state, action) pairs are NaN; V is the max over recorded
+    actions, and 0 for a state in which no action was recorded.
 
     Returns:
         state -> Q per action (NaN where unrecorded), for every state with a recorded action.

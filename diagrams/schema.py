@@ -615,7 +615,8 @@ def random_head(seed: int, episode: int) -> list[float]:
 
 def gaze_at(ss: "SchemaStation", context, point, start, iterations: int = 6) -> list[float]:
     """The head pose (pan, tilt; rad) that centres `point` (m, world) in the two
-    cameras on average, by Gauss-Newton on the eyes' forward kinematics (no rendering), from `start`.
+    cameras on average: Gauss-Newton from `start` on the camera frames' forward
+    kinematics (no rendering), within the head's joint limits.
 
     Leaves the head at the result in `context` (root). Used to start REACHTOUCH
     learning episodes with the target in view; the camera frames ("left_camera",
