@@ -1,7 +1,8 @@
 """Schema executions on the simulated station: wall time, simulated time, real-time factor.
 
-Rows: per schema execution (SEARCHTRACK from blind starts, REACHTOUCH with the shipped learned policy on two
-reachable placements, REACHTOUCH on a ball beyond reach), the wall time, the
+Rows: per schema execution (SEARCHTRACK from blind starts; REACHTOUCH, with the
+shipped learned policy, on two reachable placements and on a ball beyond
+reach), the wall time, the
 simulated time and their ratio (the real-time factor during the execution),
 with the outcome in the row's name; and the cost of the decision machine
 alone (`schema_step`, no Drake). The aim for REACHTOUCH is under 2 s of wall
