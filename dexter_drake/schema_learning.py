@@ -493,17 +493,22 @@ def model_values(spec: SchemaSpec, model: TransitionModel, params: LearningParam
     """
     params = params or LearningParams()
     states = sorted({s for s, _ in model.counts})
+    # Per (state, action): (probability, reward, ends, next state) of each recorded successor.
+    outcomes: dict[tuple[str, int], list[tuple[float, float, bool, str]]] = {}
+    for (s, a), rows in model.counts.items():
+        total = sum(c for _, _, c in rows)
+        outcomes[s, a] = []
+        for nxt, _, c in rows:
+            r = mmi_reward(spec, s, nxt)
+            outcomes[s, a].append((c / total, r, r > 0.0 or spec.outcome(nxt) is not None, nxt))
     values = {s: 0.0 for s in states}
     q: dict[str, np.ndarray] = {}
     for _ in range(iterations):
         q = {s: np.full(len(spec.actions), np.nan) for s in states}
-        for (s, a), rows in model.counts.items():
-            total = sum(c for _, _, c in rows)
+        for (s, a), rows in outcomes.items():
             acc = 0.0
-            for nxt, _, c in rows:
-                r = mmi_reward(spec, s, nxt)
-                end = r > 0.0 or spec.outcome(nxt) is not None
-                acc += c / total * (r + (0.0 if end else params.discount * values.get(nxt, 0.0)))
+            for p, r, end, nxt in rows:
+                acc += p * (r + (0.0 if end else params.discount * values.get(nxt, 0.0)))
             q[s][a] = acc
         new = {s: float(np.nanmax(row)) for s, row in q.items()}
         delta = max(abs(new[s] - values[s]) for s in states) if states else 0.0
