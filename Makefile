@@ -51,7 +51,7 @@ test: system-deps venv-check
 	$(PY) -m pytest -q
 
 DEMO_MODE ?= paper
-CLI := $(PY) -m dexter_drake.cli
+CLI := $(PY) -m dexter_drake.app.cli
 
 demo: system-deps venv-check
 	$(CLI) view station --duration 3 --rate 0 --record out/station.html --images out

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import time
 
-from dexter_drake.reproduce import EXPERIMENTS, explorer_config, reproduce
+from dexter_drake.app.reproduce import reproduce
+from dexter_drake.app.run_config import EXPERIMENTS, explorer_config
 from dexter_drake.sampled_world import paper_calibration
 from dexter_drake.scenario import resolve_scenario
 

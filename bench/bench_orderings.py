@@ -2,7 +2,7 @@
 
 Runs every experiment in physics mode (5 trials of 100 actions, `--jobs 2`: about
 80 minutes on the 2-core machine) and in the sampled world (25 trials), and reports
-per experiment the orderings of `dexter_drake.report.orderings` and whether the two
+per experiment the orderings of `dexter_drake.app.report.orderings` and whether the two
 worlds agree on each (1 yes, 0 no, None undefined in one of them), with the physics
 run's cost. `--quick` runs 1 physics trial of 10 actions per experiment (orderings
 from so short a run mean little; it checks the plumbing).
@@ -26,8 +26,9 @@ TRIALS, ACTIONS, SAMPLED_TRIALS = 5, 100, 25
 
 
 def run(quick: bool = False) -> list[dict]:
-    from dexter_drake.report import load_summaries, orderings, orderings_agree
-    from dexter_drake.reproduce import EXPERIMENTS, reproduce
+    from dexter_drake.app.report import load_summaries, orderings, orderings_agree
+    from dexter_drake.app.reproduce import reproduce
+    from dexter_drake.app.run_config import EXPERIMENTS
 
     trials, actions = (1, 10) if quick else (TRIALS, ACTIONS)
     experiments = list(EXPERIMENTS)

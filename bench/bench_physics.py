@@ -36,7 +36,7 @@ CATEGORIES = (
 
 
 def _spec(actions: int, seed: int = 0):
-    from dexter_drake.reproduce import prepare
+    from dexter_drake.app.run_config import prepare
     from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
 
     return prepare("three-objects", resolve_scenario("three-objects"),
@@ -127,7 +127,7 @@ def _trial(actions: int, profile: bool):
 
 def run(quick: bool) -> list[dict]:
     """Measures physics-mode trials of three-objects; returns benchmark rows."""
-    from dexter_drake.physics_mode import run_physics_trials
+    from dexter_drake.app.physics_mode import run_physics_trials
 
     actions = 3 if quick else 12
     pin_one_core()

@@ -4,7 +4,7 @@ The same pure functions the Drake systems call (sampled world, Gaussian
 affordance models, `explore_step`), in a Python for-loop with no Diagram,
 Context or events. `bench_exploration` compares its cost per action with the
 Diagram explorer's; the project's results always come from the Diagram
-(`dexter_drake.reproduce`). Its per-step records equal the Diagram's, which a
+(`dexter_drake.app.reproduce`). Its per-step records equal the Diagram's, which a
 test checks, so the comparison is of the same algorithm.
 """
 

@@ -1,7 +1,7 @@
 """Errors raised on bad input.
 
 Every error about user input names the file, the field and the reason, so the CLI
-can print one line and exit with status 2 (see `dexter_drake.cli`).
+can print one line and exit with status 2 (see `dexter_drake.app.cli`).
 """
 
 from __future__ import annotations

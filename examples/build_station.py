@@ -27,7 +27,7 @@ def main() -> int:
     from pydrake.systems.analysis import Simulator
 
     from dexter_drake.atomic_io import write_bytes
-    from dexter_drake.cli_station import diagram_graph_bytes, png_bytes
+    from dexter_drake.app.cli_station import diagram_graph_bytes, png_bytes
     from dexter_drake.diagrams.station import make_station
     from dexter_drake.scenario import resolve_scenario
 

@@ -26,7 +26,7 @@ def main() -> None:
     args = parser.parse_args()
 
     from dexter_drake.diagrams.exploration import run_physics_trial
-    from dexter_drake.reproduce import explorer_config
+    from dexter_drake.app.run_config import explorer_config
     from dexter_drake.sampled_world import paper_calibration
     from dexter_drake.scenario import resolve_scenario
 

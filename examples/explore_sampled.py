@@ -16,7 +16,7 @@ import argparse
 from dexter_drake.affordance import save_memory
 from dexter_drake.diagrams.sampled_exploration import run_trial
 from dexter_drake.predicate import state_symbol
-from dexter_drake.reproduce import explorer_config
+from dexter_drake.app.run_config import explorer_config
 from dexter_drake.sampled_world import load_calibration, paper_calibration
 from dexter_drake.scenario import resolve_scenario
 

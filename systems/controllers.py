@@ -43,7 +43,7 @@ from dexter_drake import control_basis, perception, potentials
 
 # Scalar types: double for simulation, AutoDiffXd for Linearize. Symbolic
 # conversion is left out on purpose: the laws compare values (saturation,
-# contact thresholds), so the polynomial analysis in dexter_drake.stability
+# contact thresholds), so the polynomial analysis in dexter_drake.app.stability
 # evaluates the laws on Expressions directly instead.
 _SCALARS = [float, AutoDiffXd]
 

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from dexter_drake import cli
+from dexter_drake.app import cli
 
 GOOD = """\
 name: good
@@ -25,7 +25,7 @@ BAD = {
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "dexter_drake.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "dexter_drake.app.cli", *args], capture_output=True,
                           text=True, timeout=300, env=dict(os.environ, DRAKE_ALLOW_NETWORK="meshcat"))
 
 

@@ -339,7 +339,7 @@ def _simulate_arm(levels, seconds=4.0):
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
-    from dexter_drake import stability as S
+    from dexter_drake.app import stability as S
     from dexter_drake.resources import ARM_JOINTS
     from dexter_drake.systems.controllers import (
         ARM_CONTROL_PERIOD, Controller, JointLimitLaw, LevelSpec, MotorUnitModel, PrioritizedComposite)
@@ -403,7 +403,7 @@ def _track_open_loop(target):
     """q -> (phi, delta_tau, task Jacobian) of the track law on the head model, target fixed."""
     from pydrake.systems.framework import DiagramBuilder
 
-    from dexter_drake import stability
+    from dexter_drake.app import stability
     from dexter_drake.systems.controllers import Controller
     from dexter_drake.systems.perception import TargetProjection
 
@@ -428,7 +428,7 @@ def _track_open_loop(target):
 
 
 def test_track_law_needs_vergence_to_centre_both_images():
-    from dexter_drake import stability
+    from dexter_drake.app import stability
 
     q = np.array([0.1, -0.4, 0.0, 0.0])  # parallel cameras
     plant = stability._head_plant()

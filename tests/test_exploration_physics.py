@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from dexter_drake.reproduce import explorer_config, prepare
+from dexter_drake.app.run_config import explorer_config, prepare
 from dexter_drake.sampled_world import paper_calibration
 from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
 
@@ -142,7 +142,7 @@ def test_short_physics_trial_three_objects():
 
 def test_parallel_physics_trials_equal_serial():
     """--jobs 2 gives the same physics results as --jobs 1 (2 trials of 1 action)."""
-    from dexter_drake.physics_mode import run_physics_trials
+    from dexter_drake.app.physics_mode import run_physics_trials
 
     prepared = prepare("three-objects", THREE, str(shipped_scenario_path("three-objects")), 3, 1)
     serial = run_physics_trials(prepared.spec, [0, 1], jobs=1)
@@ -158,7 +158,7 @@ def test_parallel_physics_trials_equal_serial():
 def test_paper_mode_runs_several_experiments_robot_trials_in_one_pool(tmp_path):
     """`reproduce --mode paper --jobs 2` over two experiments runs their robot trials
     side by side and gives what `--jobs 1` gives, file for file."""
-    from dexter_drake.reproduce import reproduce
+    from dexter_drake.app.reproduce import reproduce
 
     kwargs = dict(mode="paper", trials=2, actions=1, seed=5, show_progress=False)
     serial = reproduce(["three-objects", "novel-surprise"], jobs=1, out=tmp_path / "serial", **kwargs)
@@ -183,7 +183,7 @@ def test_paper_mode_runs_several_experiments_robot_trials_in_one_pool(tmp_path):
 
 def test_graph_of_the_full_exploration_diagram(tmp_path):
     """`dexter-drake graph exploration` exports every part of the one Diagram."""
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     out = tmp_path / "exploration.dot"
     assert main(["graph", "exploration", "--out", str(out)]) == 0
@@ -198,7 +198,7 @@ def test_physics_mode_cli_with_record(tmp_path):
     costs, and every physics outcome (1 trial of 1 action)."""
     import json
 
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     html = tmp_path / "trial.html"
     assert main(["reproduce", "--experiment", "three-objects", "--mode", "physics", "--trials", "1",
@@ -213,7 +213,7 @@ def test_physics_mode_cli_with_record(tmp_path):
 
 
 def test_record_needs_a_physics_mode_and_html(tmp_path):
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     assert main(["reproduce", "--experiment", "table", "--mode", "sampled", "--trials", "1", "--actions", "2",
                  "--record", str(tmp_path / "x.html"), "--quiet"]) == 2

@@ -96,7 +96,7 @@ def test_mismatched_schema_is_refused(tmp_path, learned):
 
 
 def test_cli_error_is_one_line_exit_2(tmp_path, learned, capsys):
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     path = _corrupt(tmp_path, learned, lambda d: d.update(actions=["a", "b", "c"]))
     code = main(["run-schema", "SEARCHTRACK(green)", "--policy", str(path)])

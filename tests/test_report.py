@@ -7,7 +7,7 @@ import json
 import pytest
 
 from dexter_drake.errors import ConfigError
-from dexter_drake.report import load_summaries, write_report
+from dexter_drake.app.report import load_summaries, write_report
 
 
 def _summary(mode: str, order, counts, physics=None):
@@ -62,7 +62,7 @@ def test_report_rejects_missing_folders(tmp_path):
 
 
 def test_orderings_of_each_experiment_and_their_agreement():
-    from dexter_drake.report import orderings, orderings_agree
+    from dexter_drake.app.report import orderings, orderings_agree
 
     table = {"action_names": ["SEARCHTRACK(green)", "REACHTOUCH(green)", "NOOP"],
              "actions_before_quiescence": {"SEARCHTRACK(green)": 3.0, "REACHTOUCH(green)": 7.5},

@@ -5,8 +5,9 @@ import json
 
 import pytest
 
-from dexter_drake import cli
-from dexter_drake.reproduce import EXPERIMENTS, explore, reproduce
+from dexter_drake.app import cli
+from dexter_drake.app.reproduce import explore, reproduce
+from dexter_drake.app.run_config import EXPERIMENTS
 
 SEED = 0
 
@@ -19,7 +20,7 @@ def paper_runs():
 def _main(argv, capsys):
     """Runs the CLI with only this issue's command module (others may not exist yet)."""
     saved = cli.COMMAND_MODULES
-    cli.COMMAND_MODULES = ("dexter_drake.cli_explore",)
+    cli.COMMAND_MODULES = ("dexter_drake.app.cli_explore",)
     try:
         code = cli.main(argv)
     finally:
@@ -149,7 +150,7 @@ def test_malformed_scenario_one_line_exit_2_nothing_overwritten(tmp_path, capsys
 
 def test_unknown_mode_is_a_clear_error(capsys):
     from dexter_drake.errors import ConfigError
-    from dexter_drake.reproduce import check_mode
+    from dexter_drake.app.run_config import check_mode
 
     with pytest.raises(ConfigError, match="mode"):
         check_mode("warp")

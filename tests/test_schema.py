@@ -167,7 +167,7 @@ def test_policy_system_nan_inputs_read_as_unknown_and_nothing_nan_leaves():
 
 
 def test_fig2_graphs_and_the_graph_command(tmp_path):
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
     from dexter_drake.schema_graph import reference_graph
 
     dut = reference_graph(REACHTOUCH)

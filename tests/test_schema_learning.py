@@ -89,7 +89,7 @@ def test_learning_in_drake_events_on_a_live_simulator(tmp_path):
 def test_recorded_robot_transitions_relearn_fig2_in_8_of_10_seeds(schema, tmp_path):
     """The `recorded` mode of learn-schema: Q-learning with the MMI from scratch on the
     predicate transitions recorded while the shipped policy was learned on the station."""
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
     from dexter_drake.policy_io import load_policy, load_shipped_policy
 
     shipped = load_shipped_policy(schema)

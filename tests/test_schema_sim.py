@@ -115,7 +115,7 @@ def test_reachtouch_green_touches_the_table_and_the_touch_lifts_the_pinned_finge
 def test_run_schema_json_line(capsys):
     import json
 
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     assert main(["run-schema", "SEARCHTRACK(green)", "--scenario", "table", "--seed", "3", "--json"]) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("{")]

@@ -7,7 +7,7 @@ import contextlib
 import numpy as np
 import pytest
 
-from dexter_drake import stability
+from dexter_drake.app import stability
 from dexter_drake.systems.controllers import Gains
 
 
@@ -64,7 +64,7 @@ def test_task_modes_drop_unobservable_self_motion():
 
 
 def test_cli_json_lists_controller_method_stable():
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
@@ -78,7 +78,7 @@ def test_cli_json_lists_controller_method_stable():
 
 
 def test_cli_rejects_unknown_analysis(capsys):
-    from dexter_drake.cli import main
+    from dexter_drake.app.cli import main
 
     assert main(["stability", "--only", "nonsense"]) == 2
     assert "unknown analysis" in capsys.readouterr().err

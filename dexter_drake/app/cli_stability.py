@@ -3,7 +3,7 @@
 Builds each controller's and composite's closed loop (controller, motor-unit
 model, kinematics), linearises it at its attractor with Drake's `Linearize`
 and checks phi as a Lyapunov function (SOS where the loop is polynomial, a
-dense sampled check elsewhere); see `dexter_drake.stability`.
+dense sampled check elsewhere); see `dexter_drake.app.stability`.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ def register(subparsers) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from dexter_drake import stability
-    from dexter_drake.cli import UsageError
+    from dexter_drake.app import stability
+    from dexter_drake.app.cli import UsageError
 
     if args.only:
         unknown = [name for name in args.only if name not in stability.ANALYSES]

@@ -19,11 +19,11 @@ from dexter_drake.errors import ConfigError
 
 # Modules that contribute subcommands, in the order they appear in --help.
 COMMAND_MODULES = (
-    "dexter_drake.cli_station",  # graph, view
-    "dexter_drake.cli_explore",  # reproduce, explore
-    "dexter_drake.cli_schema",  # learn-schema, run-schema
-    "dexter_drake.cli_report",  # report; graph exploration
-    "dexter_drake.cli_stability",  # stability
+    "dexter_drake.app.cli_station",  # graph, view
+    "dexter_drake.app.cli_explore",  # reproduce, explore
+    "dexter_drake.app.cli_schema",  # learn-schema, run-schema
+    "dexter_drake.app.cli_report",  # report; graph exploration
+    "dexter_drake.app.cli_stability",  # stability
 )
 
 

@@ -4,7 +4,7 @@
     dexter-drake graph exploration [--scenario three-objects] --out FILE.svg
 
 Each DIR is an `--out` folder of `dexter-drake reproduce` in that mode. See
-`dexter_drake.report`.
+`dexter_drake.app.report`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ def _exploration_diagram(scenario: str | None):
     """The full exploration diagram (station, perception, schemas, memories, explorer,
     robot world, director) of a scenario (default: three-objects)."""
     from dexter_drake.diagrams.exploration import build_exploration
-    from dexter_drake.reproduce import explorer_config
+    from dexter_drake.app.run_config import explorer_config
     from dexter_drake.sampled_world import paper_calibration
     from dexter_drake.scenario import resolve_scenario
 
@@ -27,13 +27,13 @@ def _exploration_diagram(scenario: str | None):
 
 
 def _register_graph_targets() -> None:
-    from dexter_drake.cli_station import register_graph_target
+    from dexter_drake.app.cli_station import register_graph_target
 
     register_graph_target("exploration", _exploration_diagram)
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from dexter_drake.report import write_report
+    from dexter_drake.app.report import write_report
 
     folders = {m: getattr(args, m) for m in ("sampled", "paper", "physics") if getattr(args, m)}
     write_report(folders, args.out)

@@ -14,7 +14,7 @@
 
 Trials run in a spawn pool (each worker builds its own Diagram) and are
 gathered in trial order, so `--jobs 2` gives the same results as `--jobs 1`.
-Outputs (OUT/<experiment>/) are those of `dexter_drake.reproduce.execute`,
+Outputs (OUT/<experiment>/) are those of `dexter_drake.app.reproduce.execute`,
 plus `physics_outcomes.json` (every physics action's outcome and cost) and, in
 paper mode, `calibration_fitted.yaml`.
 """
@@ -28,9 +28,10 @@ from typing import Callable
 
 import numpy as np
 
+from dexter_drake.app.figures import figures
+from dexter_drake.app.metrics import summarise
+from dexter_drake.app.trial_pool import ProgressBar, sampled_trial
 from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
-
-
 
 def _array_fields() -> tuple[str, ...]:
     """The per-trial arrays (the fields of the sampled world's TrialResult but the models)."""
@@ -110,19 +111,17 @@ def physics_tasks(prepared, mode: str, trials: int, record: str | None = None) -
 def sampled_trials(spec, trials: list[int], jobs: int = 1, progress: Callable[[int], None] | None = None) -> list[dict]:
     """Sampled-world trials with the given trial indices (the same draws as in
     `--mode sampled` for those indices), in trial order."""
-    from dexter_drake.reproduce import _run_one
-
     tasks = [(spec, t) for t in trials]
     results = []
     if jobs <= 1 or len(tasks) <= 1:
         for task in tasks:
-            results.append(_run_one(task))
+            results.append(sampled_trial(task))
             if progress:
                 progress(spec.actions)
         return results
     ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(processes=min(jobs, len(tasks))) as pool:
-        for r in pool.imap(_run_one, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
+        for r in pool.imap(sampled_trial, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
             results.append(r)
             if progress:
                 progress(spec.actions)
@@ -141,7 +140,7 @@ def calibration_yaml(cal) -> str:
     """A calibration as YAML, loadable with `sampled_world.load_calibration`."""
     from pydrake.common.yaml import yaml_dump_typed
 
-    return ("# Fitted from a physics trial (dexter_drake.physics_mode, --mode paper).\n"
+    return ("# Fitted from a physics trial (dexter_drake.app.physics_mode, --mode paper).\n"
             + yaml_dump_typed(cal))
 
 
@@ -171,7 +170,7 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     """Runs a prepared experiment in `physics` or `paper` mode; writes OUT/<experiment>/.
 
     Args:
-        prepared: `dexter_drake.reproduce.Prepared`.
+        prepared: `dexter_drake.app.run_config.Prepared`.
         mode: "physics" or "paper".
         trials: trials in all (paper: 1 physics + trials - 1 sampled).
         jobs: worker processes.
@@ -182,13 +181,11 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
             (`run_physics_tasks` on `physics_tasks`, e.g. several experiments'
             in one pool); None runs them here.
     """
-    from dexter_drake import reproduce as R
-
     spec = prepared.spec
     if mode not in ("physics", "paper"):
         raise ValueError(f"physics_mode.execute: mode {mode!r} is not physics or paper")
     # The bar counts actions: a physics action takes seconds, a sampled trial milliseconds.
-    bar = R.ProgressBar(trials * spec.actions, f"{prepared.experiment:>15} ({mode}, actions)") if show_progress else None
+    bar = ProgressBar(trials * spec.actions, f"{prepared.experiment:>15} ({mode}, actions)") if show_progress else None
     tick = bar.update if bar else None
     extra: dict = {}
     if physics is None:
@@ -207,14 +204,14 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     if bar:
         bar.close()
     arrays = [{k: r[k] for k in r if k != "physics"} for r in results]
-    summary = R.summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
+    summary = summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
     summary["physics"] = _physics_summary([r["physics"] for r in physics], prepared.names)
     summary.update(extra)
     if out is not None:
         folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
         write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in R.figures(summary, stack["reward"]).items():
+        for name, data in figures(summary, stack["reward"]).items():
             write_bytes(folder / name, data)
         write_json(folder / "physics_outcomes.json",
                    [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])

@@ -49,7 +49,7 @@ class _DotDiagram:
 
 def _register_graph_targets() -> None:
     try:
-        from dexter_drake.cli_station import register_graph_target
+        from dexter_drake.app.cli_station import register_graph_target
     except ImportError:  # pragma: no cover - the station CLI is part of the package
         return
     from dexter_drake.schema_graph import schema_graph_dot

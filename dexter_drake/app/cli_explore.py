@@ -5,7 +5,7 @@
     dexter-drake explore --scenario FILE [same options]
 
 Results go to DIR/<experiment>/ (summary.json, trials.npz, fig_*.png); see
-`dexter_drake.reproduce`. A bad scenario prints one line and exits 2 before
+`dexter_drake.app.reproduce`. A bad scenario prints one line and exits 2 before
 anything is written.
 """
 
@@ -70,7 +70,8 @@ def _check_record(args) -> None:
 
 
 def _reproduce(args) -> int:
-    from dexter_drake.reproduce import EXPERIMENTS, reproduce
+    from dexter_drake.app.reproduce import reproduce
+    from dexter_drake.app.run_config import EXPERIMENTS
 
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     _check_record(args)
@@ -82,7 +83,7 @@ def _reproduce(args) -> int:
 
 
 def _explore(args) -> int:
-    from dexter_drake.reproduce import explore
+    from dexter_drake.app.reproduce import explore
 
     _check_record(args)
     s = explore(args.scenario, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,

@@ -1,0 +1,111 @@
+"""The headline figures of a run (`summary.json`), computed from its trials' arrays."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from dexter_drake.app.run_config import PAPER
+
+#: The mean reward below which a program counts as habituated (r_aff units).
+HABITUATION_LEVEL = 0.05
+
+
+def _r(x: float) -> float | None:
+    """Fixed float formatting: 6 decimals, NaN -> None (byte-stable JSON)."""
+    x = float(x)
+    return None if not math.isfinite(x) else round(x, 6)
+
+
+def habituation_step(mean_reward: Sequence[float], level: float = HABITUATION_LEVEL) -> int | None:
+    """The first step index k after which the mean reward stays below `level` (None: never)."""
+    r = np.asarray(mean_reward, float)
+    below = r < level
+    for k in range(len(r)):
+        if below[k:].all():
+            return k
+    return None
+
+
+def overtake_step(a: Sequence[float], b: Sequence[float], start: int = 1) -> int | None:
+    """First step >= start at which curve b rises above curve a after having been <= it."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    for k in range(max(start, 1), len(a)):
+        if b[k] > a[k] and b[k - 1] <= a[k - 1]:
+            return k
+    return None
+
+
+def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequence[str],
+              results: list[dict[str, np.ndarray]], paper: Mapping | None = None) -> dict:
+    """The summary.json dictionary of one run (fields of issue 5, plus headline checks)."""
+    n = len(names) - 1
+    act = np.stack([r["action"] for r in results])
+    rew = np.stack([r["reward"] for r in results])
+    chg = np.stack([r["change"] for r in results])
+    fqe = np.stack([r["first_quiescence_execution"] for r in results])
+    fqs = np.stack([r["first_quiescence_step"] for r in results])
+    sqe = np.stack([r["settled_quiescence_execution"] for r in results])
+    exe = np.stack([r["executions"] for r in results])
+    mean_reward = rew.mean(axis=0)
+    mean_change = chg.mean(axis=0)
+    summary: dict[str, Any] = {
+        "experiment": experiment, "mode": mode, "trials": len(results), "actions": int(actions),
+        "seed": int(seed), "action_names": list(names),
+        "mean_reward": [_r(x) for x in mean_reward],
+        "reward_std": [_r(x) for x in rew.std(axis=0)],
+        "mean_variance_change": {names[i]: [_r(x) for x in mean_change[:, i]] for i in range(n)},
+        "selection_rate": {names[i]: [_r(x) for x in (act == i).mean(axis=0)] for i in range(n + 1)},
+        "actions_before_quiescence": {}, "quiescence_step": {}, "quiesced_trials": {},
+        "actions_before_settled_quiescence": {}, "mean_executions": {},
+        "habituation_step": habituation_step(mean_reward),
+    }
+    for i in range(n):
+        done = fqe[:, i] >= 0
+        summary["quiesced_trials"][names[i]] = int(done.sum())
+        summary["actions_before_quiescence"][names[i]] = _r(fqe[done, i].mean()) if done.any() else None
+        summary["quiescence_step"][names[i]] = _r(fqs[done, i].mean()) if done.any() else None
+        settled = sqe[:, i] >= 0
+        summary["actions_before_settled_quiescence"][names[i]] = (
+            _r(sqe[settled, i].mean()) if settled.any() else None)
+    for i in range(n + 1):
+        summary["mean_executions"][names[i]] = _r(exe[:, i].mean())
+    summary["headline"] = headline(experiment, summary)
+    summary["paper"] = dict(paper if paper is not None else PAPER.get(experiment, {}))
+    return summary
+
+
+def _window(rates: Sequence[float | None], first_action: int, last_action: int) -> float:
+    """Mean over actions first..last (1-based, inclusive) of a per-step list."""
+    vals = [v for v in rates[first_action - 1:last_action] if v is not None]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def headline(experiment: str, summary: Mapping) -> dict:
+    """Experiment-specific figures for the acceptance checks of issue 5."""
+    out: dict[str, Any] = {"habituation_step": summary["habituation_step"]}
+    names = summary["action_names"]
+    change = summary["mean_variance_change"]
+    if experiment == "table" and len(names) == 3:
+        st, rt = names[0], names[1]
+        out["reachtouch_overtakes_searchtrack_at_step"] = overtake_step(change[st], change[rt])
+    abq = summary["actions_before_quiescence"]
+    if experiment == "three-objects" or len(names) > 3:
+        counts = {k: v for k, v in abq.items()}
+        valid = [v for v in counts.values() if v is not None]
+        if len(valid) == len(counts) and len(valid) >= 2:
+            out["order_by_count"] = sorted(counts, key=lambda k: counts[k])
+            out["max_over_min_count"] = _r(max(valid) / min(valid))
+    if experiment == "novel-surprise" and len(names) == 3:
+        red, blue = names[0], names[1]
+        sel = summary["selection_rate"]
+        rew = summary["mean_reward"]
+        out["novelty_selection_26_35"] = {blue: _r(_window(sel[blue], 26, 35)),
+                                          red: _r(_window(sel[red], 26, 35))}
+        out["surprise_red_selection"] = {"41_50": _r(_window(sel[red], 41, 50)),
+                                         "51_60": _r(_window(sel[red], 51, 60))}
+        out["surprise_mean_reward"] = {"41_50": _r(_window(rew, 41, 50)),
+                                       "51_60": _r(_window(rew, 51, 60))}
+    return out

@@ -1,0 +1,130 @@
+"""A run's configuration: the shipped experiments, the modes, the paper's figures, and
+the checked inputs of one run (`prepare`), before anything runs or is written."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+from dexter_drake.affordance import MAGNITUDES, PRIORS, ModelConfig
+from dexter_drake.errors import ConfigError
+from dexter_drake.exploration import NORMALISATIONS, SURPRISES, ExplorerConfig
+from dexter_drake.intrinsic_reward import reward_names
+from dexter_drake.sampled_world import Calibration, SampledWorld, paper_calibration
+from dexter_drake.scenario import Scenario
+
+EXPERIMENTS = ("table", "three-objects", "novel-surprise")
+MODES = ("sampled", "physics", "paper")
+
+#: The paper's reported figures (Hart 2009, Sec. IV-B), for comparison.
+PAPER: dict[str, dict[str, Any]] = {
+    "table": {"habituation_actions": [20, 30],
+              "reachtouch_overtakes_searchtrack_after_actions": [5, 6],
+              "source": "Fig. 3 and Sec. IV-B"},
+    "three-objects": {"habituation_actions": [30, 40],
+                      "actions_before_quiescence": {"REACHTOUCH(red)": 7, "REACHTOUCH(yellow)": 20,
+                                                    "REACHTOUCH(blue)": 27},
+                      "source": "Fig. 4 and Sec. IV-B"},
+    "novel-surprise": {"blue_appears_after": 25, "red_displaced_after": 50,
+                       "red_displacement_m": 0.25,
+                       "reward_negligible_during_first_actions": [5, 10],
+                       "blue_habituated_after_appearing_actions": 25,
+                       "source": "Fig. 5 and Sec. IV-B"},
+}
+
+
+def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[ExplorerConfig, ModelConfig]:
+    """The program and model parameters of a scenario; ConfigError naming the field."""
+    ex = scenario.exploration
+    if ex.reward not in reward_names():
+        raise ConfigError(file, "exploration.reward", f"unknown reward {ex.reward!r}; known: {', '.join(reward_names())}")
+    if ex.normalisation not in NORMALISATIONS:
+        raise ConfigError(file, "exploration.normalisation", f"must be one of {', '.join(NORMALISATIONS)}")
+    if ex.prior not in PRIORS:
+        raise ConfigError(file, "exploration.prior", f"must be one of {', '.join(PRIORS)}")
+    if ex.magnitude not in MAGNITUDES:
+        raise ConfigError(file, "exploration.magnitude", f"must be one of {', '.join(MAGNITUDES)}")
+    if ex.surprise not in SURPRISES:
+        raise ConfigError(file, "exploration.surprise", f"must be one of {', '.join(SURPRISES)}")
+    if not 0.0 < ex.surprise_alpha < 1.0:
+        raise ConfigError(file, "exploration.surprise_alpha", f"must be in (0, 1), got {ex.surprise_alpha}")
+    if ex.filter_time_constant < 0.0:
+        raise ConfigError(file, "exploration.filter_time_constant", f"must be >= 0, got {ex.filter_time_constant}")
+    if ex.quiescence_on not in ("normalised", "raw"):
+        raise ConfigError(file, "exploration.quiescence_on", "must be 'normalised' or 'raw'")
+    if not 0.0 <= ex.q_initial <= 1.0:
+        raise ConfigError(file, "exploration.q_initial", f"must be in [0, 1], got {ex.q_initial}")
+    if ex.hold < 1:
+        raise ConfigError(file, "exploration.hold", f"must be >= 1, got {ex.hold}")
+    if not scenario.behaviours:
+        raise ConfigError(file, "behaviours", "a model exploration program needs at least one behaviour")
+    config = ExplorerConfig(actions=tuple(b.replace(" ", "") for b in scenario.behaviours),
+                            epsilon=ex.epsilon, rho=ex.rho, epsilon_m=ex.epsilon_m,
+                            learning_rate=ex.learning_rate, discount=ex.discount,
+                            normalisation=ex.normalisation, hold=ex.hold, reward=ex.reward,
+                            surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
+                            filter_time_constant=ex.filter_time_constant,
+                            quiescence_on=ex.quiescence_on, q_initial=ex.q_initial)
+    return config, ModelConfig(prior=ex.prior, magnitude=ex.magnitude)
+
+
+def apply_overrides(scenario: Scenario, overrides: Mapping[str, str], file: str = "--set") -> Scenario:
+    """Returns a copy with `exploration` fields replaced from text (for ablations)."""
+    ex = scenario.exploration
+    values = {}
+    for key, text in overrides.items():
+        fields = {f.name: f for f in dataclasses.fields(ex)}
+        if key not in fields:
+            raise ConfigError(file, f"exploration.{key}", f"unknown field (known: {', '.join(fields)})")
+        kind = type(getattr(ex, key))
+        try:
+            if kind is bool:
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                values[key] = text.lower() in ("true", "1")
+            else:
+                values[key] = kind(text)
+        except ValueError:
+            raise ConfigError(file, f"exploration.{key}", f"expected a {kind.__name__}, got {text!r}") from None
+    return dataclasses.replace(scenario, exploration=dataclasses.replace(ex, **values))
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """Everything one trial needs (picklable, for the worker processes)."""
+
+    scenario: Scenario
+    calibration: Calibration
+    config: ExplorerConfig
+    model_config: ModelConfig
+    seed: int
+    actions: int
+
+
+def check_mode(mode: str) -> None:
+    """ConfigError unless `mode` is one of MODES."""
+    if mode not in MODES:
+        raise ConfigError("--mode", "mode", f"unknown mode {mode!r}; known: {', '.join(MODES)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Prepared:
+    """A checked run, ready to execute: nothing has been written yet."""
+
+    experiment: str
+    spec: RunSpec
+    names: tuple[str, ...]
+
+
+def prepare(experiment: str, scenario: Scenario, file: str, seed: int, actions: int,
+            calibration: Calibration | None = None, overrides: Mapping[str, str] | None = None) -> Prepared:
+    """Checks a run's inputs (raises ConfigError) without writing anything."""
+    if actions < 1:
+        raise ConfigError("--actions", "actions", f"must be >= 1, got {actions}")
+    if overrides:
+        scenario = apply_overrides(scenario, overrides)
+    config, model_config = explorer_config(scenario, file)
+    cal = calibration or paper_calibration()
+    SampledWorld(scenario, cal, config.actions)  # every behaviour has its object
+    spec = RunSpec(scenario, cal, config, model_config, int(seed), int(actions))
+    return Prepared(experiment, spec, config.action_names)
