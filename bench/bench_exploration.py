@@ -3,7 +3,7 @@
 Rows:
 * wall time of all three experiments (25 trials x 100 actions each) with
   --jobs 1 and --jobs 2 (aim: under 10 s; --jobs 2 at least 1.7x faster);
-* cost per action of the Drake-Diagram explorer against `bench.plain_loop`,
+* cost per action of the Drake-Diagram explorer against `dexter_drake.exploration_loop`,
   the same algorithm in a plain numpy loop (aim: within 3x).
 
 Wall times on a shared machine vary; the numbers are what this run measured.
@@ -27,7 +27,7 @@ def _per_action(fn, trials: int, actions: int) -> float:
 
 
 def run(quick: bool) -> list[dict]:
-    from bench.plain_loop import run_trial_plain
+    from dexter_drake.exploration_loop import run_trial_plain
     from dexter_drake.diagrams.sampled_exploration import run_trial
 
     trials, actions = (6, 100) if quick else (25, 100)

@@ -149,7 +149,7 @@ def test_the_explorer_runs_as_a_diagram_under_a_simulator():
     b = run_trial(scenario, cal, config, model_config, seed=3, trial=1, actions=30)
     np.testing.assert_array_equal(a.action, b.action)
     np.testing.assert_array_equal(a.reward, b.reward)
-    from bench.plain_loop import run_trial_plain
+    from dexter_drake.exploration_loop import run_trial_plain
 
     plain = run_trial_plain(scenario, cal, config, model_config, 3, 1, 30)
     np.testing.assert_array_equal(a.action, plain["action"])

@@ -8,34 +8,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from dexter_drake.app.run_config import PAPER
-
-#: The mean reward below which a program counts as habituated (r_aff units).
-HABITUATION_LEVEL = 0.05
+from dexter_drake.claims import HABITUATION_LEVEL, habituation_step, overtake_step  # noqa: F401 (re-exported)
 
 
 def _r(x: float) -> float | None:
     """Fixed float formatting: 6 decimals, NaN -> None (byte-stable JSON)."""
     x = float(x)
     return None if not math.isfinite(x) else round(x, 6)
-
-
-def habituation_step(mean_reward: Sequence[float], level: float = HABITUATION_LEVEL) -> int | None:
-    """The first step index k after which the mean reward stays below `level` (None: never)."""
-    r = np.asarray(mean_reward, float)
-    below = r < level
-    for k in range(len(r)):
-        if below[k:].all():
-            return k
-    return None
-
-
-def overtake_step(a: Sequence[float], b: Sequence[float], start: int = 1) -> int | None:
-    """First step >= start at which curve b rises above curve a after having been <= it."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    for k in range(max(start, 1), len(a)):
-        if b[k] > a[k] and b[k - 1] <= a[k - 1]:
-            return k
-    return None
 
 
 def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequence[str],

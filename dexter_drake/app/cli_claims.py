@@ -1,0 +1,54 @@
+"""`dexter-drake claims`: the paper's claims judged over many seeds.
+
+    dexter-drake claims [--experiment table|three-objects|novel-surprise|all] [--seeds 0-19]
+                        [--trials 25] [--actions 100] [--mode sampled|paper|physics]
+                        [--jobs N] [--out DIR] [--set FIELD=VALUE]
+
+Prints the claims table and, with --out, writes DIR/claims.json (see
+`dexter_drake.app.claims`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
+
+
+def _cmd_claims(args: argparse.Namespace) -> int:
+    from dexter_drake.app.claims import parse_seeds, run_claims, table
+    from dexter_drake.app.cli_explore import _overrides
+    from dexter_drake.app.run_config import EXPERIMENTS
+
+    seeds = parse_seeds(args.seeds)
+    names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
+    command = (f"dexter-drake claims --experiment {args.experiment} --seeds {args.seeds} --trials {args.trials} "
+               f"--actions {args.actions} --mode {args.mode}"
+               + "".join(f" --set {shlex.quote(o)}" for o in args.overrides))
+    result = run_claims(names, seeds, args.mode, args.trials, args.actions, args.jobs, args.out,
+                        _overrides(args.overrides), show_progress=not args.quiet, command=command)
+    print(table(result["claims"]))
+    if args.out is not None:
+        print(f"wrote {Path(args.out) / 'claims.json'}")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("claims", help="judge every claim of the paper over many seeds",
+                              description="Runs the experiments on every seed and judges each of the paper's "
+                              "claims: estimate, 95 %% bootstrap interval, seeds holding, one-sided test "
+                              "(Holm-corrected), verdict.")
+    p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES, help="default: all")
+    p.add_argument("--seeds", default="0-19", help="a range A-B or a list, e.g. 0-19 or 0,3,7 (default 0-19)")
+    p.add_argument("--trials", type=int, default=25, help="trials per experiment and seed (default 25)")
+    p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
+    p.add_argument("--mode", default="sampled", choices=("sampled", "paper", "physics"),
+                   help="sampled (the plain loop, fast), paper or physics (the robot; slow)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--out", type=Path, default=None, help="folder for claims.json (default: print only)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override an exploration field (an ablation row), repeatable")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_cmd_claims)

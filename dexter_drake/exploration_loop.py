@@ -1,0 +1,100 @@
+"""The model exploration algorithm as a plain loop: the fast path of `dexter-drake claims`.
+
+The same pure functions the Drake systems call (the sampled world, the Gaussian
+affordance models, `explore_step`), in a Python for-loop with no Diagram,
+Context or events, so many seeds of the three experiments run in seconds. Its
+per-step records equal those of the Diagram (`diagrams/sampled_exploration.py`)
+step for step, which `tests/test_exploration_loop.py` checks on several seeds;
+the claims are therefore measured on the same algorithm the Diagram runs.
+
+Beside the arrays the Diagram run returns, the loop records every quiescence
+event (a model's predicate turning to 1 after one of its executions) with what
+explains it (`QUIESCENCE_FIELDS`): the paper's mechanism is that a model
+quiesces when its own variance has converged, and the running-maximum
+normaliser can instead make a change small because another model once changed
+more.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
+from dexter_drake.exploration import RNG_CHOICE, ExplorerConfig, explore_step, first_action
+from dexter_drake.predicate import Predicate
+from dexter_drake.qlearning import rng_stream
+from dexter_drake.sampled_world import Calibration, SampledWorld
+from dexter_drake.scenario import Scenario
+
+#: Columns of a trial's `quiescence_events` array, one row per event:
+#:   model: the model's index; step: the step index of the execution;
+#:   executions: executions of its action so far; count: its samples;
+#:   raw: |Sigma-dot| of that update (model units);
+#:   relative: |Sigma-dot| / Sigma before the update (scale-free);
+#:   own_change: |Sigma-dot| over the model's own largest |Sigma-dot| so far;
+#:   by_other: 1 when the trial's normaliser was set by another model and the
+#:       change over the model's own maximum exceeds epsilon_m (the shared
+#:       normaliser, not the model's own convergence, made the change small).
+QUIESCENCE_FIELDS = ("model", "step", "executions", "count", "raw", "relative", "own_change", "by_other")
+
+
+def run_trial_plain(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
+                    model_config: ModelConfig, seed: int, trial: int, actions: int) -> dict[str, np.ndarray]:
+    """One trial of `actions` actions; the arrays of a Diagram trial plus `quiescence_events`.
+
+    Returns:
+        action, success, reward (steps,); change, predicates (steps, n);
+        first_quiescence_execution, first_quiescence_step,
+        settled_quiescence_execution (n,); executions (n + 1,);
+        quiescence_events (events, len(QUIESCENCE_FIELDS)).
+    """
+    world = SampledWorld(scenario, calibration, config.actions)
+    n = len(config.actions)
+    models = [GaussianAffordanceModel(world.feature_dim(i),
+                                      ModelConfig(model_config.prior, model_config.prior_weight,
+                                                  model_config.magnitude, world.model_scale(i)))
+              for i in range(n)]
+    state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
+    act = np.zeros(actions, np.int64)
+    suc = np.zeros(actions, bool)
+    rew = np.zeros(actions)
+    chg = np.zeros((actions, n))
+    pred = np.zeros((actions, n), np.int64)
+    own_max = np.zeros(n)
+    owner = -1
+    events = []
+    for k in range(actions):
+        a = state.action
+        out = world.outcome(k, a, seed, trial)
+        raw, count, before = math.nan, 0, math.nan
+        if out.success:
+            before = models[a].magnitude
+            raw = models[a].update(out.features)
+            count = models[a].count
+        predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        was_quiet = a < n and state.detectors[a][4] == Predicate.QUIESCENT
+        normaliser = state.normaliser
+        state, rec = explore_step(state, config, success=out.success, raw_change=raw,
+                                  defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
+                                  model_count=count, predicted=predicted, context_p=context_p)
+        act[k], suc[k], rew[k], chg[k], pred[k] = rec.action, rec.success, rec.reward, rec.change, rec.predicates
+        if rec.success:
+            r = abs(raw)
+            if state.normaliser > normaliser:
+                owner = a
+            own_max[a] = max(own_max[a], r)
+            if state.detectors[a][4] == Predicate.QUIESCENT and not was_quiet:
+                own = r / own_max[a] if own_max[a] > 0 else 0.0
+                rel = r / before if before > 0 else math.inf
+                events.append((a, k, state.executions[a], count, r, rel, own,
+                               float(owner != a and own > config.epsilon_m)))
+    return {"action": act, "success": suc, "reward": rew, "change": chg, "predicates": pred,
+            "first_quiescence_execution": state.first_quiescence_execution.copy(),
+            "first_quiescence_step": state.first_quiescence_step.copy(),
+            "settled_quiescence_execution": np.where(
+                [p == 1 for p in state.predicates()], state.last_quiescence_execution, -1),
+            "executions": state.executions.copy(),
+            "quiescence_events": np.array(events, float).reshape(-1, len(QUIESCENCE_FIELDS))}

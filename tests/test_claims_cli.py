@@ -1,0 +1,50 @@
+"""`dexter-drake claims`: seeds parsing, bad input exits 2 with one line, claims.json fields."""
+
+import json
+
+import pytest
+
+from dexter_drake.app import cli
+from dexter_drake.app.claims import parse_seeds
+from dexter_drake.errors import ConfigError
+
+FIELDS = ("id", "paper", "estimate", "ci_low", "ci_high", "seeds_holding", "seeds", "p_value", "verdict")
+
+
+def test_seeds_parse_ranges_and_lists():
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("5,1,2-3") == [1, 2, 3, 5]
+    for bad in ("", "3-1", "a", "1-"):
+        with pytest.raises(ConfigError, match="seeds"):
+            parse_seeds(bad)
+
+
+@pytest.mark.parametrize("argv, word", [(["--seeds", "9-2"], "--seeds"), (["--trials", "0"], "--trials"),
+                                        (["--set", "q_initial=lots"], "q_initial")])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, word):
+    out = tmp_path / "out"
+    code = cli.main(["claims", "--experiment", "table", "--quiet", "--out", str(out), *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and word in err[0]
+    assert not out.exists()
+
+
+def test_claims_json_has_the_issue_fields_and_the_same_bytes_with_two_jobs(tmp_path, capsys):
+    outs = []
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}"
+        code = cli.main(["claims", "--experiment", "novel-surprise", "--seeds", "3-5", "--trials", "4",
+                         "--actions", "60", "--jobs", str(jobs), "--quiet", "--out", str(out)])
+        assert code == 0
+        outs.append((out / "claims.json").read_bytes())
+    printed = capsys.readouterr().out
+    rows = json.loads(outs[0])
+    assert outs[0] == outs[1]
+    assert [r["id"] for r in rows] == ["novel.early_habituation", "novel.novelty", "novel.blue_habituation",
+                                      "novel.surprise"]
+    for r in rows:
+        for f in FIELDS:
+            assert f in r, f
+        assert r["seeds"] == 3 and r["verdict"] in ("reproduced", "direction only", "not reproduced")
+        assert r["id"] in printed
+    assert rows[0]["p_value"] >= rows[0]["p_raw"]  # Holm never lowers a p-value

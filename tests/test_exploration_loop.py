@@ -1,0 +1,47 @@
+"""The plain loop (the claims' fast path) equals the Drake Diagram step for step, and its
+quiescence-event records agree with the trial's own counts."""
+
+import numpy as np
+import pytest
+
+from dexter_drake.app.run_config import explorer_config
+from dexter_drake.exploration_loop import QUIESCENCE_FIELDS, run_trial_plain
+from dexter_drake.sampled_world import paper_calibration
+from dexter_drake.scenario import resolve_scenario
+
+
+@pytest.mark.parametrize("experiment, seed, trial", [("three-objects", 0, 0), ("three-objects", 7, 3),
+                                                     ("novel-surprise", 2, 1), ("table", 5, 2)])
+def test_plain_loop_equals_the_diagram_step_for_step(experiment, seed, trial):
+    from dexter_drake.diagrams.sampled_exploration import run_trial
+
+    scenario = resolve_scenario(experiment)
+    config, model_config = explorer_config(scenario)
+    cal = paper_calibration()
+    actions = 60 if experiment == "novel-surprise" else 40
+    diagram = run_trial(scenario, cal, config, model_config, seed, trial, actions)
+    plain = run_trial_plain(scenario, cal, config, model_config, seed, trial, actions)
+    for key in ("action", "success", "reward", "change", "predicates", "first_quiescence_execution",
+                "first_quiescence_step", "settled_quiescence_execution", "executions"):
+        np.testing.assert_array_equal(getattr(diagram, key), plain[key], err_msg=key)
+
+
+def test_quiescence_events_agree_with_the_first_quiescence_counts():
+    scenario = resolve_scenario("three-objects")
+    config, model_config = explorer_config(scenario)
+    col = {f: i for i, f in enumerate(QUIESCENCE_FIELDS)}
+    seen = 0
+    for trial in range(4):
+        r = run_trial_plain(scenario, paper_calibration(), config, model_config, 1, trial, 100)
+        e = r["quiescence_events"]
+        for m in range(3):
+            mine = e[e[:, col["model"]] == m]
+            if r["first_quiescence_execution"][m] < 0:
+                assert len(mine) == 0
+                continue
+            seen += 1
+            assert mine[0, col["executions"]] == r["first_quiescence_execution"][m]
+            assert mine[0, col["step"]] == r["first_quiescence_step"][m]
+            assert np.all(mine[:, col["count"]] >= config.min_samples)
+            assert np.all((mine[:, col["by_other"]] == 0) | (mine[:, col["own_change"]] > config.epsilon_m))
+    assert seen >= 8
