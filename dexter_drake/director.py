@@ -9,17 +9,17 @@ rest. This module is that law as plain functions of (scenario, step, seed,
 trial); `dexter_drake.systems.scenario_director` applies it to a live Drake
 Context.
 
-One relocation law for both worlds: the first draw of every relocation is
-`dexter_drake.sampled_world.object_position` (the sampled world's law, the
-same random stream). Physics adds what the sampled world can ignore:
+One relocation law for both worlds: `dexter_drake.sampled_world.relocated_position`
+(the sampled world's law, the same random streams): a draw that would put the
+ball's centre beyond the table's usable top (the top shrunk by the radius) is
+drawn again from `rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)`.
+Physics adds what the sampled world can ignore:
 
 * a ball rests *on* the table: its centre is at the top face's height plus its
   radius (touching, not interpenetrating) and at zero velocity (a sphere
   released at rest on a level table stays there);
-* a draw that would put the ball's centre beyond the table's usable top (the
-  top shrunk by the radius) or into a ball already placed is drawn again from
-  a fresh stream `rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)`.
-  Placement on a rectangle is a product of per-axis truncations, so the
+* a draw into a ball already placed is drawn again, continuing the same
+  attempts. Placement on a rectangle is a product of per-axis truncations, so the
   realised relocation is a Gaussian truncated to the table, per axis; its
   variance is `truncated_normal_variance` (docs/closing_the_loop.md). The
   paper's red and yellow balls (spreads 1 and 5 cm) keep the scenario's
@@ -40,51 +40,15 @@ from typing import Sequence
 
 import numpy as np
 
-from dexter_drake.qlearning import rng_stream
-from dexter_drake.sampled_world import (nominal_position, object_position, object_present,
-                                        relocation_variance_m2)
-from dexter_drake.scenario import Scenario, SceneObject
-
-#: Purpose key of the director's redraws (rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)).
-RNG_REDRAW = 21
-
-#: Draws allowed per ball before the director gives up (falls back to the
-#: nearest point on the usable top, and says so in `Placement.clamped`).
-MAX_ATTEMPTS = 200
+from dexter_drake.sampled_world import (DEFAULT_BALL_RADIUS, MAX_ATTEMPTS, RNG_REDRAW,  # noqa: F401
+                                        TableTop, ball_radius, nominal_position, object_present,
+                                        relocated_position, relocation_variance_m2, table_top)
+from dexter_drake.scenario import Scenario
 
 #: Clearance between a resting ball and the table top, m: zero, the sphere
 #: touches the top; point contact then carries its weight with a penetration
 #: of a few micrometres.
 REST_CLEARANCE = 0.0
-
-DEFAULT_BALL_RADIUS = 0.04
-
-
-@dataclasses.dataclass(frozen=True)
-class TableTop:
-    """The region of the table where a ball's centre may be.
-
-    Attributes:
-        centre: [x, y] of the top face's centre, m.
-        half_size: [half length x, half width y] of the top face, m.
-        height: z of the top face, m.
-    """
-
-    centre: tuple[float, float]
-    half_size: tuple[float, float]
-    height: float
-
-    def usable(self, radius: float) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) corners in x, y where a ball of `radius` rests wholly on the top."""
-        c = np.asarray(self.centre, float)
-        h = np.maximum(np.asarray(self.half_size, float) - radius, 0.0)
-        return c - h, c + h
-
-    def contains(self, xy: Sequence[float], radius: float) -> bool:
-        lo, hi = self.usable(radius)
-        p = np.asarray(xy, float)[:2]
-        return bool(np.all(p >= lo) and np.all(p <= hi))
-
 
 @dataclasses.dataclass(frozen=True)
 class Placement:
@@ -105,33 +69,6 @@ class Placement:
     position: tuple[float, float, float]
     attempts: int = 1
     clamped: bool = False
-
-
-def ball_radius(obj: SceneObject) -> float:
-    """A ball's radius, m."""
-    return float(obj.size[0]) if obj.size else DEFAULT_BALL_RADIUS
-
-
-def table_top(scenario: Scenario) -> TableTop | None:
-    """The first table of the scenario, or None (balls then keep the law's z)."""
-    for obj in scenario.objects:
-        if obj.shape == "table":
-            size = obj.size or [0.70, 1.10, 0.04]
-            return TableTop((float(obj.position[0]), float(obj.position[1])),
-                            (0.5 * float(size[0]), 0.5 * float(size[1])), float(obj.position[2]))
-    return None
-
-
-def _draw(scenario: Scenario, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
-    """Draw number `attempt` of the relocation: 0 is the sampled world's own draw."""
-    obj = scenario.objects[index]
-    variance = relocation_variance_m2(obj)
-    if attempt == 0 or variance <= 0.0:
-        return object_position(obj, index, step, seed, trial)
-    p = nominal_position(obj, step)
-    rng = rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)
-    p[:2] += rng.normal(0.0, math.sqrt(variance), 2)
-    return p
 
 
 def scene_at(scenario: Scenario, step: int, seed: int, trial: int,
@@ -158,17 +95,14 @@ def scene_at(scenario: Scenario, step: int, seed: int, trial: int,
             p = nominal_position(obj, step)
             out.append(Placement(obj.name, False, tuple(float(x) for x in p), 0))
             continue
-        attempt, clamped = 0, False
+        attempt = 0
         while True:
-            p = _draw(scenario, index, step, seed, trial, attempt)
-            on_table = top is None or top.contains(p, r)
-            free = all(np.linalg.norm(p[:2] - q[:2]) >= r + rq for q, rq in placed)
-            if on_table and free:
+            # The shared law: the first draw from `attempt` on that lies on the table.
+            p, attempt, clamped = relocated_position(obj, index, step, seed, trial, top, attempt, max_attempts)
+            if clamped or all(np.linalg.norm(p[:2] - q[:2]) >= r + rq for q, rq in placed):
                 break
-            attempt += 1
+            attempt += 1  # overlaps a ball already placed: the director's own redraw
             if attempt >= max_attempts or relocation_variance_m2(obj) <= 0.0:
-                lo, hi = top.usable(r) if top is not None else (p[:2], p[:2])
-                p[:2] = np.clip(p[:2], lo, hi)
                 clamped = True
                 break
         if top is not None:

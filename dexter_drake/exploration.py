@@ -33,6 +33,7 @@ from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_rew
 from dexter_drake.predicate import (Predicate, QuiescenceConfig, initial_state, predicate_of,
                                     quiescence_step, state_symbol)
 from dexter_drake.qlearning import QTable, epsilon_greedy
+from dexter_drake.scenario import Exploration
 
 NOOP = "NOOP"
 
@@ -56,10 +57,16 @@ SURPRISES = ("likelihood", "change", "none")
 RNG_CHOICE = 1
 _P_INDEX = 4  # the predicate's slot in a quiescence-detector state (predicate.py layout)
 
+#: The one set of defaults: the scenario's `exploration:` block (`scenario.Exploration`).
+_DEFAULTS = Exploration()
+
 
 @dataclasses.dataclass(frozen=True)
 class ExplorerConfig:
     """Parameters of a model exploration program.
+
+    Every default but `min_samples` is the scenario's (`scenario.Exploration`, the
+    one place they are set and documented); the notes below say what each means.
 
     Attributes:
         actions: behaviour names; NOOP is appended by `action_names`.
@@ -73,12 +80,12 @@ class ExplorerConfig:
         hold: consecutive quiet executions needed for predicate 1 (1: the
             paper's single test between successive executions).
         reward: name of the intrinsic reward (`intrinsic_reward.make_reward`).
-        q_initial: value of an unvisited (state, action).
+        q_initial: value of an unvisited (state, action) (optimistic initial values).
         min_samples: samples a model needs before it can be quiescent.
         filter_time_constant: time constant of the low-pass filter on the
-            normalised change before the epsilon_m test, in executions (0, the
-            default: no filter, the paper's test between successive executions;
-            1: the filtered rate moves halfway to each new change).
+            normalised change before the epsilon_m test, in executions (0: no
+            filter, the paper's test between successive executions; 1: the
+            filtered rate moves halfway to each new change).
         surprise: how a perceived context turns a quiescent predicate back
             to 0 (one of `SURPRISES`; see `explore_step`).
         surprise_alpha: the "likelihood" test's significance level.
@@ -87,20 +94,20 @@ class ExplorerConfig:
     """
 
     actions: tuple[str, ...]
-    epsilon: float = 0.05
-    rho: float = 0.05
-    epsilon_m: float = 0.1
-    learning_rate: float = 0.5
-    discount: float = 0.0
-    normalisation: str = "running_max"
-    hold: int = 1
-    reward: str = "r_aff"
-    q_initial: float = 0.0
+    epsilon: float = _DEFAULTS.epsilon
+    rho: float = _DEFAULTS.rho
+    epsilon_m: float = _DEFAULTS.epsilon_m
+    learning_rate: float = _DEFAULTS.learning_rate
+    discount: float = _DEFAULTS.discount
+    normalisation: str = _DEFAULTS.normalisation
+    hold: int = _DEFAULTS.hold
+    reward: str = _DEFAULTS.reward
+    q_initial: float = _DEFAULTS.q_initial
     min_samples: int = 2
-    surprise: str = "likelihood"
-    surprise_alpha: float = 1e-4
-    filter_time_constant: float = 0.0
-    quiescence_on: str = "normalised"
+    surprise: str = _DEFAULTS.surprise
+    surprise_alpha: float = _DEFAULTS.surprise_alpha
+    filter_time_constant: float = _DEFAULTS.filter_time_constant
+    quiescence_on: str = _DEFAULTS.quiescence_on
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:

@@ -9,7 +9,8 @@ as plain functions of (scenario, calibration, seed, trial, step):
   k >= appears_after, at its nominal position plus the displacements whose
   `after` <= k, relocated in x and y by a Gaussian of variance
   `relocation_variance_m2(obj)` (m^2 per axis; the scenario may give it as a
-  spread in m) drawn afresh for every step;
+  spread in m) drawn afresh for every step, and drawn again while a ball would
+  lie off the table (`relocated_position`, the law the robot's director shares);
 * the features an action measures immediately before it runs (Sec. III:
   means, velocities, volumes of sigma), with perception noise:
   SEARCHTRACK f_s = [u (2) px, u-dot (2) px/s, gamma_u px^2] and
@@ -55,6 +56,8 @@ FEATURE_NAMES = {
 
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
+#: Purpose key of a relocation's redraws (rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)).
+RNG_REDRAW = 21
 _MAX_DIM = 7
 
 
@@ -217,17 +220,102 @@ def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
     return p
 
 
-def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int) -> np.ndarray:
-    """Where the object is before action `step`: nominal plus a fresh relocation in x, y.
+#: Draws allowed per ball before the law gives up (falls back to the nearest
+#: point on the usable top).
+MAX_ATTEMPTS = 200
 
-    The relocation is rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0,
-    sqrt(variance), 2): the law the physics scenario director shares.
+DEFAULT_BALL_RADIUS = 0.04
+
+
+@dataclasses.dataclass(frozen=True)
+class TableTop:
+    """The region of the table where a ball's centre may be.
+
+    Attributes:
+        centre: [x, y] of the top face's centre, m.
+        half_size: [half length x, half width y] of the top face, m.
+        height: z of the top face, m.
     """
+
+    centre: tuple[float, float]
+    half_size: tuple[float, float]
+    height: float
+
+    def usable(self, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) corners in x, y where a ball of `radius` rests wholly on the top."""
+        c = np.asarray(self.centre, float)
+        h = np.maximum(np.asarray(self.half_size, float) - radius, 0.0)
+        return c - h, c + h
+
+    def contains(self, xy: Sequence[float], radius: float) -> bool:
+        lo, hi = self.usable(radius)
+        p = np.asarray(xy, float)[:2]
+        return bool(np.all(p >= lo) and np.all(p <= hi))
+
+
+def ball_radius(obj: SceneObject) -> float:
+    """A ball's radius, m."""
+    return float(obj.size[0]) if obj.size else DEFAULT_BALL_RADIUS
+
+
+def table_top(scenario: Scenario) -> TableTop | None:
+    """The first table of the scenario, or None (balls are then not bounded)."""
+    for obj in scenario.objects:
+        if obj.shape == "table":
+            size = obj.size or [0.70, 1.10, 0.04]
+            return TableTop((float(obj.position[0]), float(obj.position[1])),
+                            (0.5 * float(size[0]), 0.5 * float(size[1])), float(obj.position[2]))
+    return None
+
+
+def relocation_draw(obj: SceneObject, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
+    """Draw number `attempt` of the object's position before action `step`: nominal plus
+    N(0, variance) in x and y, from rng_stream(seed, trial, step, RNG_RELOCATE, index)
+    (attempt 0) or rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)."""
     p = nominal_position(obj, step)
     variance = relocation_variance_m2(obj)
     if variance > 0.0:
-        p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)
+        if attempt == 0:
+            p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)
+        else:
+            p[:2] += rng_stream(seed, trial, step, RNG_REDRAW, index, attempt).normal(0.0, math.sqrt(variance), 2)
     return p
+
+
+def relocated_position(obj: SceneObject, index: int, step: int, seed: int, trial: int, top: TableTop | None,
+                       start: int = 0, max_attempts: int = MAX_ATTEMPTS) -> tuple[np.ndarray, int, bool]:
+    """The relocation law of both worlds: the first draw from `start` on whose ball lies on the table.
+
+    The paper places the balls "in random locations on the table" (Sec. IV-A):
+    a ball's draw beyond the table's usable top is drawn again, so each axis's
+    relocation is a Gaussian truncated to the table. Objects other than balls,
+    and scenes without a table, keep the first draw.
+
+    Returns:
+        (position, the attempt used, clamped: no draw fitted within
+        `max_attempts`, or the object has no variance and is off the table, so
+        the last draw was moved to the nearest usable point).
+    """
+    attempt = start
+    while True:
+        p = relocation_draw(obj, index, step, seed, trial, attempt)
+        if top is None or obj.shape != "ball":
+            return p, attempt, False
+        r = ball_radius(obj)
+        if top.contains(p, r):
+            return p, attempt, False
+        attempt += 1
+        if attempt >= max_attempts or relocation_variance_m2(obj) <= 0.0:
+            lo, hi = top.usable(r)
+            p[:2] = np.clip(p[:2], lo, hi)
+            return p, attempt, True
+
+
+def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int,
+                    top: TableTop | None = None) -> np.ndarray:
+    """Where the object is before action `step` under the shared law (`relocated_position`);
+    `top`: the scenario's table (None: not bounded)."""
+    return relocated_position(obj, index, step, seed, trial, top)[0]
 
 
 def _camera_frame(cam: CameraCalibration) -> tuple[np.ndarray, np.ndarray]:
@@ -312,6 +400,7 @@ class SampledWorld:
         self.calibration = calibration
         self.behaviours = tuple(behaviours)
         self._parsed = [parse_behaviour(b) for b in self.behaviours]
+        self._top = table_top(scenario)
         self._objects = []
         for schema, colour in self._parsed:
             idx = next((i for i, o in enumerate(scenario.objects) if o.colour == colour), None)
@@ -323,7 +412,13 @@ class SampledWorld:
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
 
     def _position(self, index: int, step: int, seed: int, trial: int) -> np.ndarray:
-        return object_position(self.scenario.objects[index], index, step, seed, trial)
+        return self._positions(index, int(step), int(seed), int(trial))
+
+    @functools.lru_cache(maxsize=64)
+    def _positions(self, index: int, step: int, seed: int, trial: int) -> np.ndarray:
+        p = object_position(self.scenario.objects[index], index, step, seed, trial, self._top)
+        p.flags.writeable = False
+        return p
 
     def feature_dim(self, action: int) -> int:
         return FEATURE_DIMS[self._parsed[action][0]]

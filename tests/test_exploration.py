@@ -82,7 +82,7 @@ def test_filtered_quiescence_and_likelihood_surprise():
 
 
 def test_changes_are_normalised_to_the_running_maximum_over_models():
-    config = ExplorerConfig(("A", "B"), epsilon=0.0, normalisation="running_max")
+    config = ExplorerConfig(("A", "B"), epsilon=0.0, normalisation="running_max", q_initial=0.0)
     dut = initial_explorer_state(config)
     dut, rec = _step(dut, config, 0, True, 2.0, 2, defined=(True, True))
     assert rec.change == pytest.approx([1.0, 0.0]) and rec.reward == pytest.approx(0.95)
@@ -93,7 +93,8 @@ def test_changes_are_normalised_to_the_running_maximum_over_models():
 
 
 def test_q_update_on_a_two_state_example_by_hand():
-    config = ExplorerConfig(("A",), epsilon=0.0, learning_rate=0.5, discount=0.9, normalisation="none")
+    config = ExplorerConfig(("A",), epsilon=0.0, learning_rate=0.5, discount=0.9, normalisation="none",
+                            q_initial=0.0)
     dut = initial_explorer_state(config)
     # X --A (fails: reward -0.05)--> X: Q(X,A) = 0.5 * (-0.05 + 0.9 * max(0, 0)) = -0.025.
     dut, _ = _step(dut, config, 0, False, math.nan, 0)
@@ -166,3 +167,20 @@ def test_diagram_graph_shows_the_port_contract():
     text = dut.GetGraphvizString()
     for port in ("action_request", "action_outcome", "report", "normaliser", "change_scale"):
         assert port in text
+
+
+def test_one_set_of_exploration_defaults():
+    """ExplorerConfig's defaults are the scenario's `exploration:` block's, field by field."""
+    import dataclasses
+
+    from dexter_drake.app.run_config import explorer_config
+    from dexter_drake.scenario import Exploration, resolve_scenario
+
+    config = ExplorerConfig(("A",))
+    shared = [f.name for f in dataclasses.fields(Exploration) if hasattr(config, f.name)]
+    assert len(shared) >= 12
+    for name in shared:
+        assert getattr(config, name) == getattr(Exploration(), name), name
+    scenario = resolve_scenario("table")
+    from_scenario, _ = explorer_config(scenario)
+    assert from_scenario == dataclasses.replace(config, actions=from_scenario.actions)

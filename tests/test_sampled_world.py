@@ -8,7 +8,8 @@ import pytest
 
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import (FEATURE_DIMS, OutcomeRecord, SampledWorld, fit_calibration,
-                                        load_calibration, paper_calibration, relocation_variance_m2)
+                                        ball_radius, load_calibration, paper_calibration,
+                                        relocation_variance_m2, table_top)
 from dexter_drake.scenario import resolve_scenario
 
 
@@ -17,16 +18,21 @@ def _world(name="three-objects"):
     return SampledWorld(scenario, paper_calibration(), scenario.behaviours), scenario
 
 
-def test_relocation_has_the_scenario_variance():
+def test_relocation_has_the_scenario_variance_truncated_to_the_table():
+    from dexter_drake.director import expected_relocation_variance
+
     dut, scenario = _world()
+    top = table_top(scenario)
     for action, obj in enumerate(scenario.objects[1:]):
         xy = np.array([dut.features(action, k, seed=1, trial=0)[:2] for k in range(3000)])
         noise = paper_calibration().reachtouch.noise[0] ** 2
         variance = relocation_variance_m2(obj)
         assert variance == pytest.approx(obj.relocation_variance ** 2)  # the paper's spreads, in m
-        np.testing.assert_allclose(xy.var(axis=0), variance + noise, rtol=0.1)
-        np.testing.assert_allclose(xy.mean(axis=0), obj.position[:2],
-                                   atol=4 * np.sqrt((variance + noise) / 3000))
+        expected = np.array(expected_relocation_variance(scenario, obj.name))
+        np.testing.assert_allclose(xy.var(axis=0), expected + noise, rtol=0.1)
+        assert all(top.contains(dut._position(action + 1, k, 1, 0), ball_radius(obj)) for k in range(3000))
+    # The widest spread is the one the table bounds (the test above can fail without the law).
+    assert expected[0] < 0.6 * relocation_variance_m2(obj)
 
 
 def test_appearance_and_displacement():
