@@ -42,7 +42,11 @@ PRIORS = ("pseudo", "replace")
 #:   "geometric": det(C)^(1/d), the geometric mean of the eigenvalues.
 #:   "frobenius": the Frobenius norm of C.
 #:   "std_sum":   sum of the per-dimension standard deviations sqrt(C_ii).
-MAGNITUDES = ("trace", "geometric", "frobenius", "std_sum")
+#:   "log_trace": the logarithm of the trace, so that Sigma-dot is the relative
+#:                change log(tr C_n / tr C_{n-1}): scale-free, each model's
+#:                change measured against its own variance (a reading of the
+#:                mechanism, docs/interpretation.md).
+MAGNITUDES = ("trace", "geometric", "frobenius", "std_sum", "log_trace")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +90,9 @@ def variance_magnitude(covariance: np.ndarray, kind: str = "trace") -> float:
     c = np.asarray(covariance, dtype=float)
     if kind == "trace":
         return float(np.trace(c))
+    if kind == "log_trace":
+        t = float(np.trace(c))
+        return math.log(t) if t > 0.0 else math.log(np.finfo(float).tiny)
     if kind == "frobenius":
         return float(np.linalg.norm(c))
     if kind == "std_sum":

@@ -42,8 +42,11 @@ NOOP = "NOOP"
 #:   "running_max_data": the same, but the change from the prior to the first
 #:       data estimate (a model's first `min_samples` updates) does not enter
 #:       the maximum (it is capped at 1).
+#:   "per_model": each model's change over its own largest change so far (a
+#:       reading of the mechanism: a model's quiescence follows its own variance,
+#:       never another model's maximum; docs/interpretation.md).
 #:   "none": no normalisation (raw model units).
-NORMALISATIONS = ("running_max", "running_max_data", "none")
+NORMALISATIONS = ("running_max", "running_max_data", "per_model", "none")
 
 #: How the perceived context can turn a quiescent model's predicate back to 0
 #: (paper: the robot is "surprised" when the red ball's "location varies from
@@ -152,6 +155,8 @@ class ExplorerState:
         last_quiescence_execution: per model, executions of its action at its
             latest transition to 1 (-1: none yet). If the model is quiescent
             at the end of a trial, this counts the executions it took to settle.
+        model_normaliser: per model, its own running max |raw Sigma-dot| (the
+            "per_model" normalisation; zeros: none yet).
     """
 
     q: QTable
@@ -164,12 +169,17 @@ class ExplorerState:
     first_quiescence_execution: np.ndarray
     first_quiescence_step: np.ndarray
     last_quiescence_execution: np.ndarray
+    model_normaliser: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.model_normaliser is None:
+            self.model_normaliser = np.zeros(self.detectors.shape[0])
 
     def copy(self) -> "ExplorerState":
         return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
                              self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
-                             self.last_quiescence_execution.copy())
+                             self.last_quiescence_execution.copy(), self.model_normaliser.copy())
 
     def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
         return _predicates(self.detectors, defined)
@@ -282,6 +292,10 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         if model_count > config.min_samples:
             new.normaliser = max(new.normaliser, raw)
         change = min(raw / new.normaliser, 1.0) if new.normaliser > 0.0 else 1.0
+    elif updated and config.normalisation == "per_model":
+        new.normaliser = max(new.normaliser, raw)
+        new.model_normaliser[a] = max(new.model_normaliser[a], raw)
+        change = raw / new.model_normaliser[a] if new.model_normaliser[a] > 0.0 else 0.0
     else:
         change = raw
     changes = np.zeros(n)
@@ -305,10 +319,11 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
-    scale = 1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else new.normaliser
     for i, p in enumerate(preds):
         if p != Predicate.QUIESCENT:
             continue
+        scale = (1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else
+                 new.model_normaliser[i] if config.normalisation == "per_model" else new.normaliser)
         if config.surprise == "change" and predicted is not None and scale > 0.0:
             c = float(predicted[i])
             if math.isfinite(c) and abs(c) / scale > config.epsilon_m:

@@ -73,8 +73,11 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             before = models[a].magnitude
             raw = models[a].update(out.features)
             count = models[a].count
-        predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
-        context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        # explore_step reads only the surprise test's own input; the other is not computed.
+        predicted = ([m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
+                     if config.surprise == "change" else None)
+        context_p = ([m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
+                     if config.surprise == "likelihood" else None)
         was_quiet = a < n and state.detectors[a][4] == Predicate.QUIESCENT
         normaliser = state.normaliser
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,

@@ -184,3 +184,30 @@ def test_one_set_of_exploration_defaults():
     scenario = resolve_scenario("table")
     from_scenario, _ = explorer_config(scenario)
     assert from_scenario == dataclasses.replace(config, actions=from_scenario.actions)
+
+
+def test_per_model_normalisation_by_hand():
+    """Each model's change over its own largest change: B's small changes stay large for B."""
+    config = ExplorerConfig(("A", "B"), epsilon=0.0, normalisation="per_model", filter_time_constant=0.0)
+    dut = initial_explorer_state(config)
+    dut, rec = _step(dut, config, 0, True, 8.0, 2, defined=(True, True))
+    assert rec.change == pytest.approx([1.0, 0.0])
+    dut, rec = _step(dut, config, 1, True, 0.4, 2, defined=(True, True))
+    assert rec.change == pytest.approx([0.0, 1.0])  # running_max would give 0.05: quiescent
+    dut, rec = _step(dut, config, 1, True, 0.2, 3, defined=(True, True))
+    assert rec.change == pytest.approx([0.0, 0.5]) and rec.predicates[1] == Predicate.TRANSIENT
+    dut, rec = _step(dut, config, 1, True, 0.02, 4, defined=(True, True))
+    assert rec.change == pytest.approx([0.0, 0.05]) and rec.predicates[1] == Predicate.QUIESCENT
+    assert list(dut.model_normaliser) == [8.0, 0.4] and dut.normaliser == 8.0
+
+
+def test_log_trace_magnitude_is_the_relative_change():
+    from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
+
+    dut = GaussianAffordanceModel(2, ModelConfig(magnitude="log_trace"))
+    ref = GaussianAffordanceModel(2, ModelConfig(magnitude="trace"))
+    rng = np.random.default_rng(0)
+    for x in rng.normal(0, 3, (6, 2)):
+        before = ref.magnitude
+        ref.update(x)
+        assert dut.update(x) == pytest.approx(math.log(ref.magnitude / before))

@@ -10,12 +10,16 @@ from dexter_drake.sampled_world import paper_calibration
 from dexter_drake.scenario import resolve_scenario
 
 
-@pytest.mark.parametrize("experiment, seed, trial", [("three-objects", 0, 0), ("three-objects", 7, 3),
-                                                     ("novel-surprise", 2, 1), ("table", 5, 2)])
-def test_plain_loop_equals_the_diagram_step_for_step(experiment, seed, trial):
+@pytest.mark.parametrize("experiment, seed, trial, overrides", [
+    ("three-objects", 0, 0, {}), ("three-objects", 7, 3, {}), ("novel-surprise", 2, 1, {}), ("table", 5, 2, {}),
+    ("novel-surprise", 4, 0, {"surprise": "change"}),
+    ("three-objects", 6, 2, {"surprise": "none", "normalisation": "running_max_data"}),
+    ("three-objects", 8, 1, {"normalisation": "per_model"}), ("novel-surprise", 9, 0, {"magnitude": "log_trace"})])
+def test_plain_loop_equals_the_diagram_step_for_step(experiment, seed, trial, overrides):
+    from dexter_drake.app.run_config import apply_overrides
     from dexter_drake.diagrams.sampled_exploration import run_trial
 
-    scenario = resolve_scenario(experiment)
+    scenario = apply_overrides(resolve_scenario(experiment), overrides)
     config, model_config = explorer_config(scenario)
     cal = paper_calibration()
     actions = 60 if experiment == "novel-surprise" else 40

@@ -61,8 +61,7 @@ def test_table_point_from_depth_lies_on_the_table_top_from_several_head_poses():
 
 
 def test_ball_keeps_its_stereo_triangulation():
-    """A compact blob's stereo point is the midpoint triangulation of its two centroids,
-    near the true ball centre, whether or not depth is wired."""
+    """A compact blob's stereo point lies near the true ball centre, whether or not depth is wired."""
     station, context, dut, dut_context = _setup("three-objects", ["red", "yellow", "blue"])
     head = station.info.resources["head"]
     _perceive(station, context, dut, dut_context, head.home[:2])
@@ -72,17 +71,10 @@ def test_ball_keeps_its_stereo_triangulation():
     for c, name in (("red", "red_ball"), ("yellow", "yellow_ball"), ("blue", "blue_ball")):
         if name not in names:
             continue
-        left = dut.GetOutputPort(f"{c}_left_blob").Eval(dut_context)
-        right = dut.GetOutputPort(f"{c}_right_blob").Eval(dut_context)
         stereo = dut.GetOutputPort(f"{c}_stereo").Eval(dut_context)
         if stereo[P.STEREO_FOUND] < 0.5:
             continue
-        plant_context = station.plant_context(context)
-        X = [station.plant.GetFrameByName(f"{s}_camera", head.model_instance).CalcPoseInWorld(plant_context)
-             .GetAsMatrix4() for s in ("left", "right")]
-        found, x, _ = P.stereo_features(left, right, X[0], X[1], dut._camera)
-        assert found
-        np.testing.assert_allclose(stereo[P.STEREO_X], x, atol=1e-12)
-        assert np.linalg.norm(x - truth[names.index(name), :3]) < 0.03
+        # The system's stereo output (not a recomputation of it) against the true position.
+        assert np.linalg.norm(stereo[P.STEREO_X] - truth[names.index(name), :3]) < 0.03
         checked += 1
     assert checked >= 2

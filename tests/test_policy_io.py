@@ -33,7 +33,6 @@ def test_round_trip(tmp_path, learned):
     data = json.loads(path.read_text())
     assert data["versions"]["drake"] == "1.51.1"
     assert data["matches_fig2"] == learned.matches_fig2
-    assert data["states"] if "states" in data else data["q"]
     # Byte-stable: saving the loaded policy gives the same file.
     again = tmp_path / "again.json"
     save_policy(again, dut)

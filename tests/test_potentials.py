@@ -27,15 +27,17 @@ def test_gradient_is_analytic_and_exact(fn):
 
 
 def test_quadratic_potential_has_a_single_minimum():
+    """Zero value and gradient at the reference only; everywhere else the gradient points away
+    from the reference (so no other stationary point, and descent reaches the reference)."""
     ref = np.array([0.3, -0.1])
+    phi, grad = pot.reach_potential(ref, ref)
+    assert phi == pytest.approx(0.0, abs=1e-15) and np.allclose(grad, 0.0, atol=1e-12)
     grid = np.stack(np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41)), -1).reshape(-1, 2)
-    phis = np.array([pot.reach_potential(y, ref)[0] for y in grid])
-    grads = np.array([pot.reach_potential(y, ref)[1] for y in grid])
-    stationary = np.linalg.norm(grads, axis=1) < 1e-9
-    # The only stationary point of the grid is the reference itself (a minimum).
-    assert stationary.sum() <= 1
-    assert phis.min() == pytest.approx(pot.reach_potential(grid[np.argmin(phis)], ref)[0])
-    assert np.linalg.norm(grid[np.argmin(phis)] - ref) < 0.05
+    grid = grid[np.linalg.norm(grid - ref, axis=1) > 1e-6]
+    for y in grid:
+        phi, grad = pot.reach_potential(y, ref)
+        assert phi > 0.0
+        assert grad @ (y - ref) > 0.0
 
 
 def test_joint_limit_potential_is_minimal_at_mid_range():

@@ -213,3 +213,57 @@ def table(rows: Sequence[Mapping], markdown: bool = False) -> str:
         return "\n".join(lines)
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip() for line in (head, *body))
+
+
+# -- tuning and ablation ---------------------------------------------------------
+
+#: The readings of the mechanism (issue 12, point 4): named `exploration:` overrides, in the
+#: declared order of preference (earlier wins a tie). "shared_max" is the paper's sentence read
+#: literally (one running maximum over all models).
+READINGS: dict[str, dict[str, str]] = {
+    "shared_max": {},
+    "per_model_max": {"normalisation": "per_model"},
+    "max_from_data": {"normalisation": "running_max_data"},
+    "scale_free": {"magnitude": "log_trace", "normalisation": "none"},
+}
+
+#: Stage 2 of the tuning: initial Q and the rate filter, with the stage-1 reading; in the
+#: declared order of preference (the literal values first).
+Q_AND_FILTER: tuple[dict[str, str], ...] = tuple(
+    {"q_initial": q, "filter_time_constant": f} for f in ("0", "1") for q in ("0", "0.2", "0.3"))
+
+
+def tuning_score(rows: Sequence[Mapping]) -> tuple[int, int]:
+    """The criterion declared in docs/interpretation.md before the choice: first the number of
+    claims judged "reproduced", then the seeds holding summed over all claims (higher is better)."""
+    return (sum(r["verdict"] == "reproduced" for r in rows), sum(int(r["seeds_holding"]) for r in rows))
+
+
+def ablation(candidates: Mapping[str, Mapping[str, str]], seeds: Sequence[int], trials: int = 25,
+             actions: int = 100, jobs: int = 1, base: Mapping[str, str] | None = None,
+             show_progress: bool = True) -> dict:
+    """Claims of every candidate (overrides on top of `base`) on `seeds`; the best by `tuning_score`,
+    ties to the earlier candidate."""
+    rows = {}
+    for name, over in candidates.items():
+        merged = {**dict(base or {}), **dict(over)}
+        if show_progress:
+            print(f"ablation: {name} {merged}", file=sys.stderr)
+        result = run_claims(list(EXPERIMENTS), seeds, "sampled", trials, actions, jobs, None, merged,
+                            show_progress=False)
+        rows[name] = {"overrides": merged, "score": list(tuning_score(result["claims"])),
+                      "claims": result["claims"], "mechanism": result["mechanism"]}
+    best = max(rows, key=lambda n: (tuple(rows[n]["score"]), -list(rows).index(n)))
+    return {"seeds": list(map(int, seeds)), "trials": trials, "actions": actions, "best": best, "rows": rows}
+
+
+def tune(seeds: Sequence[int], trials: int = 25, actions: int = 100, jobs: int = 1,
+         show_progress: bool = True) -> dict:
+    """The declared two-stage tuning: the reading first (at the shipped Q and filter), then initial
+    Q and the filter with that reading. Returns both stages and the chosen overrides."""
+    stage1 = ablation(READINGS, seeds, trials, actions, jobs, show_progress=show_progress)
+    reading = READINGS[stage1["best"]]
+    named = {"q{q_initial}_tau{filter_time_constant}".format(**c): c for c in Q_AND_FILTER}
+    stage2 = ablation(named, seeds, trials, actions, jobs, base=reading, show_progress=show_progress)
+    return {"stage1_readings": stage1, "stage2_q_and_filter": stage2,
+            "chosen": {**reading, **named[stage2["best"]]}, "chosen_reading": stage1["best"]}

@@ -23,6 +23,8 @@ def _cmd_claims(args: argparse.Namespace) -> int:
     from dexter_drake.app.run_config import EXPERIMENTS
 
     seeds = parse_seeds(args.seeds)
+    if args.ablation:
+        return _ablation(args, seeds)
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     command = (f"dexter-drake claims --experiment {args.experiment} --seeds {args.seeds} --trials {args.trials} "
                f"--actions {args.actions} --mode {args.mode}"
@@ -32,6 +34,28 @@ def _cmd_claims(args: argparse.Namespace) -> int:
     print(table(result["claims"]))
     if args.out is not None:
         print(f"wrote {Path(args.out) / 'claims.json'}")
+    return 0
+
+
+def _ablation(args: argparse.Namespace, seeds) -> int:
+    """--ablation readings|tuning: every candidate's claims on the seeds, to DIR/ablation.json."""
+    from dexter_drake.app.claims import READINGS, _finite, ablation, table, tune
+    from dexter_drake.atomic_io import write_json
+
+    if args.ablation == "tuning":
+        result = tune(seeds, args.trials, args.actions, args.jobs, show_progress=not args.quiet)
+        stages = (result["stage1_readings"], result["stage2_q_and_filter"])
+    else:
+        result = ablation(READINGS, seeds, args.trials, args.actions, args.jobs, show_progress=not args.quiet)
+        stages = (result,)
+    for stage in stages:
+        for name, row in stage["rows"].items():
+            print(f"== {name} {row['overrides']} score {row['score']}")
+            print(table(row["claims"]))
+        print(f"best: {stage['best']}")
+    if args.out is not None:
+        write_json(Path(args.out) / f"ablation_{args.ablation}.json", _finite(result))
+        print(f"wrote {Path(args.out) / f'ablation_{args.ablation}.json'}")
     return 0
 
 
@@ -50,5 +74,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", type=Path, default=None, help="folder for claims.json (default: print only)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an exploration field (an ablation row), repeatable")
+    p.add_argument("--ablation", default=None, choices=("readings", "tuning"),
+                   help="instead of one run: every reading of the mechanism (readings), or the declared "
+                   "two-stage tuning of the reading, initial Q and the rate filter (tuning); sampled mode, "
+                   "all experiments; writes DIR/ablation_<name>.json")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_claims)
