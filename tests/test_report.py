@@ -86,3 +86,23 @@ def test_orderings_of_each_experiment_and_their_agreement():
     assert orderings_agree("novel-surprise", novel, flat) == {"novel_blue_selected_over_red": False,
                                                               "surprise_red_selected_more": True,
                                                               "surprise_reward_rises": None}
+
+
+def test_report_shows_claims_and_rebuilds_from_the_committed_copies(tmp_path):
+    claims_dir = tmp_path / "held-out"
+    claims_dir.mkdir()
+    row = {"id": "three.order", "paper": None, "estimate": 1.5, "ci_low": 1.1, "ci_high": 1.8,
+           "seeds_holding": 19, "seeds": 20, "p_value": 1e-5, "verdict": "reproduced"}
+    (claims_dir / "claims.json").write_text(json.dumps([row]))
+    (claims_dir / "run.json").write_text(json.dumps({"command": "dexter-drake claims --seeds 0-19", "mode": "sampled",
+                                                     "seeds": list(range(20)), "trials": 25, "actions": 100}))
+    order = ["REACHTOUCH(red)", "REACHTOUCH(yellow)", "REACHTOUCH(blue)"]
+    folders = {"sampled": _folder(tmp_path, "sampled", _summary("sampled", order, [6.5, 19.0, 26.0]))}
+    out = tmp_path / "docs" / "results.md"
+    first = write_report(folders, out, {"held-out": claims_dir})
+    assert "| three.order | - | 1.5 [1.1, 1.8] | 19/20 | 1e-05 | reproduced |" in first
+    assert "`dexter-drake claims --seeds 0-19`" in first and str(tmp_path) not in first
+    assert (tmp_path / "docs" / "results" / "claims" / "held-out" / "claims.json").is_file()
+    assert (tmp_path / "docs" / "results" / "sampled" / "three-objects" / "summary.json").is_file()
+    again = write_report({}, out)  # from the copies beside the report alone
+    assert again == first

@@ -1,6 +1,6 @@
 """`dexter-drake report`: docs/results.md from result folders; the `exploration` graph target.
 
-    dexter-drake report [--sampled DIR] [--paper DIR] [--physics DIR] [--out docs/results.md]
+    dexter-drake report [--sampled DIR] [--paper DIR] [--physics DIR] [--claims DIR ...] [--out docs/results.md]
     dexter-drake graph exploration [--scenario three-objects] --out FILE.svg
 
 Each DIR is an `--out` folder of `dexter-drake reproduce` in that mode. See
@@ -36,7 +36,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from dexter_drake.app.report import write_report
 
     folders = {m: getattr(args, m) for m in ("sampled", "paper", "physics") if getattr(args, m)}
-    write_report(folders, args.out)
+    claims = {Path(c).name: c for c in args.claims}
+    write_report(folders, args.out, claims)
     print(f"wrote {args.out}")
     return 0
 
@@ -48,5 +49,8 @@ def register(subparsers) -> None:
     p.add_argument("--sampled", type=Path, default=None, help="a `reproduce --mode sampled --out` folder")
     p.add_argument("--paper", type=Path, default=None, help="a `reproduce --mode paper --out` folder")
     p.add_argument("--physics", type=Path, default=None, help="a `reproduce --mode physics --out` folder")
-    p.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the Markdown file to write")
+    p.add_argument("--claims", type=Path, action="append", default=[],
+                   help="a `dexter-drake claims --out` folder (repeatable; named by its folder name)")
+    p.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the Markdown file to write "
+                   "(with no folder given, rebuilt from the runs committed beside it)")
     p.set_defaults(func=_cmd_report)

@@ -1,7 +1,12 @@
 """`docs/results.md` from result folders: sampled, paper-mode and physics runs beside the paper.
 
 Each result folder is an `--out` folder of `dexter-drake reproduce` (one
-sub-folder per experiment holding `summary.json` and `fig_*.png`). The report
+sub-folder per experiment holding `summary.json` and `fig_*.png`); each claims
+folder an `--out` folder of `dexter-drake claims` (`claims.json`, `run.json`,
+optionally `mechanism.json` and `ablation_*.json`). Their summaries, claims and
+figures are copied under `docs/results/` beside the report, so the committed
+report cites only committed files, and with no folder given the report is
+rebuilt from those copies (`dexter-drake report`). The report
 puts, per experiment, the paper's reported figures (`run_config.PAPER`) beside
 each mode's measured ones, the physics costs (wall time per action, real-time
 factor, MMI success rates), whether physics shows the sampled world's
@@ -20,6 +25,7 @@ from dexter_drake.atomic_io import write_bytes, write_text
 from dexter_drake.errors import ConfigError
 
 MODES_ORDER = ("sampled", "paper", "physics")
+RUN_FILES = ("claims.json", "run.json", "mechanism.json", "ablation_readings.json", "ablation_tuning.json")
 EXPERIMENTS = ("table", "three-objects", "novel-surprise")
 FIGURES = ("fig_reward.png", "fig_variance_change.png", "fig_quiescence.png")
 
@@ -146,15 +152,96 @@ def _orderings_agree(experiment: str, runs: Mapping[str, dict]) -> str | None:
     return "no (" + "; ".join(parts) + ")"
 
 
+def load_claims(folder: str | Path, flag: str = "--claims") -> dict[str, Any]:
+    """{file stem: parsed JSON} of a claims folder (claims.json and run.json required)."""
+    root = Path(folder)
+    if not (root / "claims.json").is_file() or not (root / "run.json").is_file():
+        raise ConfigError(str(root), flag, "no claims.json and run.json (a `dexter-drake claims --out` folder)")
+    out = {}
+    for name in RUN_FILES:
+        path = root / name
+        if path.is_file():
+            try:
+                out[Path(name).stem] = json.loads(path.read_text())
+            except (OSError, ValueError) as e:
+                raise ConfigError(str(path), flag, f"unreadable: {e}") from None
+    return out
+
+
+def _claims_section(claims_runs: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The claims tables (one per claims run), the mechanism and the ablation rows."""
+    from dexter_drake.app.claims import table
+
+    if not claims_runs:
+        return []
+    lines = ["## The claims over many seeds", "",
+             "Each claim of Hart (2009) measured on every seed's run (one seed: 25 trials x 100 actions, the "
+             "paper's experiment), the estimate the mean over seeds with its 95 % bootstrap interval (over "
+             "seeds; over trials for a one-seed run), the seeds in which it holds, the one-sided test of its "
+             "direction (Wilcoxon over seeds, Holm-corrected over the run's claims) and the verdict "
+             "(`dexter_drake/claims.py`, `dexter_drake/claims_stats.py`; rules in docs/interpretation.md).", ""]
+    for name, data in claims_runs.items():
+        run = data["run"]
+        lines += [f"### {name}: {run['mode']} mode, seeds {_seed_text(run['seeds'])}, {run['trials']} trials x "
+                  f"{run['actions']} actions", "", f"`{run['command']}`", "", table(data["claims"], markdown=True), ""]
+        mech = data.get("mechanism")
+        if mech:
+            lines += ["Quiescence events (first quiescence of each model in each trial): the share caused by the "
+                      "shared normaliser (another model set the running maximum and the change over the model's "
+                      "own largest change exceeds epsilon_m), the mean sample count, the share at the model's "
+                      "second sample.", "", "| experiment | model | first events | by the normaliser | own "
+                      "convergence | mean samples | at 2nd sample |", "|---|---|---|---|---|---|---|"]
+            for exp, models in mech.items():
+                for m, r in models.items():
+                    lines.append(f"| {exp} | {m} | {r['first_events']} | {_fmt(r['share_by_normaliser_first'])} | "
+                                 f"{_fmt(r['share_own_convergence_first'])} | {_fmt(r['first_count_mean'])} | "
+                                 f"{_fmt(r['first_at_second_sample'])} |")
+            lines.append("")
+        for key in ("ablation_readings", "ablation_tuning"):
+            if key in data:
+                lines += _ablation_lines(key, data[key])
+    return lines
+
+
+def _seed_text(seeds: list[int]) -> str:
+    return f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", ".join(map(str, seeds))
+
+
+_ABLATION_CLAIMS = ("table.habituation", "three.habituation", "three.order", "three.counts.red",
+                    "three.counts.yellow", "three.counts.blue", "novel.novelty", "novel.surprise")
+
+
+def _ablation_lines(key: str, data: Mapping) -> list[str]:
+    stages = ([("readings of the mechanism", data)] if key == "ablation_readings" else
+              [("stage 1, the reading", data["stage1_readings"]),
+               ("stage 2, initial Q and the rate filter", data["stage2_q_and_filter"])])
+    lines = []
+    for title, stage in stages:
+        lines += [f"Ablation, {title} (seeds {_seed_text(stage['seeds'])}; estimate [95 % CI] and verdict; "
+                  f"score: claims reproduced, (claim, seed) pairs holding; best: **{stage['best']}**):", "",
+                  "| row | overrides | score | " + " | ".join(_ABLATION_CLAIMS) + " |",
+                  "|---|---|---|" + "---|" * len(_ABLATION_CLAIMS)]
+        for name, row in stage["rows"].items():
+            by_id = {c["id"]: c for c in row["claims"]}
+            cells = []
+            for cid in _ABLATION_CLAIMS:
+                c = by_id.get(cid)
+                cells.append("–" if c is None else f"{_fmt(c['estimate'])} [{_fmt(c['ci_low'])}, "
+                             f"{_fmt(c['ci_high'])}] {c['verdict']}")
+            over = ", ".join(f"{k}={v}" for k, v in row["overrides"].items()) or "(shipped)"
+            lines.append(f"| {name} | {over} | {row['score'][0]}, {row['score'][1]} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tuple[str, str], list[str]],
-           sources: Mapping[str, str]) -> str:
+           sources: Mapping[str, str], claims_runs: Mapping[str, Mapping[str, Any]] | None = None) -> str:
     """The Markdown text of the report."""
     from dexter_drake.app.run_config import PAPER
 
     lines = ["# Results: the paper's three experiments in three worlds", "",
-             "Generated by `dexter-drake report` from result folders "
-             + ", ".join(f"`{m}`: `{sources[m]}`" for m in MODES_ORDER if m in sources) + ".",
-             "Do not edit by hand; rerun the command.", "",
+             "Generated by `dexter-drake report` from the runs committed under `docs/results/` (each named "
+             "below by the command that made it). Do not edit by hand; rerun the command.", "",
              "* **sampled**: every trial in the sampled world (the paper's \"realistic Dexter simulator\", "
              "shipped calibration).",
              "* **paper**: the paper's protocol: trial 0 on the simulated robot, the sampled world refitted "
@@ -175,7 +262,8 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
         lines.append("")
         lines.append("Runs: " + "; ".join(
             f"`dexter-drake reproduce --experiment {exp} --mode {m} --trials {r['trials']} --actions "
-            f"{r['actions']} --seed {r['seed']}`" for m, r in runs.items()) + ".")
+            f"{r['actions']} --seed {r['seed']}` (`docs/results/{m}/{exp}/summary.json`)"
+            for m, r in runs.items()) + ".")
         lines.append("")
         agree = _orderings_agree(exp, runs)
         if agree is not None:
@@ -206,33 +294,53 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
             if figs:
                 lines.append(f"{m}: " + " ".join(f"![{exp} {m} {Path(f).stem}]({f})" for f in figs))
                 lines.append("")
+    lines += _claims_section(claims_runs or {})
     return "\n".join(lines).rstrip() + "\n"
 
 
-def write_report(folders: Mapping[str, str | Path], out: str | Path) -> str:
-    """Writes the report (and copies of the figures beside it); returns the Markdown.
+def _copy(src: Path, dest: Path) -> None:
+    if src.resolve() != dest.resolve():
+        write_bytes(dest, src.read_bytes())
+
+
+def write_report(folders: Mapping[str, str | Path], out: str | Path,
+                 claims: Mapping[str, str | Path] | None = None) -> str:
+    """Writes the report (and copies of the summaries, figures and claims beside it); returns the Markdown.
 
     Args:
         folders: {mode: result folder} for any of "sampled", "paper", "physics".
-        out: the Markdown file, e.g. docs/results.md; figures go to
-            <out stem>/<mode>/<experiment>/ next to it.
+        out: the Markdown file, e.g. docs/results.md; copies go to <out stem>/<mode>/<experiment>/
+            and <out stem>/claims/<name>/ next to it.
+        claims: {name: `dexter-drake claims --out` folder}.
+        With neither folders nor claims, the report is rebuilt from those copies.
     """
-    if not folders:
-        raise ConfigError("<command line>", "--sampled/--paper/--physics", "give at least one result folder")
-    runs = {m: load_summaries(f, f"--{m}") for m, f in folders.items()}
     out = Path(out)
+    home = out.parent / out.stem
+    claims = dict(claims or {})
+    if not folders and not claims:
+        folders = {m: home / m for m in MODES_ORDER if (home / m).is_dir() and any((home / m).glob("*/summary.json"))}
+        claims = {p.name: p for p in sorted((home / "claims").glob("*")) if (p / "claims.json").is_file()}
+    if not folders and not claims:
+        raise ConfigError("<command line>", "--sampled/--paper/--physics/--claims",
+                          f"give at least one result folder (none committed under {home})")
+    runs = {m: load_summaries(f, f"--{m}") for m, f in folders.items()}
+    claims_runs = {name: load_claims(f) for name, f in claims.items()}
     figures: dict[tuple[str, str], list[str]] = {}
     for m, folder in folders.items():
         for exp in runs[m]:
             rel = []
+            _copy(Path(folder) / exp / "summary.json", home / m / exp / "summary.json")
             for name in FIGURES:
                 src = Path(folder) / exp / name
                 if src.is_file():
-                    dest = out.parent / out.stem / m / exp / name
-                    write_bytes(dest, src.read_bytes())
+                    dest = home / m / exp / name
+                    _copy(src, dest)
                     rel.append(str(dest.relative_to(out.parent)))
             figures[(m, exp)] = rel
-    text = render(runs, figures, {m: str(f) for m, f in folders.items()})
+    for name, folder in claims.items():
+        for f in RUN_FILES:
+            if (Path(folder) / f).is_file():
+                _copy(Path(folder) / f, home / "claims" / name / f)
+    text = render(runs, figures, {m: str(f) for m, f in folders.items()}, claims_runs)
     write_text(out, text)
     return text
-
