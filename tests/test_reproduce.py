@@ -1,5 +1,6 @@
-"""The paper's three experiments in the sampled world (issue 5 acceptance, 25 trials x 100
-actions, fixed seed), user scenarios, determinism across --jobs, and bad input."""
+"""The paper's three experiments through the Diagram runner: the summary's fields, user scenarios,
+determinism across --jobs, and bad input. The paper's claims are tested over seeds in
+tests/test_claims_properties.py (one seed's figures are a snapshot, not a property)."""
 
 import json
 
@@ -14,7 +15,7 @@ SEED = 0
 
 @pytest.fixture(scope="module")
 def paper_runs():
-    return reproduce(EXPERIMENTS, trials=25, actions=100, seed=SEED, jobs=1, show_progress=False)
+    return reproduce(EXPERIMENTS, trials=4, actions=100, seed=SEED, jobs=1, show_progress=False)
 
 
 def _main(argv, capsys):
@@ -38,48 +39,6 @@ def test_summary_has_the_issue_fields(paper_runs):
     assert set(dut["selection_rate"]) == set(dut["action_names"])
     for step in range(100):
         assert sum(dut["selection_rate"][n][step] for n in dut["action_names"]) == pytest.approx(1.0)
-    assert dut["paper"]["actions_before_quiescence"]["REACHTOUCH(blue)"] == 27
-
-
-def test_table_habituates_within_30_actions(paper_runs):
-    dut = paper_runs["table"]
-    assert dut["habituation_step"] is not None and dut["habituation_step"] <= 30
-
-
-def test_table_reachtouch_overtakes_searchtrack_between_3_and_10(paper_runs):
-    dut = paper_runs["table"]
-    step = dut["headline"]["reachtouch_overtakes_searchtrack_at_step"]
-    assert step is not None and 3 <= step <= 10
-    st, rt = dut["mean_variance_change"]["SEARCHTRACK(green)"], dut["mean_variance_change"]["REACHTOUCH(green)"]
-    assert rt[step] > st[step] and rt[step - 1] <= st[step - 1]
-
-
-def _counts(run):
-    abq = run["actions_before_quiescence"]
-    return [abq[f"REACHTOUCH({c})"] for c in ("red", "yellow", "blue")]
-
-
-def test_three_objects_order_by_variance_and_habituate_within_40(paper_runs):
-    red, yellow, blue = _counts(paper_runs["three-objects"])
-    assert red < yellow < blue
-    h = paper_runs["three-objects"]["habituation_step"]
-    assert h is not None and h <= 40
-
-
-def test_three_objects_blue_over_red_at_least_2_5(paper_runs):
-    red, _, blue = _counts(paper_runs["three-objects"])
-    assert blue / red >= 2.5
-
-
-def test_novelty_blue_chosen_more_than_red_over_actions_26_35(paper_runs):
-    h = paper_runs["novel-surprise"]["headline"]
-    assert h["novelty_selection_26_35"]["REACHTOUCH(blue)"] > h["novelty_selection_26_35"]["REACHTOUCH(red)"]
-
-
-def test_surprise_red_re_engaged_and_reward_rises_after_action_50(paper_runs):
-    h = paper_runs["novel-surprise"]["headline"]
-    assert h["surprise_red_selection"]["51_60"] > h["surprise_red_selection"]["41_50"]
-    assert h["surprise_mean_reward"]["51_60"] > h["surprise_mean_reward"]["41_50"]
 
 
 FOUR = """

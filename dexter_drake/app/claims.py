@@ -31,7 +31,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from dexter_drake.app import reproduce as reproduce_mod
-from dexter_drake.app.run_config import EXPERIMENTS, Prepared, RunSpec, check_mode, prepare
+from dexter_drake.app.run_config import EXPERIMENTS, Prepared, RunSpec, apply_overrides, check_mode, prepare
 from dexter_drake.atomic_io import write_json
 from dexter_drake.claims import CLAIMS, Trials
 from dexter_drake.claims_stats import evaluate
@@ -230,7 +230,7 @@ READINGS: dict[str, dict[str, str]] = {
 #: Stage 2 of the tuning: initial Q and the rate filter, with the stage-1 reading; in the
 #: declared order of preference (the literal values first).
 Q_AND_FILTER: tuple[dict[str, str], ...] = tuple(
-    {"q_initial": q, "filter_time_constant": f} for f in ("0", "1") for q in ("0", "0.2", "0.3"))
+    {"q_initial": q, "filter_time_constant": f} for f in ("0", "1") for q in ("0", "0.2"))
 
 
 def tuning_score(rows: Sequence[Mapping]) -> tuple[int, int]:
@@ -239,18 +239,28 @@ def tuning_score(rows: Sequence[Mapping]) -> tuple[int, int]:
     return (sum(r["verdict"] == "reproduced" for r in rows), sum(int(r["seeds_holding"]) for r in rows))
 
 
+def _effective(overrides: Mapping[str, str]) -> tuple:
+    """The exploration block a set of overrides gives (so equal configurations run once)."""
+    scenario = apply_overrides(resolve_scenario("table"), overrides)
+    return tuple(sorted(dataclasses.asdict(scenario.exploration).items()))
+
+
 def ablation(candidates: Mapping[str, Mapping[str, str]], seeds: Sequence[int], trials: int = 25,
              actions: int = 100, jobs: int = 1, base: Mapping[str, str] | None = None,
-             show_progress: bool = True) -> dict:
+             show_progress: bool = True, done: dict | None = None) -> dict:
     """Claims of every candidate (overrides on top of `base`) on `seeds`; the best by `tuning_score`,
-    ties to the earlier candidate."""
+    ties to the earlier candidate. `done`: results of configurations already run, by `_effective`."""
     rows = {}
+    done = {} if done is None else done
     for name, over in candidates.items():
         merged = {**dict(base or {}), **dict(over)}
-        if show_progress:
-            print(f"ablation: {name} {merged}", file=sys.stderr)
-        result = run_claims(list(EXPERIMENTS), seeds, "sampled", trials, actions, jobs, None, merged,
-                            show_progress=False)
+        key = (_effective(merged), tuple(seeds), trials, actions)
+        if key not in done:
+            if show_progress:
+                print(f"ablation: {name} {merged}", file=sys.stderr)
+            done[key] = run_claims(list(EXPERIMENTS), seeds, "sampled", trials, actions, jobs, None, merged,
+                                   show_progress=False)
+        result = done[key]
         rows[name] = {"overrides": merged, "score": list(tuning_score(result["claims"])),
                       "claims": result["claims"], "mechanism": result["mechanism"]}
     best = max(rows, key=lambda n: (tuple(rows[n]["score"]), -list(rows).index(n)))
@@ -261,9 +271,10 @@ def tune(seeds: Sequence[int], trials: int = 25, actions: int = 100, jobs: int =
          show_progress: bool = True) -> dict:
     """The declared two-stage tuning: the reading first (at the shipped Q and filter), then initial
     Q and the filter with that reading. Returns both stages and the chosen overrides."""
-    stage1 = ablation(READINGS, seeds, trials, actions, jobs, show_progress=show_progress)
+    done: dict = {}
+    stage1 = ablation(READINGS, seeds, trials, actions, jobs, show_progress=show_progress, done=done)
     reading = READINGS[stage1["best"]]
     named = {"q{q_initial}_tau{filter_time_constant}".format(**c): c for c in Q_AND_FILTER}
-    stage2 = ablation(named, seeds, trials, actions, jobs, base=reading, show_progress=show_progress)
+    stage2 = ablation(named, seeds, trials, actions, jobs, base=reading, show_progress=show_progress, done=done)
     return {"stage1_readings": stage1, "stage2_q_and_filter": stage2,
             "chosen": {**reading, **named[stage2["best"]]}, "chosen_reading": stage1["best"]}

@@ -7,7 +7,8 @@
   on the robot Dexter, and twenty-four additional trials ... using a realistic
   Dexter simulator [that] used the probabilistic models learned in the real
   trial"). Trial 0 runs on the simulated robot; the sampled world's success
-  likelihoods and feature noise are refitted from its outcomes
+  likelihoods and velocity and size noise are refitted from its outcomes (the
+  position noise stays hand-set)
   (`sampled_world.fit_calibration`, starting from the run's calibration); the
   remaining trials run in the sampled world with that fitted calibration,
   which is saved beside the results as `calibration_fitted.yaml`.

@@ -244,8 +244,9 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
              "below by the command that made it). Do not edit by hand; rerun the command.", "",
              "* **sampled**: every trial in the sampled world (the paper's \"realistic Dexter simulator\", "
              "shipped calibration).",
-             "* **paper**: the paper's protocol: trial 0 on the simulated robot, the sampled world refitted "
-             "from it (`calibration_fitted.yaml`), the other trials sampled.",
+             "* **paper**: the paper's protocol: trial 0 on the simulated robot, the sampled world's success "
+             "rates and velocity and size noise refitted from it (`calibration_fitted.yaml`; the position "
+             "noise stays hand-set), the other trials sampled.",
              "* **physics**: every trial on the simulated robot (schemas on the MultibodyPlant, features from "
              "perception of rendered images, MMI from contact).", "",
              "Hart (2009): the paper's numbers, Sec. IV-B and Figs. 3-5; \"–\" means not reported or not run.", ""]
