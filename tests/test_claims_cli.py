@@ -48,3 +48,19 @@ def test_claims_json_has_the_issue_fields_and_the_same_bytes_with_two_jobs(tmp_p
         assert r["seeds"] == 3 and r["verdict"] in ("reproduced", "direction only", "not reproduced")
         assert r["id"] in printed
     assert rows[0]["p_value"] >= rows[0]["p_raw"]  # Holm never lowers a p-value
+
+
+def test_mechanism_counts_first_events_by_cause():
+    import numpy as np
+
+    from dexter_drake.app.claims import mechanism
+
+    # columns: model, step, executions, count, raw, relative, own_change, by_other
+    t0 = {"quiescence_events": np.array([[0, 3, 2, 2, 0.1, 0.5, 0.9, 1], [1, 9, 5, 5, 0.1, 0.01, 0.05, 0],
+                                         [0, 20, 6, 6, 0.1, 0.01, 0.02, 0]])}
+    t1 = {"quiescence_events": np.array([[0, 4, 4, 4, 0.1, 0.01, 0.05, 0]])}
+    dut = mechanism(("A", "B", "NOOP"), {0: [t0, t1]}, 0.1)
+    assert dut["A"]["events"] == 3 and dut["A"]["first_events"] == 2
+    assert dut["A"]["share_by_normaliser_first"] == 0.5 and dut["A"]["share_own_convergence_first"] == 0.5
+    assert dut["A"]["first_count_mean"] == 3.0 and dut["A"]["first_at_second_sample"] == 0.5
+    assert dut["B"]["first_events"] == 1 and dut["B"]["share_by_normaliser_first"] == 0.0
