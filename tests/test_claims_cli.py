@@ -64,3 +64,28 @@ def test_mechanism_counts_first_events_by_cause():
     assert dut["A"]["share_by_normaliser_first"] == 0.5 and dut["A"]["share_own_convergence_first"] == 0.5
     assert dut["A"]["first_count_mean"] == 3.0 and dut["A"]["first_at_second_sample"] == 0.5
     assert dut["B"]["first_events"] == 1 and dut["B"]["share_by_normaliser_first"] == 0.0
+
+
+def test_robot_modes_keep_each_seeds_folder_and_read_its_trials(tmp_path, monkeypatch):
+    """Paper and physics modes run `reproduce` per seed (here its sampled path stands in for the
+    robot, which takes minutes) and judge the claims on the trials it wrote."""
+    import numpy as np
+
+    from dexter_drake.app import claims as dut
+
+    real = dut.reproduce_mod.execute
+    modes = []
+
+    def stand_in(prepared, mode, trials, jobs, out, show_progress=True):
+        modes.append((mode, prepared.spec.seed))
+        return real(prepared, "sampled", trials, jobs, out, False)
+
+    monkeypatch.setattr(dut.reproduce_mod, "execute", stand_in)
+    result = dut.run_claims(["novel-surprise"], [2, 3], "paper", 3, 60, out=tmp_path, show_progress=False)
+    assert modes == [("paper", 2), ("paper", 3)]
+    for s in (2, 3):
+        stored = np.load(tmp_path / f"paper-seed{s}" / "novel-surprise" / "trials.npz")
+        assert stored["action"].shape == (3, 60)
+    rows = json.loads((tmp_path / "claims.json").read_text())
+    assert {r["mode"] for r in rows} == {"paper"} and all(r["seeds"] == 2 for r in rows)
+    assert rows == json.loads(json.dumps(dut._finite(result["claims"])))
