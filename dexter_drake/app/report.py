@@ -153,10 +153,12 @@ def _orderings_agree(experiment: str, runs: Mapping[str, dict]) -> str | None:
 
 
 def load_claims(folder: str | Path, flag: str = "--claims") -> dict[str, Any]:
-    """{file stem: parsed JSON} of a claims folder (claims.json and run.json required)."""
+    """{file stem: parsed JSON} of a claims folder (claims.json and run.json, or an ablation file)."""
     root = Path(folder)
-    if not (root / "claims.json").is_file() or not (root / "run.json").is_file():
-        raise ConfigError(str(root), flag, "no claims.json and run.json (a `dexter-drake claims --out` folder)")
+    has_run = (root / "claims.json").is_file() and (root / "run.json").is_file()
+    if not has_run and not any((root / f).is_file() for f in RUN_FILES[3:]):
+        raise ConfigError(str(root), flag, "no claims.json and run.json, nor ablation_*.json "
+                          "(a `dexter-drake claims --out` folder)")
     out = {}
     for name in RUN_FILES:
         path = root / name
@@ -181,9 +183,16 @@ def _claims_section(claims_runs: Mapping[str, Mapping[str, Any]]) -> list[str]:
              "direction (Wilcoxon over seeds, Holm-corrected over the run's claims) and the verdict "
              "(`dexter_drake/claims.py`, `dexter_drake/claims_stats.py`; rules in docs/interpretation.md).", ""]
     for name, data in claims_runs.items():
+        if "run" not in data:
+            lines += [f"### {name}", ""]
+            for key in ("ablation_readings", "ablation_tuning"):
+                if key in data:
+                    lines += _ablation_lines(key, data[key])
+            continue
         run = data["run"]
         lines += [f"### {name}: {run['mode']} mode, seeds {_seed_text(run['seeds'])}, {run['trials']} trials x "
-                  f"{run['actions']} actions", "", f"`{run['command']}`", "", table(data["claims"], markdown=True), ""]
+                  f"{run['actions']} actions", "", f"`{run['command']}`" + (f" ({run['note']})" if run.get("note") else ""),
+                  "", table(data["claims"], markdown=True), ""]
         mech = data.get("mechanism")
         if mech:
             lines += ["Quiescence events (first quiescence of each model in each trial): the share caused by the "
@@ -215,7 +224,9 @@ def _ablation_lines(key: str, data: Mapping) -> list[str]:
     stages = ([("readings of the mechanism", data)] if key == "ablation_readings" else
               [("stage 1, the reading", data["stage1_readings"]),
                ("stage 2, initial Q and the rate filter", data["stage2_q_and_filter"])])
-    lines = []
+    first = stages[0][1]
+    lines = [f"`dexter-drake claims --ablation {key.split('_', 1)[1]} --seeds {_seed_text(first['seeds'])} "
+             f"--trials {first['trials']} --actions {first['actions']}`", ""]
     for title, stage in stages:
         lines += [f"Ablation, {title} (seeds {_seed_text(stage['seeds'])}; estimate [95 % CI] and verdict; "
                   f"score: claims reproduced, (claim, seed) pairs holding; best: **{stage['best']}**):", "",
@@ -320,7 +331,8 @@ def write_report(folders: Mapping[str, str | Path], out: str | Path,
     claims = dict(claims or {})
     if not folders and not claims:
         folders = {m: home / m for m in MODES_ORDER if (home / m).is_dir() and any((home / m).glob("*/summary.json"))}
-        claims = {p.name: p for p in sorted((home / "claims").glob("*")) if (p / "claims.json").is_file()}
+        claims = {p.name: p for p in sorted((home / "claims").glob("*"))
+                  if any((p / f).is_file() for f in ("claims.json", *RUN_FILES[3:]))}
     if not folders and not claims:
         raise ConfigError("<command line>", "--sampled/--paper/--physics/--claims",
                           f"give at least one result folder (none committed under {home})")
