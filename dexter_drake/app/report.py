@@ -261,6 +261,11 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
              "* **physics**: every trial on the simulated robot (schemas on the MultibodyPlant, features from "
              "perception of rendered images, MMI from contact).", "",
              "Hart (2009): the paper's numbers, Sec. IV-B and Figs. 3-5; \"–\" means not reported or not run.", ""]
+    missing = [m for m in MODES_ORDER if m not in runs_by_mode]
+    if missing:
+        lines += [f"Not in this report (no committed run): {', '.join(missing)} mode. `dexter-drake reproduce "
+                  f"--mode {missing[0]} --out DIR` and `dexter-drake claims --mode {missing[0]} --seeds 0 --out DIR` "
+                  "make one; `dexter-drake report --{0} DIR` adds it.".format(missing[0]), ""]
     for exp in EXPERIMENTS:
         runs = {m: runs_by_mode[m][exp] for m in MODES_ORDER if m in runs_by_mode and exp in runs_by_mode[m]}
         if not runs:
