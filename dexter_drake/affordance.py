@@ -27,6 +27,7 @@ import numpy as np
 
 from dexter_drake.atomic_io import write_json
 from dexter_drake.errors import ConfigError, read_input_text
+from dexter_drake.scenario import Exploration
 
 #: How the "zero mean, unit variance" initialisation enters the estimate.
 #:   "pseudo":  the prior counts as `prior_weight` pseudo-observations with mean 0
@@ -64,9 +65,9 @@ class ModelConfig:
             units are comparable. Empty: no scaling.
     """
 
-    prior: str = "replace"
+    prior: str = Exploration.prior  # the one default: the scenario's `exploration:` block
     prior_weight: float = 1.0
-    magnitude: str = "trace"
+    magnitude: str = Exploration.magnitude
     feature_scale: tuple[float, ...] = ()
 
     def __post_init__(self):

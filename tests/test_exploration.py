@@ -182,8 +182,11 @@ def test_one_set_of_exploration_defaults():
     for name in shared:
         assert getattr(config, name) == getattr(Exploration(), name), name
     scenario = resolve_scenario("table")
-    from_scenario, _ = explorer_config(scenario)
+    from_scenario, model = explorer_config(scenario)
     assert from_scenario == dataclasses.replace(config, actions=from_scenario.actions)
+    from dexter_drake.affordance import ModelConfig
+
+    assert (ModelConfig().prior, ModelConfig().magnitude) == (model.prior, model.magnitude)
 
 
 def test_per_model_normalisation_by_hand():
