@@ -106,3 +106,18 @@ def test_report_shows_claims_and_rebuilds_from_the_committed_copies(tmp_path):
     assert (tmp_path / "docs" / "results" / "sampled" / "three-objects" / "summary.json").is_file()
     again = write_report({}, out)  # from the copies beside the report alone
     assert again == first
+
+
+def test_report_shows_an_ablation_with_its_command_and_best_row(tmp_path):
+    folder = tmp_path / "readings"
+    folder.mkdir()
+    claim = {"id": "three.order", "estimate": 1.5, "ci_low": 1.0, "ci_high": 2.0, "verdict": "reproduced"}
+    rows = {"shared_max": {"overrides": {}, "score": [6, 80], "claims": [claim]},
+            "per_model_max": {"overrides": {"normalisation": "per_model"}, "score": [4, 60], "claims": []}}
+    (folder / "ablation_readings.json").write_text(json.dumps(
+        {"seeds": list(range(10)), "trials": 25, "actions": 100, "best": "shared_max", "rows": rows}))
+    dut = write_report({}, tmp_path / "docs" / "results.md", {"readings": folder})
+    assert "`dexter-drake claims --ablation readings --seeds 0-9 --trials 25 --actions 100`" in dut
+    assert "best: **shared_max**" in dut
+    assert "| shared_max | (shipped) | 6, 80 | – | – | 1.5 [1, 2] reproduced |" in dut
+    assert "| per_model_max | normalisation=per_model | 4, 60 |" in dut
