@@ -134,8 +134,10 @@ class Exploration:
             reward is non-stationary and the paper wants greedy information
             gathering, Sec. III-A).
         reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
-        normalisation: what |Sigma-dot| is divided by: "running_max",
-            "running_max_data" or "none" (dexter_drake.exploration).
+        normalisation: what |Sigma-dot| is divided by: "running_max" (the
+            paper's sentence read literally), "running_max_data", "per_model" or
+            "none" (dexter_drake.exploration); "none" with the log-trace
+            magnitude was chosen on the tuning seeds (docs/interpretation.md).
         surprise: how a perceived context turns a quiescent model's predicate
             back to 0: "likelihood" (its p-value under the model is below
             surprise_alpha), "change" or "none" (docs/interpretation.md).
@@ -152,7 +154,9 @@ class Exploration:
         hold: consecutive quiet executions before a model's predicate is 1.
         prior: how the unit-variance prior enters: "replace" or "pseudo".
         magnitude: Sigma(M) of a covariance: "trace", "geometric",
-            "frobenius" or "std_sum" (dexter_drake.affordance).
+            "frobenius", "std_sum" or "log_trace" (dexter_drake.affordance;
+            "log_trace", chosen on the tuning seeds, makes Sigma-dot the
+            relative change of the variance).
     """
 
     epsilon: float = 0.05
@@ -161,7 +165,7 @@ class Exploration:
     learning_rate: float = 0.5
     discount: float = 0.0
     reward: str = "r_aff"
-    normalisation: str = "running_max"
+    normalisation: str = "none"
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
     filter_time_constant: float = 1.0
@@ -169,7 +173,7 @@ class Exploration:
     quiescence_on: str = "normalised"
     hold: int = 1
     prior: str = "replace"
-    magnitude: str = "trace"
+    magnitude: str = "log_trace"
 
 
 @dataclasses.dataclass

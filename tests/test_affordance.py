@@ -12,7 +12,8 @@ from dexter_drake.errors import ConfigError
 
 
 def _fit(data, **config):
-    dut = GaussianAffordanceModel(data.shape[1], ModelConfig(**config))
+    """A model with the trace magnitude unless told (the by-hand figures below are traces)."""
+    dut = GaussianAffordanceModel(data.shape[1], ModelConfig(**{"magnitude": "trace", **config}))
     changes = [dut.update(x) for x in data]
     return dut, changes
 
@@ -90,7 +91,7 @@ def test_variance_magnitudes(kind, expected):
 
 
 def test_nan_never_enters_and_prediction_leaves_the_model_alone():
-    dut = GaussianAffordanceModel(2)
+    dut = GaussianAffordanceModel(2, ModelConfig(magnitude="trace"))
     dut.update([1.0, 2.0])
     with pytest.raises(ValueError, match="non-finite"):
         dut.update([np.nan, 0.0])
