@@ -34,9 +34,10 @@ from dexter_drake.scenario import Scenario
 #:   raw: |Sigma-dot| of that update (model units);
 #:   relative: |Sigma-dot| / Sigma before the update (scale-free);
 #:   own_change: |Sigma-dot| over the model's own largest |Sigma-dot| so far;
-#:   by_other: 1 when the trial's normaliser was set by another model and the
-#:       change over the model's own maximum exceeds epsilon_m (the shared
-#:       normaliser, not the model's own convergence, made the change small).
+#:   by_other: 1 when the trial's shared normaliser (normalisation running_max or
+#:       running_max_data) was set by another model and the change over the
+#:       model's own maximum exceeds epsilon_m (the shared normaliser, not the
+#:       model's own convergence, made the change small); always 0 otherwise.
 QUIESCENCE_FIELDS = ("model", "step", "executions", "count", "raw", "relative", "own_change", "by_other")
 
 
@@ -63,7 +64,8 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
     chg = np.zeros((actions, n))
     pred = np.zeros((actions, n), np.int64)
     own_max = np.zeros(n)
-    owner = -1
+    owner = -1  # the model that set the shared normaliser (-1: none, or no shared normaliser)
+    shared = config.normalisation in ("running_max", "running_max_data")
     events = []
     for k in range(actions):
         a = state.action
@@ -86,14 +88,14 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
         act[k], suc[k], rew[k], chg[k], pred[k] = rec.action, rec.success, rec.reward, rec.change, rec.predicates
         if rec.success:
             r = abs(raw)
-            if state.normaliser > normaliser:
+            if shared and state.normaliser > normaliser:
                 owner = a
             own_max[a] = max(own_max[a], r)
             if state.detectors[a][4] == Predicate.QUIESCENT and not was_quiet:
                 own = r / own_max[a] if own_max[a] > 0 else 0.0
                 rel = r / before if before > 0 else math.inf
                 events.append((a, k, state.executions[a], count, r, rel, own,
-                               float(owner != a and own > config.epsilon_m)))
+                               float(0 <= owner != a and own > config.epsilon_m)))
     return {"action": act, "success": suc, "reward": rew, "change": chg, "predicates": pred,
             "first_quiescence_execution": state.first_quiescence_execution.copy(),
             "first_quiescence_step": state.first_quiescence_step.copy(),

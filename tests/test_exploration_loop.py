@@ -49,3 +49,15 @@ def test_quiescence_events_agree_with_the_first_quiescence_counts():
             assert np.all(mine[:, col["count"]] >= config.min_samples)
             assert np.all((mine[:, col["by_other"]] == 0) | (mine[:, col["own_change"]] > config.epsilon_m))
     assert seen >= 8
+
+
+def test_no_shared_normaliser_no_quiescence_by_it():
+    from dexter_drake.app.run_config import apply_overrides
+
+    scenario = apply_overrides(resolve_scenario("three-objects"), {"normalisation": "none",
+                                                                   "magnitude": "log_trace"})
+    config, model_config = explorer_config(scenario)
+    by_other = QUIESCENCE_FIELDS.index("by_other")
+    events = [run_trial_plain(scenario, paper_calibration(), config, model_config, 2, t, 60)["quiescence_events"]
+              for t in range(3)]
+    assert sum(len(e) for e in events) > 0 and all(np.all(e[:, by_other] == 0) for e in events)
