@@ -30,7 +30,7 @@ def _execution_rows(name: str, results) -> list[dict]:
 
 
 def run(quick: bool) -> list[dict]:
-    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
     from dexter_drake.policy_io import load_shipped_policy
     from dexter_drake.schema import SEARCHTRACK
     from dexter_drake.schema_learning import LearningParams, new_learner, schema_step, start_execution

@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 
 from dexter_drake.colours import COLOURS
+from dexter_drake.control_config import ControlConfig, validate_control
 from dexter_drake.errors import ConfigError
 from dexter_drake.typed_yaml import load_typed
 
@@ -185,6 +186,8 @@ class Scenario:
         behaviours: the actions explored, e.g. ["REACHTOUCH(red)"]; NOOP is
             always added last by the explorer and is not listed here.
         exploration: the model exploration program's parameters.
+        control: the control basis's rates, gains and thresholds
+            (`dexter_drake.control_config`; docs/control_basis.md).
     """
 
     name: str = "scenario"
@@ -194,6 +197,7 @@ class Scenario:
     objects: list[SceneObject] = dataclasses.field(default_factory=list)
     behaviours: list[str] = dataclasses.field(default_factory=list)
     exploration: Exploration = dataclasses.field(default_factory=Exploration)
+    control: ControlConfig = dataclasses.field(default_factory=ControlConfig)
 
 
 def parse_behaviour(text: str) -> tuple[str, str]:
@@ -289,6 +293,7 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
         fail("exploration.learning_rate", f"must be in (0, 1], got {ex.learning_rate}")
     if not 0.0 <= ex.discount < 1.0:
         fail("exploration.discount", f"must be in [0, 1), got {ex.discount}")
+    validate_control(scenario.control, file)
     return scenario
 
 

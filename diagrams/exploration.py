@@ -30,14 +30,31 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import numpy as np
+from pydrake.geometry import StartMeshcat
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.primitives import Adder
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
+from dexter_drake.atomic_io import write_text
+from dexter_drake.diagrams.control import HAND_PRESHAPE, add_perception
+from dexter_drake.diagrams.sampled_exploration import trial_result
+from dexter_drake.diagrams.schema import add_reachtouch_schema, add_searchtrack_schema, hold_limbs
+from dexter_drake.diagrams.station import make_station
 from dexter_drake.director import rest_posture
+from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import ExplorerConfig, StepRecord
+from dexter_drake.policy_io import load_shipped_policy
 from dexter_drake.robot_world import Behaviours, WorldParams
-from dexter_drake.sampled_world import Calibration, Outcome, OutcomeRecord, SampledWorld
-from dexter_drake.scenario import Scenario
+from dexter_drake.sampled_world import Calibration, Outcome, OutcomeRecord
+from dexter_drake.scenario import Scenario, parse_behaviour
+from dexter_drake.schema import get_schema
+from dexter_drake.schema_learning import LearningParams, reference_learner
+from dexter_drake.systems.affordance_memory import AffordanceMemory
+from dexter_drake.systems.explorer import ModelExplorer
+from dexter_drake.systems.perception import SIGMA_PORTS
+from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
+from dexter_drake.systems.scenario_director import ScenarioDirector
 
 #: Poll period of the explorer and the memories, s: short, so that little
 #: simulated (and so wall) time passes between an outcome and the next action.
@@ -69,11 +86,6 @@ def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
     policy as a Q table, `schema_learning.reference_learner`, used while no
     learned policy ships for that schema).
     """
-    from dexter_drake.errors import ConfigError
-    from dexter_drake.policy_io import load_shipped_policy
-    from dexter_drake.schema import get_schema
-    from dexter_drake.schema_learning import reference_learner
-
     out, where = {}, []
     for s in ("SEARCHTRACK", "REACHTOUCH"):
         if learners and s in learners:
@@ -90,11 +102,11 @@ def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
 def build_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                       model_config: ModelConfig, seed: int, trial: int, *, meshcat=None,
                       period: float = EXPLORATION_PERIOD, world_params: WorldParams | None = None,
-                      learners: dict | None = None, settings=None) -> PhysicsExploration:
+                      learners: dict | None = None) -> PhysicsExploration:
     """Builds the one Diagram of a physics trial.
 
     Args:
-        scenario: the scene and behaviours.
+        scenario: the scene, the behaviours and the control layers' `control:` block.
         calibration: only the affordance models' feature scales (`model_scale`)
             are taken from it, as in the sampled world, so models compare.
         config: the exploration program (its `actions` are the behaviours).
@@ -105,27 +117,9 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         world_params: the robot world's timing (default: schema limits from
             the policies' LearningParams).
         learners: {schema: Learner}; default `schema_learners()`.
-        settings: the controllers' quiescence detectors (diagrams.schema.PredicateSettings).
     """
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Multiplexer
-
-    from dexter_drake import perception as P
-    from dexter_drake.colours import colour as colour_class
-    from dexter_drake.diagrams import schema as S
-    from dexter_drake.diagrams.station import make_station
-    from dexter_drake.schema import REACHTOUCH, get_schema
-    from dexter_drake.schema_learning import LearningParams
-    from dexter_drake.systems.affordance_memory import AffordanceMemory
-    from dexter_drake.systems.explorer import ModelExplorer
-    from dexter_drake.systems.perception import SIGMA_PORTS, StereoPerception, connect_perception
-    from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
-    from dexter_drake.systems.scenario_director import ScenarioDirector
-    from dexter_drake.systems.schema_policy import ArmBinding, SchemaPolicy
-
     behaviours = Behaviours(config.actions)
     learners, source = schema_learners(learners)
-    settings = settings or S.PredicateSettings.default()
     # Perception segments colour (paper, Sec. IV-A); it reads depth only for
     # extended blobs (surfaces), so depth is rendered on demand, never at the
     # camera rate.
@@ -133,51 +127,30 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         scenario.cameras, sample_depth=False)), meshcat)
     builder = DiagramBuilder()
     sd = builder.AddNamedSystem("station", station.diagram)
-    cam = station.info.cameras["left_camera"]
-    camera = P.CameraModel(cam.width, cam.height, cam.fov_y)
     selector = builder.AddNamedSystem("sigma_selector", SigmaSelector(behaviours.colours))
     rows = builder.AddNamedSystem("sigma_rows", SigmaRows(behaviours))
 
     # The control basis and the schemas, on the selected sigma.
-    st, _ = S._add_searchtrack(builder, station, sd, "selected", settings, learners["SEARCHTRACK"], None,
-                               learn=False, seed=seed, name="SEARCHTRACK", seen=selector)
-    head_kin = builder.GetSubsystemByName("head_kinematics")
-    seen = builder.AddSystem(StereoPerception([colour_class(c) for c in behaviours.colours], camera,
-                                              period=1.0 / cam.rate))
-    connect_perception(builder, seen, sd, head_kin)
+    st = add_searchtrack_schema(builder, station, sd, selector, "selected", learners["SEARCHTRACK"], None,
+                                learn=False, seed=seed)
+    seen = add_perception(builder, station, sd, behaviours.colours, st.head.kinematics)
     for c in behaviours.colours:
         for name in SIGMA_PORTS:
             builder.Connect(seen.sigma_port(c, name), selector.GetInputPort(f"{c}_{name}"))
         builder.Connect(seen.sigma_port(c, "left_blob"), rows.GetInputPort(f"{c}_left_blob"))
         builder.Connect(seen.sigma_port(c, "stereo"), rows.GetInputPort(f"{c}_stereo"))
-    policies = {"SEARCHTRACK": st}
+    policies = {"SEARCHTRACK": st.policy}
+    references = {"head": st.head.reference}
     st_run_sources = []
     if "REACHTOUCH" in behaviours.schemas:
-        rt = builder.AddSystem(SchemaPolicy(REACHTOUCH, learners["REACHTOUCH"], None, learn=False, seed=seed))
-        policies["REACHTOUCH"] = rt
-        plant_context = station.plant.CreateDefaultContext()
-        shoulders = {a: station.plant.GetFrameByName("dh_base", station.info.resources[a].model_instance)
-                     .CalcPoseInWorld(plant_context).translation() for a in ("left_arm", "right_arm")}
-        binding = builder.AddSystem(ArmBinding(shoulders, S.REACH_RADIUS))
-        builder.Connect(rt.GetOutputPort("component_commands"), binding.GetInputPort("commands"))
-        builder.Connect(selector.GetOutputPort("stereo"), binding.GetInputPort("stereo"))
-        split = builder.AddNamedSystem("REACHTOUCH_commands", Demultiplexer(3))
-        builder.Connect(rt.GetOutputPort("component_commands"), split.get_input_port())
-        st_run_sources.append(split.get_output_port(0))
-        enables = builder.AddNamedSystem("arm_enables", Demultiplexer(4))
-        builder.Connect(binding.GetOutputPort("enables"), enables.get_input_port())
-        for k, side in enumerate(("left", "right")):
-            preds = S._add_arm_layer(builder, station, sd, side, selector, "selected", settings,
-                                     enables.get_output_port(2 * k), enables.get_output_port(2 * k + 1))
-            builder.Connect(preds, binding.GetInputPort(f"{side}_predicates"))
-        rt_preds = builder.AddNamedSystem("REACHTOUCH_predicates", Multiplexer([1, 2]))
-        builder.Connect(st.GetOutputPort("predicate"), rt_preds.get_input_port(0))
-        builder.Connect(binding.GetOutputPort("predicates"), rt_preds.get_input_port(1))
-        builder.Connect(rt_preds.get_output_port(), rt.GetInputPort("predicates"))
+        rt = add_reachtouch_schema(builder, station, sd, selector, "selected", st, learners["REACHTOUCH"], None,
+                                   learn=False, seed=seed)
+        policies["REACHTOUCH"] = rt.policy
+        st_run_sources.append(rt.searchtrack_run)
+        for limb in rt.limbs.values():
+            references.update(limb.references)
     else:
-        for res in ("left_arm", "right_arm", "left_hand", "right_hand"):
-            hold = builder.AddNamedSystem(f"{res}_hold", ConstantVectorSource(station.info.resources[res].home))
-            builder.Connect(hold.get_output_port(), sd.GetInputPort(f"{res}.position"))
+        hold_limbs(builder, station, sd)
 
     # The robot world and the director.
     if world_params is None:
@@ -194,25 +167,25 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     if "REACHTOUCH" in behaviours.schemas:
         builder.Connect(world.run_port("REACHTOUCH"), policies["REACHTOUCH"].GetInputPort("run"))
     if len(st_run_sources) == 1:
-        builder.Connect(st_run_sources[0], st.GetInputPort("run"))
+        builder.Connect(st_run_sources[0], st.policy.GetInputPort("run"))
     else:
         st_run = builder.AddNamedSystem("SEARCHTRACK_run", Adder(len(st_run_sources), 1))
         for k, src in enumerate(st_run_sources):
             builder.Connect(src, st_run.get_input_port(k))
-        builder.Connect(st_run.get_output_port(), st.GetInputPort("run"))
+        builder.Connect(st_run.get_output_port(), st.policy.GetInputPort("run"))
     rest = rest_posture(station.info.resources,
-                        S.HAND_PRESHAPE if "REACHTOUCH" in behaviours.schemas else None)
+                        HAND_PRESHAPE if "REACHTOUCH" in behaviours.schemas else None)
     director = builder.AddNamedSystem("scenario_director", ScenarioDirector(scenario, seed, trial, rest))
+    director.bind(station, references)
     builder.Connect(world.GetOutputPort("scene_request"), director.GetInputPort("scene_request"))
     builder.Connect(director.GetOutputPort("scene_applied"), world.GetInputPort("scene_applied"))
 
     # The affordance memories and the model exploration program.
-    scales = SampledWorld(scenario, calibration, config.actions)
     explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
     memories = []
     for i, name in enumerate(config.actions):
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
-            model_config, feature_scale=scales.model_scale(i)))
+            model_config, feature_scale=tuple(calibration.behaviour(parse_behaviour(name)[0]).model_scale)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
             i, model, config.epsilon_m, config.min_samples, period))
         builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
@@ -225,11 +198,6 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     builder.ExportOutput(world.GetOutputPort("phase"), "world_phase")
     diagram = builder.Build()
     diagram.set_name(f"exploration_{scenario.name}")
-    integrators = {}
-    for res in station.info.resources:
-        if diagram.HasSubsystemNamed(f"{res}_reference"):
-            integrators[res] = diagram.GetSubsystemByName(f"{res}_reference")
-    director.bind(station, integrators)
     return PhysicsExploration(diagram, station, world, director, memories, explorer, policies, seen,
                               behaviours, source, period)
 
@@ -274,16 +242,9 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
         built: an already built diagram (tests), instead of building one.
         on_action: called with (step, StepRecord) after each step (progress).
     """
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import EventStatus
-
-    from dexter_drake.diagrams.sampled_exploration import trial_result
-
     wall = time.perf_counter()
     meshcat = None
     if record:
-        from pydrake.geometry import StartMeshcat
-
         meshcat = StartMeshcat()
     if built is None:
         built = build_exploration(scenario, calibration, config, model_config, seed, trial, meshcat=meshcat)
@@ -333,8 +294,6 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
         elif context.get_time() >= t_limit - 1e-9:
             raise RuntimeError(f"trial {trial}: {len(records)} of {actions} actions in {t_limit:.0f} s simulated")
     if meshcat is not None:
-        from dexter_drake.atomic_io import write_text
-
         meshcat.StopRecording()
         meshcat.PublishRecording()
         write_text(record, meshcat.StaticHtml())

@@ -26,7 +26,7 @@ def main() -> int:
     parser.add_argument("--fig2", action="store_true", help="run Fig. 2's policy, not the learned one")
     args = parser.parse_args()
 
-    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
     from dexter_drake.policy_io import SchemaPolicy, load_shipped_policy
     from dexter_drake.scenario import parse_behaviour
     from dexter_drake.schema import get_schema

@@ -11,7 +11,7 @@ Also here: `ResourceKinematics` (frame poses and Jacobians of a resource from a
 MultibodyPlant: "J comes from the plant's Jacobians"), `PrioritizedComposite`
 (c_inf ◁ c_sup with any number of levels), `ReferenceIntegrator` (integrates
 delta_tau into the position reference sent to the motor units) and
-`MotorUnitModel` (a first-order model of the motor units, for analysis).
+the analysis-only models are in `systems/analysis_models.py`.
 
 Every system here except the saccade's target selection is templated on the
 scalar type (`@TemplateSystem.define`), so closed loops built from them can be
@@ -40,6 +40,7 @@ from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from dexter_drake import control_basis, perception, potentials
+from dexter_drake.control_config import Gains  # noqa: F401 (the laws' gains; re-exported)
 
 # Scalar types: double for simulation, AutoDiffXd for Linearize. Symbolic
 # conversion is left out on purpose: the laws compare values (saturation,
@@ -47,18 +48,8 @@ from dexter_drake import control_basis, perception, potentials
 # evaluates the laws on Expressions directly instead.
 _SCALARS = [float, AutoDiffXd]
 
-# Control rates (docs/control_basis.md). The arm and hand run at 25 Hz; the head
-# runs at the camera rate, so that every track step sees a fresh image instead of
-# integrating the same stale centroid several times.
-ARM_CONTROL_PERIOD = 0.04  # s
-HEAD_CONTROL_PERIOD = 0.1  # s
-DEFAULT_CONTROL_PERIOD = ARM_CONTROL_PERIOD  # s: 25 Hz, the control rate of every controller
-# Damping of the null-space projector of the head's composites (SEARCHTRACK), px/rad.
-# Track's 4 x 4 image Jacobian is exactly rank 3 wherever both cameras fixate the
-# target (pan and the eyes' conjugate turn are redundant), so the default 1e-6 leaves
-# J J^T + lambda^2 I numerically singular against singular values of ~250 px/rad;
-# 1e-3 keeps it well conditioned and still leaks only (1e-3 / 250)^2 into the task.
-HEAD_NULLSPACE_DAMPING = 1e-3
+# Rates, offsets and the head's null-space damping are the scenario's `control:` block
+# (dexter_drake.control_config); the systems here take them as arguments.
 
 
 def _value(x) -> float:
@@ -90,24 +81,6 @@ def pose_matrix(v: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 # Control laws: the numerics of each primitive, scalar-type generic.
 # ----------------------------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class Gains:
-    """How a controller descends its potential.
-
-    Attributes:
-        gain: kappa, fraction of the Gauss-Newton step per control period.
-        damping: lambda of the damped pseudo-inverse, in units of J.
-        max_step: largest joint increment per control period, rad.
-        per_joint: saturate each joint separately (touch: the fingers are
-            decoupled) rather than scaling the whole increment.
-    """
-
-    gain: float
-    damping: float
-    max_step: float | None
-    per_joint: bool = False
-
 
 class ControlLaw:
     """What a primitive controller computes; subclasses define `evaluate`.
@@ -173,7 +146,9 @@ class ReachLaw(ControlLaw):
     def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
                  gains: Gains = Gains(0.08, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0),
                  approach=None, approach_weight: float = 0.1, hold_time: float = 0.0,
-                 period: float = ARM_CONTROL_PERIOD):
+                 period: float | None = None):
+        if hold_time > 0 and not period:
+            raise ValueError("ReachLaw: a hold_time needs the control period")
         self.name = f"reach(sigma={sigma}, tau={tau})"
         self.hold_time, self.period = hold_time, period
         self.state_size = 5 if hold_time > 0 else 0
@@ -473,7 +448,7 @@ def Controller_(T):
     class Impl(LeafSystem_[T]):
         """A primitive controller c(phi, sigma, tau) around a `ControlLaw`."""
 
-        def _construct(self, law: ControlLaw, period: float = DEFAULT_CONTROL_PERIOD, offset: float = 0.0,
+        def _construct(self, law: ControlLaw, period: float, offset: float = 0.0,
                        converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._law = law
@@ -505,6 +480,16 @@ def Controller_(T):
         @property
         def law(self) -> ControlLaw:
             return self._law
+
+        @property
+        def period(self) -> float:
+            """The control period it was built with, s (its law's state updates at it)."""
+            return self._period
+
+        @property
+        def offset(self) -> float:
+            """Its update offset, s."""
+            return self._offset
 
         @property
         def controller_name(self) -> str:
@@ -759,6 +744,15 @@ def PrioritizedComposite_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other._args, converter=converter)
 
+        @property
+        def ratio(self) -> float:
+            """The bound |N delta_inf| <= ratio |delta_sup|."""
+            return self._ratio
+
+        @property
+        def nullspace_damping(self) -> float:
+            return self._ns
+
         def _calc_delta_tau(self, context, output):
             levels = []
             for lv, (pd, pj, pdef) in zip(self._levels, self._ports):
@@ -792,7 +786,7 @@ def ReferenceIntegrator_(T):
         (n); output `position` (n) = q_ref (a state output port).
         """
 
-        def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, lower=None, upper=None,
+        def _construct(self, n: int, period: float, lower=None, upper=None,
                        max_lead: float = 0.3, offset: float = 0.0, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self._args = (n, period, lower, upper, max_lead, offset)
@@ -841,124 +835,3 @@ def ReferenceIntegrator_(T):
 
 
 ReferenceIntegrator = ReferenceIntegrator_[None]
-
-
-@TemplateSystem.define("MotorUnitModel_", T_list=_SCALARS)
-def MotorUnitModel_(T):
-
-    class Impl(LeafSystem_[T]):
-        """Reference integration and a model of the motor units, for analysis.
-
-        One discrete state group [q_ref, q, qdot] (so Drake's `Linearize` accepts
-        the closed loop as a difference-equation system), updated per control
-        period:
-
-            q_ref[k+1] = q_ref[k] + delta_tau[k]           (as ReferenceIntegrator)
-            [q; qdot][k+1] = Ad [q; qdot][k] + Bd q_ref[k]  (the motor units)
-
-        where (Ad, Bd) discretise exactly, with q_ref held over the period, the
-        station's critically damped reference filter q'' = w^2 (q_ref - q) - 2 w q'
-        (systems.motor_units; the 1 kHz PD under it tracks that reference much
-        faster and is lumped into it). Input `delta_tau` (n); outputs `position`
-        (q_ref) and `position_measured` (q). Joint limits and the lead clamp of
-        ReferenceIntegrator are left out: they are inactive near an attractor.
-
-        Args:
-            n: number of joints.
-            period: control period, s.
-            bandwidth: w, rad/s (0 or None: ideal motor units, q[k+1] = q_ref[k]).
-        """
-
-        def _construct(self, n: int, period: float = DEFAULT_CONTROL_PERIOD, bandwidth: float | None = 10.0,
-                       converter=None):
-            LeafSystem_[T].__init__(self, converter)
-            self._args = (n, period, bandwidth)
-            self._n = n
-            if bandwidth:
-                from scipy.linalg import expm
-
-                w = float(bandwidth)
-                Ac = np.array([[0.0, 1.0], [-w * w, -2.0 * w]])
-                Bc = np.array([[0.0], [w * w]])
-                self._Ad = expm(Ac * period)
-                self._Bd = np.linalg.solve(Ac, (self._Ad - np.eye(2)) @ Bc)[:, 0]
-            else:
-                self._Ad, self._Bd = np.zeros((2, 2)), np.array([1.0, 0.0])
-            self._delta = self.DeclareVectorInputPort("delta_tau", n)
-            self._x = self.DeclareDiscreteState(3 * n)
-            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._step)
-            self.DeclareVectorOutputPort("position", n, self._calc_reference,
-                                         prerequisites_of_calc={self.xd_ticket()})
-            self.DeclareVectorOutputPort("position_measured", n, self._calc_measured,
-                                         prerequisites_of_calc={self.xd_ticket()})
-
-        def _construct_copy(self, other, converter=None):
-            Impl._construct(self, *other._args, converter=converter)
-
-        def set_positions(self, context, q) -> None:
-            """Sets q_ref = q_measured = q at rest in this system's context."""
-            q = np.asarray(q, dtype=float)
-            context.SetDiscreteState(np.concatenate([q, q, np.zeros_like(q)]))
-
-        def _calc_reference(self, context, output):
-            output.SetFromVector(np.asarray(context.get_discrete_state(self._x).CopyToVector())[:self._n])
-
-        def _calc_measured(self, context, output):
-            x = np.asarray(context.get_discrete_state(self._x).CopyToVector())
-            output.SetFromVector(x[self._n:2 * self._n])
-
-        def _step(self, context, discrete_state):
-            n = self._n
-            x = np.asarray(context.get_discrete_state(self._x).CopyToVector())
-            q_ref, q, v = x[:n], x[n:2 * n], x[2 * n:]
-            delta = np.asarray(self._delta.Eval(context))
-            Ad, Bd = self._Ad, self._Bd
-            q_next = Ad[0, 0] * q + Ad[0, 1] * v + Bd[0] * q_ref
-            v_next = Ad[1, 0] * q + Ad[1, 1] * v + Bd[1] * q_ref
-            discrete_state.set_value(self._x, np.concatenate([q_ref + delta, q_next, v_next]))
-
-    return Impl
-
-
-MotorUnitModel = MotorUnitModel_[None]
-
-
-@TemplateSystem.define("SphereContactModel_", T_list=_SCALARS)
-def SphereContactModel_(T):
-
-    class Impl(LeafSystem_[T]):
-        """A compliant ball in the hand, for analysing touch without the physics.
-
-        Each fingertip (a sphere of radius `tip_radius` around its point) pressed
-        into a world-fixed ball of radius `radius` at `centre` feels
-        f_i = k max(0, radius + tip_radius - d_i) (p_i - centre) / d_i (N, world),
-        d_i = |p_i - centre|. Inputs `tip{i}_pose` (12); output `forces`
-        (3 per fingertip), in the layout of the station's fingertip forces.
-        """
-
-        def _construct(self, fingers: int, centre, radius: float, tip_radius: float,
-                       stiffness: float, converter=None):
-            LeafSystem_[T].__init__(self, converter)
-            self._args = (fingers, tuple(centre), radius, tip_radius, stiffness)
-            self._centre = np.asarray(centre, dtype=float)
-            self._reach = radius + tip_radius
-            self._k = stiffness
-            self._tips = [self.DeclareVectorInputPort(f"tip{i + 1}_pose", 12) for i in range(fingers)]
-            self.DeclareVectorOutputPort("forces", 3 * fingers, self._calc_forces)
-
-        def _construct_copy(self, other, converter=None):
-            Impl._construct(self, *other._args, converter=converter)
-
-        def _calc_forces(self, context, output):
-            out = []
-            for port in self._tips:
-                r = np.asarray(port.Eval(context))[:3] - self._centre
-                d = r.dot(r) ** 0.5
-                depth = self._reach - d
-                out.append(r * (self._k * depth / d) if _value(depth) > 0.0 else r * 0.0)
-            output.SetFromVector(np.concatenate(out))
-
-    return Impl
-
-
-SphereContactModel = SphereContactModel_[None]

@@ -168,7 +168,7 @@ def _reach_inputs(dut, context, target, found=1.0):
 def test_controller_is_named_by_its_parts_and_descends():
     from dexter_drake.systems.controllers import Controller, Gains, ReachLaw
 
-    dut = Controller(ReachLaw(7, sigma="stereo.blue", tau="left_arm", gains=Gains(0.5, 0.0, None)))
+    dut = Controller(ReachLaw(7, sigma="stereo.blue", tau="left_arm", gains=Gains(0.5, 0.0, None)), 0.04)
     assert dut.get_name() == "reach(sigma=stereo.blue, tau=left_arm)" == dut.controller_name
     context = dut.CreateDefaultContext()
     dut.GetInputPort("enable").FixValue(context, [1.0])
@@ -183,7 +183,7 @@ def test_controller_is_named_by_its_parts_and_descends():
 def test_controller_not_running_or_without_stimulus_outputs_exactly_zero():
     from dexter_drake.systems.controllers import Controller, ReachLaw
 
-    dut = Controller(ReachLaw(7))
+    dut = Controller(ReachLaw(7), 0.04)
     context = dut.CreateDefaultContext()
     _reach_inputs(dut, context, [0.1, 0.0, 0.0])
     dut.GetInputPort("enable").FixValue(context, [0.0])
@@ -198,7 +198,7 @@ def test_controller_not_running_or_without_stimulus_outputs_exactly_zero():
 def test_controllers_scalar_convert_for_linearize():
     from dexter_drake.systems.controllers import Controller, PrioritizedComposite, LevelSpec, ReachLaw
 
-    for dut in (Controller(ReachLaw(7)), PrioritizedComposite(7, [LevelSpec("a", 3, tuple(range(7)))])):
+    for dut in (Controller(ReachLaw(7), 0.04), PrioritizedComposite(7, [LevelSpec("a", 3, tuple(range(7)))])):
         converted = dut.ToAutoDiffXd()
         assert converted.num_output_ports() == dut.num_output_ports()
 

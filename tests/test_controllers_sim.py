@@ -270,7 +270,7 @@ def test_blank_images_and_nan_sigma_leave_no_nan(rig):
     # A NaN sigma straight into a controller: undefined, zero output.
     from dexter_drake.systems.controllers import Controller, ReachLaw
 
-    dut = Controller(ReachLaw(7))
+    dut = Controller(ReachLaw(7), 0.04)
     ctx = dut.CreateDefaultContext()
     dut.GetInputPort("enable").FixValue(ctx, [1.0])
     sigma = np.zeros(P.STEREO_SIZE)

@@ -273,7 +273,7 @@ def test_reachtouch_failure_waits_for_the_contact_loss_to_last():
 
 
 def test_reachtouch_learning_starts_most_episodes_looking_at_the_target():
-    from dexter_drake.diagrams.schema import REACHTOUCH_START_IN_VIEW, reachtouch_start_in_view
+    from dexter_drake.diagrams.schema_runs import REACHTOUCH_START_IN_VIEW, reachtouch_start_in_view
 
     starts = [reachtouch_start_in_view(0, episode) for episode in range(1, 201)]
     assert REACHTOUCH_START_IN_VIEW == 0.75 and 130 <= sum(starts) <= 170

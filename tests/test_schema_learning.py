@@ -53,7 +53,7 @@ def test_learning_in_drake_events_on_a_live_simulator(tmp_path):
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from dexter_drake.diagrams.schema import SchemaExecutor
+    from dexter_drake.diagrams.schema_runs import SchemaExecutor
     from dexter_drake.systems.schema_policy import SchemaPolicy
 
     def learn(seed, episodes):

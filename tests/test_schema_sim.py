@@ -12,7 +12,7 @@ pytestmark = pytest.mark.physics
 
 @pytest.fixture(scope="module")
 def searchtrack_runner():
-    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
 
     return RobotSchemaRunner(load_shipped_policy("SEARCHTRACK"), "green", "table")
 
@@ -49,7 +49,7 @@ def test_searchtrack_features_are_f_s_when_in_view(searchtrack_runner):
 
 @pytest.fixture(scope="module")
 def reachtouch_runner():
-    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
 
     # The shipped REACHTOUCH policy, learned on the robot, over the learned SEARCHTRACK.
     return RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", "station")
@@ -73,7 +73,7 @@ def test_reachtouch_beyond_reach_is_a_failure(reachtouch_runner):
 
 
 def test_reachtouch_without_a_red_object_is_undefined():
-    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
 
     dut = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", "table").run()
     assert dut.outcome == Outcome.UNDEFINED
@@ -93,7 +93,7 @@ def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runn
 
 
 def test_reachtouch_green_touches_the_table_and_the_touch_lifts_the_pinned_fingertip():
-    from dexter_drake.diagrams.schema import RobotSchemaRunner
+    from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
 
     # The policy learned on red balls, run on the table's green (as in experiment 1).
     runner = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "green", "table")
@@ -130,7 +130,7 @@ def test_run_schema_json_line(capsys):
 def test_gaze_at_puts_the_target_in_both_images(reachtouch_runner):
     """REACHTOUCH learning's in-view starts: the head turns to the placement and centres
     it between the cameras, at the corners of PLACEMENT_RANGE too."""
-    from dexter_drake.diagrams.schema import PLACEMENT_RANGE, gaze_at
+    from dexter_drake.diagrams.schema_runs import PLACEMENT_RANGE, gaze_at
 
     ss = reachtouch_runner.station
     context = ss.diagram.CreateDefaultContext()

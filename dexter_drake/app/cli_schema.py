@@ -126,7 +126,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
         recorded_rows = source_policy.recorded
         scenario_name = source_policy.scenario
     else:
-        from dexter_drake.diagrams.schema import learn_on_robot
+        from dexter_drake.diagrams.schema_runs import learn_on_robot
 
         robot = learn_on_robot(spec, args.colour, args.scenario, episodes, args.seed, params,
                                progress=sys.stderr.isatty())
@@ -178,7 +178,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             placement = []
         if len(placement) != 3 or not all(map(math.isfinite, placement)):
             raise ConfigError("<command line>", "--placement", "must be three finite numbers x,y,z (m)")
-    from dexter_drake.diagrams.schema import run_on_robot
+    from dexter_drake.diagrams.schema_runs import run_on_robot
 
     result = run_on_robot(policy, colour, args.scenario, seed=args.seed, record=args.record,
                           placement=placement)
