@@ -55,9 +55,8 @@ def run(quick: bool = False) -> list[dict]:
     simulator.AdvanceTo(0.25)  # perception has a frame
 
     # Cost per controller step: a time change invalidates the cached result.
-    for key, handle in cs.layer.controllers.items():
+    for key, ctrl in cs.controllers.items():
         cs.enable(context, key, True)
-        ctrl = handle.controller
         sub = ctrl.GetMyContextFromRoot(context)
         port = ctrl.GetOutputPort("delta_tau")
 
@@ -67,18 +66,17 @@ def run(quick: bool = False) -> list[dict]:
                 port.Eval(sub)
 
         rows.append({"name": f"step.{key}", "value": 1e3 * _cpu(step, repeats) / evals, "unit": "ms",
-                     "controller": handle.name})
+                     "controller": ctrl.controller_name})
         cs.enable(context, key, False)
 
     # Perception per stereo frame at 320 x 240, on the images just rendered.
-    from dexter_drake import perception as P
     from dexter_drake.colours import colour
     from dexter_drake.systems.perception import StereoPerception
 
     cam = cs.station.info.cameras["left_camera"]
-    per = StereoPerception([colour(c) for c in ("red", "yellow", "blue")], P.CameraModel(cam.width, cam.height, cam.fov_y), 0.1)
+    per = StereoPerception([colour(c) for c in ("red", "yellow", "blue")], cam.pinhole, 0.1)
     pctx = per.CreateDefaultContext()
-    head = cs.layer.kinematics["head"]
+    head = cs.head.kinematics
     hctx = head.GetMyContextFromRoot(context)
     for s in ("left", "right"):
         per.GetInputPort(f"{s}_image").FixValue(pctx, cs.diagram.GetOutputPort(f"{s}_camera.rgb_image").Eval(context))

@@ -19,6 +19,7 @@ REACHTOUCH outcomes. DEFAULT = False: about 10 minutes on one core.
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import numpy as np
 
@@ -45,7 +46,7 @@ def _with_head(scenario, period: float, offset: float, perception_offset: float)
 def _searchtrack(scenario, starts) -> dict:
     policy = load_shipped_policy("SEARCHTRACK")
     ss = make_schema_station(scenario, "SEARCHTRACK", "green", policy.learner, policy.params)
-    centre = P.CameraModel(scenario.cameras.width, scenario.cameras.height, scenario.cameras.fov_y).principal_point
+    centre = ss.station.info.cameras["left_camera"].pinhole.principal_point
     out = {"success": 0, "duration": [], "final_error": [], "overshoot": []}
     for head in starts:
         simulator = Simulator(ss.diagram)
@@ -85,6 +86,14 @@ def _reachtouch(scenario, placements) -> list[str]:
     return [runner.run(placement=p).outcome.value for p in placements]
 
 
+def _finite(rows: list[dict]) -> list[dict]:
+    """Rows with a measured value (a mean over no samples is left out, not NaN)."""
+    out = [r for r in rows if not (isinstance(r["value"], float) and not np.isfinite(r["value"]))]
+    for r in out:
+        print(f"{r['name']}: {r['value']} {r['unit']}", file=sys.stderr, flush=True)
+    return out
+
+
 def run(quick: bool) -> list[dict]:
     rng = np.random.default_rng(1)
     n = 2 if quick else 4
@@ -93,7 +102,7 @@ def run(quick: bool) -> list[dict]:
     rows = []
     for label, period, offset, p_offset in SETTINGS:
         st = _searchtrack(_with_head(resolve_scenario("table"), period, offset, p_offset), starts)
-        rows += [
+        rows += _finite([
             {"name": f"SEARCHTRACK(green) {label}: successes of {n} blind starts", "value": st["success"], "unit": ""},
             {"name": f"SEARCHTRACK(green) {label}: simulated time", "value": float(np.mean(st["duration"])),
              "unit": "s"},
@@ -101,9 +110,11 @@ def run(quick: bool) -> list[dict]:
              "value": float(np.nanmean(st["final_error"])), "unit": "px"},
             {"name": f"SEARCHTRACK(green) {label}: overshoot after first < 20 px (mean)",
              "value": float(np.mean(st["overshoot"])) if st["overshoot"] else float("nan"), "unit": "px"},
-        ]
+            {"name": f"SEARCHTRACK(green) {label}: largest overshoot", "value":
+             float(np.max(st["overshoot"])) if st["overshoot"] else float("nan"), "unit": "px"},
+        ])
         if not quick:
             outcomes = _reachtouch(_with_head(resolve_scenario("station"), period, offset, p_offset), placements)
-            rows.append({"name": f"REACHTOUCH(red) {label}: outcomes at the bench's two placements",
-                         "value": ",".join(outcomes), "unit": ""})
+            rows += _finite([{"name": f"REACHTOUCH(red) {label}: outcomes at the bench's two placements",
+                              "value": ",".join(outcomes), "unit": ""}])
     return rows

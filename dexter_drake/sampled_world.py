@@ -48,10 +48,6 @@ from dexter_drake.scenario import Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
 FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
-FEATURE_NAMES = {
-    "SEARCHTRACK": ("u", "v", "u_dot", "v_dot", "area"),
-    "REACHTOUCH": ("x", "y", "z", "x_dot", "y_dot", "z_dot", "volume"),
-}
 
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13

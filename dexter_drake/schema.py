@@ -373,11 +373,6 @@ def get_schema(name: str) -> SchemaSpec:
         raise KeyError(f"unknown schema {name!r}; known: {', '.join(SCHEMAS)}") from None
 
 
-def greedy_policy(spec: SchemaSpec, q_values: Mapping[str, Sequence[float]]) -> dict[str, str]:
-    """The greedy action name in every state of a Q table (ties: lowest index)."""
-    return {s: spec.actions[int(np.argmax(np.asarray(v, float)))].name for s, v in sorted(q_values.items())}
-
-
 def policy_agreement(spec: SchemaSpec, policy: Mapping[str, str]) -> dict[str, bool]:
     """Per Fig. 2 state: does `policy` pick Fig. 2's action? (missing state: False)."""
     return {s: policy.get(s) == a for s, a in spec.reference_policy.items()}

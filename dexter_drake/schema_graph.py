@@ -125,18 +125,3 @@ def schema_graph_dot(name_or_policy_file: str | Path) -> pydot.Dot:
     if shipped.exists():
         return policy_graph(load_policy(shipped, expect_schema=spec.name))
     return reference_graph(spec)
-
-
-def write_graph(graph: pydot.Dot, out: str | Path) -> None:
-    """Writes a graph as .dot, .svg or .png (atomically; svg/png need graphviz `dot`)."""
-    from dexter_drake.atomic_io import atomic_path, write_text
-
-    out = Path(out)
-    fmt = out.suffix.lstrip(".").lower()
-    if fmt == "dot":
-        write_text(out, graph.to_string())
-        return
-    if fmt not in ("svg", "png", "pdf"):
-        raise ValueError(f"unsupported graph format {fmt!r}: use .dot, .svg, .png or .pdf")
-    with atomic_path(out) as tmp:
-        graph.write(str(tmp), format=fmt, encoding="utf-8")

@@ -34,7 +34,7 @@ from typing import Sequence
 import numpy as np
 
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Demultiplexer, Multiplexer
+from pydrake.systems.primitives import Demultiplexer
 
 from dexter_drake import perception as P
 from dexter_drake.colours import colour as colour_class
@@ -43,9 +43,9 @@ from dexter_drake.control_config import (ArmControl, HeadControl, quiescence_con
 from dexter_drake.predicate import Predicate
 from dexter_drake.resources import (ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS, HEAD_JOINTS, full_posture, get_frame,
                                     pd_gains, set_positions)
-from dexter_drake.systems.controllers import (Controller, Coupling, FramePoint, LevelSpec, PrioritizedComposite,
-                                              ReachLaw, ReferenceIntegrator, ResourceKinematics, SaccadeLaw,
-                                              TouchLaw, TrackLaw)
+from dexter_drake.control_laws import ReachLaw, SaccadeLaw, TouchLaw, TrackLaw
+from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite, ReferenceIntegrator
+from dexter_drake.systems.kinematics import Coupling, FramePoint, ResourceKinematics
 from dexter_drake.systems.perception import SIGMA_PORTS, StereoPerception, connect_perception
 from dexter_drake.systems.predicates import PredicateEvaluator
 from dexter_drake.systems.schema_policy import ApproachReference
@@ -364,9 +364,8 @@ def add_limb_layer(builder, config: ArmControl, *, plant, side: str, reach_keys:
 
 
 def camera_model(station) -> P.CameraModel:
-    """The perception's camera model of a station's head cameras (`perception.CameraModel`)."""
-    cam = station.info.cameras["left_camera"]
-    return P.CameraModel(cam.width, cam.height, cam.fov_y)
+    """The pinhole model the head cameras share (`perception.CameraModel`)."""
+    return station.info.cameras["left_camera"].pinhole
 
 
 def add_station_head_layer(builder, station, station_system, track_keys: Sequence[str], *,

@@ -34,7 +34,8 @@ from dexter_drake.control_config import ArmControl, HeadControl
 from dexter_drake.dexter_model import head_pose_overrides, make_parser, sdf_text
 from dexter_drake.diagrams.control import HAND_PRESHAPE, TOUCH_POINT, add_head_layer, add_limb_layer
 from dexter_drake.resources import ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS, HEAD_JOINTS
-from dexter_drake.scenario import Cameras, Layout
+from dexter_drake.diagrams.station import camera_models
+from dexter_drake.scenario import Layout, Scenario
 from dexter_drake.systems.analysis_models import MotorUnitModel, SphereContactModel, TargetProjection
 from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH as MOTOR_BANDWIDTH
 
@@ -71,9 +72,9 @@ def arm_hand_plant() -> MultibodyPlant:
     return _plant([("wam7.sdf", "right_arm", None), ("bh8.sdf", "right_hand", None)], weld)
 
 
-def camera_model(cameras: Cameras) -> P.CameraModel:
-    """The perception's camera model of a scenario's head cameras."""
-    return P.CameraModel(cameras.width, cameras.height, cameras.fov_y)
+def camera_model(scenario: Scenario) -> P.CameraModel:
+    """The pinhole model a scenario's head cameras share (as on its station)."""
+    return camera_models(scenario)["left_camera"].pinhole
 
 
 def set_hand(plant, context, q_hand) -> None:

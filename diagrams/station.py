@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
+from dexter_drake import perception as P
 from dexter_drake.dexter_model import SceneModel, add_station_plant, set_object_position
 from dexter_drake.resources import (
     FINGERTIP_BODIES, HANDS, Resource, full_posture, make_resources, set_positions)
@@ -49,35 +50,55 @@ RENDERER = "dexter_vtk"
 
 
 @dataclasses.dataclass(frozen=True)
-class CameraModel:
-    """A head camera's pinhole model (Drake's convention, pixels and metres).
+class StationCamera:
+    """One head camera of the station: where it is, its pinhole model, range and rate.
 
-    The camera frame C has +z along the optical axis, +x right and +y down in
-    the image; pixel (u, v) of a point p_C is (fx x/z + cx, fy y/z + cy), with
-    (0, 0) the centre of the top-left pixel.
+    The intrinsics are `pinhole`'s (`dexter_drake.perception.CameraModel`, the one
+    camera model perception, track and the analysis use); the camera frame C has
+    +z along the optical axis, +x right and +y down in the image (Drake's convention).
 
     Attributes:
         name: "left_camera" or "right_camera" (the station's port prefix).
         frame: the plant frame name of the camera on the head model.
-        width, height: image size, pixels.
-        fov_y: vertical field of view, rad.
-        fx, fy, cx, cy: intrinsics, pixels.
+        pinhole: image size, field of view, focal length and principal point.
         near, far: clipping range (and depth range), m.
         rate: image rate, Hz.
     """
 
     name: str
     frame: str
-    width: int
-    height: int
-    fov_y: float
-    fx: float
-    fy: float
-    cx: float
-    cy: float
+    pinhole: P.CameraModel
     near: float
     far: float
     rate: float
+
+    @property
+    def width(self) -> int:
+        return self.pinhole.width
+
+    @property
+    def height(self) -> int:
+        return self.pinhole.height
+
+    @property
+    def fov_y(self) -> float:
+        return self.pinhole.fov_y
+
+    @property
+    def fx(self) -> float:
+        return self.pinhole.focal
+
+    @property
+    def fy(self) -> float:
+        return self.pinhole.focal
+
+    @property
+    def cx(self) -> float:
+        return float(self.pinhole.principal_point[0])
+
+    @property
+    def cy(self) -> float:
+        return float(self.pinhole.principal_point[1])
 
     @property
     def K(self) -> np.ndarray:
@@ -92,7 +113,7 @@ class StationInfo:
     Attributes:
         scenario: the scenario the station was built from.
         resources: Dexter's motor resources (joints, indices, limits, frames).
-        cameras: {"left_camera": CameraModel, "right_camera": CameraModel}
+        cameras: {"left_camera": StationCamera, "right_camera": StationCamera}
             (empty when built without cameras).
         object_names: the scene objects, in `object_poses` order.
         ball_names: the free objects among them.
@@ -103,7 +124,7 @@ class StationInfo:
 
     scenario: Scenario
     resources: dict[str, Resource]
-    cameras: dict[str, CameraModel]
+    cameras: dict[str, StationCamera]
     object_names: tuple[str, ...]
     ball_names: tuple[str, ...]
     scene: SceneModel
@@ -167,18 +188,15 @@ class Station:
         self.set_object_position(context, name, self.info.scene.park_positions[name])
 
 
-def camera_models(scenario: Scenario) -> dict[str, CameraModel]:
-    """The two head cameras' pinhole models for a scenario (no Drake needed)."""
+def camera_models(scenario: Scenario) -> dict[str, StationCamera]:
+    """The two head cameras of a scenario (no Drake needed)."""
     cam = scenario.cameras
-    fy = 0.5 * cam.height / math.tan(0.5 * cam.fov_y)
-    return {name: CameraModel(name=name, frame=name, width=cam.width, height=cam.height,
-                              fov_y=cam.fov_y, fx=fy, fy=fy, cx=0.5 * cam.width - 0.5,
-                              cy=0.5 * cam.height - 0.5, near=cam.near, far=cam.far,
-                              rate=cam.rate)
+    pinhole = P.CameraModel(cam.width, cam.height, cam.fov_y)
+    return {name: StationCamera(name=name, frame=name, pinhole=pinhole, near=cam.near, far=cam.far, rate=cam.rate)
             for name in CAMERA_NAMES}
 
 
-def _camera_unit(name: str, model: CameraModel, parent_id, X_PB, sample_depth: bool = True):
+def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth: bool = True):
     """One head camera as a small Diagram: an RgbdSensor whose colour (and, with
     `sample_depth`, depth) images are sampled by zero-order holds at the camera
     rate; without `sample_depth` the depth image is rendered when read.
@@ -219,7 +237,7 @@ def _camera_unit(name: str, model: CameraModel, parent_id, X_PB, sample_depth: b
     return diagram
 
 
-def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, CameraModel]:
+def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, StationCamera]:
     from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
 
     from dexter_drake.systems.camera_scene import add_camera_scene

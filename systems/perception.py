@@ -28,9 +28,7 @@ from typing import Sequence
 import numpy as np
 
 from pydrake.common.value import AbstractValue
-from pydrake.autodiffutils import AutoDiffXd
-from pydrake.systems.framework import LeafSystem, LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from dexter_drake import perception as P

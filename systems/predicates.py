@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from pydrake.systems.framework import LeafSystem
 
 from dexter_drake import predicate
@@ -81,8 +79,3 @@ class PredicateEvaluator(LeafSystem):
     def _calc_phi_dot(self, context, output):
         rate = predicate.filtered_rate(context.get_discrete_state(self._state).get_value())
         output.SetAtIndex(0, rate if math.isfinite(rate) else 0.0)
-
-
-def decode(value: np.ndarray | float) -> Predicate:
-    """A `predicate` port value as a `Predicate`."""
-    return Predicate.from_value(float(np.asarray(value).ravel()[0]))

@@ -68,7 +68,7 @@ def test_weighted_increment_keeps_the_task_step_and_shifts_it_off_light_joints()
 
 def test_touch_on_hand_and_arm_relieves_a_pinned_fingertip_mostly_through_the_fingers():
     from dexter_drake.potentials import TouchParameters
-    from dexter_drake.systems.controllers import TouchLaw
+    from dexter_drake.control_laws import TouchLaw
 
     with pytest.raises(ValueError, match="drive_base"):
         TouchLaw(4, [1, 2, 3], drive_base=True)
@@ -166,7 +166,9 @@ def _reach_inputs(dut, context, target, found=1.0):
 
 
 def test_controller_is_named_by_its_parts_and_descends():
-    from dexter_drake.systems.controllers import Controller, Gains, ReachLaw
+    from dexter_drake.control_config import Gains
+    from dexter_drake.control_laws import ReachLaw
+    from dexter_drake.systems.controllers import Controller
 
     dut = Controller(ReachLaw(7, sigma="stereo.blue", tau="left_arm", gains=Gains(0.5, 0.0, None)), 0.04)
     assert dut.get_name() == "reach(sigma=stereo.blue, tau=left_arm)" == dut.controller_name
@@ -181,7 +183,8 @@ def test_controller_is_named_by_its_parts_and_descends():
 
 
 def test_controller_not_running_or_without_stimulus_outputs_exactly_zero():
-    from dexter_drake.systems.controllers import Controller, ReachLaw
+    from dexter_drake.control_laws import ReachLaw
+    from dexter_drake.systems.controllers import Controller
 
     dut = Controller(ReachLaw(7), 0.04)
     context = dut.CreateDefaultContext()
@@ -196,7 +199,8 @@ def test_controller_not_running_or_without_stimulus_outputs_exactly_zero():
 
 
 def test_controllers_scalar_convert_for_linearize():
-    from dexter_drake.systems.controllers import Controller, PrioritizedComposite, LevelSpec, ReachLaw
+    from dexter_drake.control_laws import ReachLaw
+    from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite
 
     for dut in (Controller(ReachLaw(7), 0.04), PrioritizedComposite(7, [LevelSpec("a", 3, tuple(range(7)))])):
         converted = dut.ToAutoDiffXd()
@@ -230,7 +234,8 @@ def test_predicate_evaluator_x_dash_0_1():
 
 
 def test_reach_target_memory_expires():
-    from dexter_drake.systems.controllers import Controller, ReachLaw
+    from dexter_drake.control_laws import ReachLaw
+    from dexter_drake.systems.controllers import Controller
 
     dut = Controller(ReachLaw(7, hold_time=0.2, period=0.04), period=0.04)
     context = dut.CreateDefaultContext()

@@ -3,7 +3,7 @@
 Physics tests (marked `physics`) run the station with the control layer
 (diagrams.control). Each start puts the robot somewhere random, enables one
 controller and checks its predicate goes X -> 0 -> 1 and the controller did
-its job (track: ball centred in both images; reach: palm on the triangulated target; touch:
+its job (track: ball centred in both images; reach: the grasp point on the triangulated target; touch:
 fingertips pressing). Composition is checked on the analysis loops (fast).
 """
 
@@ -25,7 +25,7 @@ objects:
 STARTS = 10
 BALL_RADIUS = 0.04
 TABLE_TOP = 0.75
-REACH_OFFSET = (0.0, -0.12, 0.05)  # palm beside the ball, not between it and the cameras
+REACH_OFFSET = (0.0, -0.12, 0.05)  # grasp point beside the ball, not between it and the cameras
 CAMERA = P.CameraModel(320, 240, 0.9)
 
 
@@ -130,11 +130,11 @@ def test_track_from_random_starts_centres_the_ball(rig):
 
 @pytest.mark.physics
 @pytest.mark.render
-def test_reach_from_random_starts_puts_the_palm_on_the_target(rig):
+def test_reach_from_random_starts_puts_the_grasp_point_on_the_target(rig):
     cs, simulator, context = rig
     rng = np.random.default_rng(11)
     res = cs.station.info.resources["right_arm"]
-    palm = cs.layer.kinematics["right_arm"]
+    grasp = cs.limb.arm_kinematics
     for start in range(STARTS):
         ball = np.array([rng.uniform(0.5, 0.75), rng.uniform(-0.3, 0.05), TABLE_TOP + BALL_RADIUS])
         arm = res.clip(res.home + rng.uniform(-0.3, 0.3, size=res.size))
@@ -144,7 +144,7 @@ def test_reach_from_random_starts_puts_the_palm_on_the_target(rig):
         stereo = _out(cs, context, "perception.red.stereo")
         assert stereo[P.STEREO_FOUND] == 1.0
         target = stereo[P.STEREO_X] + np.asarray(REACH_OFFSET)
-        p = np.asarray(palm.GetOutputPort("palm_pose").Eval(palm.GetMyContextFromRoot(context)))[:3]
+        p = np.asarray(grasp.GetOutputPort("grasp_pose").Eval(grasp.GetMyContextFromRoot(context)))[:3]
         assert np.linalg.norm(p - target) < 0.02, (start, p, target)
         assert np.linalg.norm(stereo[P.STEREO_X] - _ball_truth(cs, context)) < 0.01
 
@@ -190,8 +190,8 @@ def test_touch_from_random_starts_presses_on_the_table(rig):
     Touch is undefined ("-") until a fingertip meets the table, so X -> (-) -> 0 -> 1."""
     cs, simulator, context = rig
     rng = np.random.default_rng(12)
-    params = cs.layer.controllers["touch"].controller.law.params
-    integrator = cs.layer.integrators["right_arm"]
+    params = cs.controllers["touch"].law.params
+    integrator = cs.references["right_arm"]
     done = 0
     while done < STARTS:
         hand = np.array([rng.uniform(0.0, 0.3), *([rng.uniform(0.15, 0.35)] * 3)])
@@ -225,7 +225,7 @@ def test_removed_stimulus_gives_undefined_zero_output_and_no_nan(rig):
     simulator.AdvanceTo(context.get_time() + 0.5)
     for key in ("track.red", "reach.red"):
         assert cs.predicate(context, key) == Predicate.UNDEFINED, key
-        ctrl = cs.layer.controllers[key].controller
+        ctrl = cs.controllers[key]
         sub = ctrl.GetMyContextFromRoot(context)
         assert np.all(np.asarray(ctrl.GetOutputPort("delta_tau").Eval(sub)) == 0.0), key
         assert ctrl.GetOutputPort("phi").Eval(sub)[0] == 0.0
@@ -238,9 +238,8 @@ def _assert_no_nan(cs, context):
     from pydrake.systems.framework import PortDataType
 
     checked = 0
-    for system in [h.controller for h in cs.layer.controllers.values()] + \
-            [h.predicate for h in cs.layer.controllers.values()] + [cs.layer.perception] + \
-            list(cs.layer.composites.values()) + list(cs.layer.integrators.values()):
+    for system in [*cs.controllers.values(), *cs.predicates.values(), cs.perception,
+                   cs.head.composite, cs.limb.composite, *cs.references.values()]:
         sub = system.GetMyContextFromRoot(context)
         for i in range(system.num_output_ports()):
             port = system.get_output_port(i)
@@ -263,12 +262,13 @@ def test_blank_images_and_nan_sigma_leave_no_nan(rig):
     for key in cs.keys:
         cs.enable(context, key, True)
     simulator.AdvanceTo(0.5)
-    for c in cs.layer.colours:
+    for c in ("red",):
         for port in ("left_blob", "right_blob", "stereo"):
             assert _out(cs, context, f"perception.{c}.{port}")[0] == 0.0
     _assert_no_nan(cs, context)
     # A NaN sigma straight into a controller: undefined, zero output.
-    from dexter_drake.systems.controllers import Controller, ReachLaw
+    from dexter_drake.control_laws import ReachLaw
+    from dexter_drake.systems.controllers import Controller
 
     dut = Controller(ReachLaw(7), 0.04)
     ctx = dut.CreateDefaultContext()
@@ -333,31 +333,40 @@ def test_station_perception_matches_ground_truth(rig):
 # Composition on the analysis loops (controller + motor-unit model + kinematics): fast, no physics.
 # ------------------------------------------------------------------------------------------------
 
-def _simulate_arm(levels, seconds=4.0):
+def _simulate_arm(levels, seconds=4.0, period=0.04):
     """Runs reach (and optionally joint limits below it) on the WAM model; returns phi traces."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
-    from dexter_drake.app import stability as S
+    from dexter_drake.diagrams import stability_loops as L
     from dexter_drake.resources import ARM_JOINTS
-    from dexter_drake.systems.controllers import (
-        ARM_CONTROL_PERIOD, Controller, JointLimitLaw, LevelSpec, MotorUnitModel, PrioritizedComposite)
+    from dexter_drake.systems.analysis_models import MotorUnitModel
+    from dexter_drake.control_laws import JointLimitLaw, ReachLaw
+    from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite
+    from dexter_drake.systems.kinematics import FramePoint, ResourceKinematics
 
-    plant = S._arm_hand_plant()
+    plant = L.arm_hand_plant()
     inst = plant.GetModelInstanceByName("right_arm")
     lo = np.array([plant.GetJointByName(j, inst).position_lower_limits()[0] for j in ARM_JOINTS])
     hi = np.array([plant.GetJointByName(j, inst).position_upper_limits()[0] for j in ARM_JOINTS])
-    start = S.REACH_POSTURE + np.array([0.4, -0.3, 0.5, -0.4, 0.3, 0.3, 0.2])
-    target = S._fk(plant, "palm_face", "right_hand", ARM_JOINTS, S.REACH_POSTURE)
+    posture = np.array([0.3, 0.6, 0.0, 1.6, 0.0, 0.4, 0.0])
+    start = posture + np.array([0.4, -0.3, 0.5, -0.4, 0.3, 0.3, 0.2])
+    context = plant.CreateDefaultContext()
+    L.set_arm(plant, context, posture)
+    target = plant.GetFrameByName("palm_face", plant.GetModelInstanceByName("right_hand")).CalcPoseInWorld(
+        context).translation()
     b = DiagramBuilder()
-    kin = b.AddSystem(S._arm_kinematics(plant))
-    reach = b.AddSystem(Controller(S.reach_law(), ARM_CONTROL_PERIOD))
-    limits = b.AddSystem(Controller(JointLimitLaw(lo, hi), ARM_CONTROL_PERIOD))
+    kin = b.AddSystem(ResourceKinematics(plant, ARM_JOINTS, [FramePoint("hand", "palm_face", "right_hand")],
+                                         model_instance="right_arm"))
+    reach = b.AddSystem(Controller(ReachLaw(7), period))
+    limits = b.AddSystem(Controller(JointLimitLaw(lo, hi), period))
     one = b.AddSystem(ConstantVectorSource([1.0]))
     b.Connect(one.get_output_port(), reach.GetInputPort("enable"))
     b.Connect(one.get_output_port(), limits.GetInputPort("enable"))
-    b.Connect(S._stereo_source(b, target).get_output_port(), reach.GetInputPort("sigma"))
+    stereo = np.zeros(P.STEREO_SIZE)
+    stereo[P.STEREO_FOUND], stereo[P.STEREO_X] = 1.0, target
+    b.Connect(b.AddSystem(ConstantVectorSource(stereo)).get_output_port(), reach.GetInputPort("sigma"))
     b.Connect(kin.GetOutputPort("hand_pose"), reach.GetInputPort("hand_pose"))
     b.Connect(kin.GetOutputPort("hand_jacobian"), reach.GetInputPort("hand_jacobian"))
     specs = [LevelSpec("reach", 3, tuple(range(7)))] + ([LevelSpec("limits", 7, tuple(range(7)))] if levels > 1 else [])
@@ -366,7 +375,7 @@ def _simulate_arm(levels, seconds=4.0):
         b.Connect(c.GetOutputPort("delta_tau"), comp.GetInputPort(f"{name}_delta_tau"))
         b.Connect(c.GetOutputPort("task_jacobian"), comp.GetInputPort(f"{name}_task_jacobian"))
         b.Connect(c.GetOutputPort("defined"), comp.GetInputPort(f"{name}_defined"))
-    motor = b.AddSystem(MotorUnitModel(7, ARM_CONTROL_PERIOD, S.MOTOR_BANDWIDTH))
+    motor = b.AddSystem(MotorUnitModel(7, period, L.MOTOR_BANDWIDTH))
     b.Connect(motor.GetOutputPort("position_measured"), kin.get_input_port())
     b.Connect(motor.GetOutputPort("position_measured"), limits.GetInputPort("sigma"))
     b.Connect(comp.get_output_port(), motor.GetInputPort("delta_tau"))
@@ -376,8 +385,8 @@ def _simulate_arm(levels, seconds=4.0):
     motor.set_positions(motor.GetMyMutableContextFromRoot(ctx), start)
     sim.Initialize()
     trace = []
-    for k in range(int(seconds / ARM_CONTROL_PERIOD)):
-        sim.AdvanceTo((k + 1) * ARM_CONTROL_PERIOD)
+    for k in range(int(seconds / period)):
+        sim.AdvanceTo((k + 1) * period)
         trace.append((reach.GetOutputPort("phi").Eval(reach.GetMyContextFromRoot(ctx))[0],
                       limits.GetOutputPort("phi").Eval(limits.GetMyContextFromRoot(ctx))[0]))
     return np.array(trace)
@@ -399,29 +408,27 @@ def test_superior_converges_as_fast_with_an_inferior_and_the_inferior_descends()
     assert composite[t_comp, 1] < alone[t_alone, 1]
 
 
+def _head_model():
+    from dexter_drake.diagrams import stability_loops as L
+    from dexter_drake.scenario import Layout, Scenario
+
+    return L.head_plant(Layout()), L.camera_model(Scenario())
+
+
 def _track_open_loop(target):
-    """q -> (phi, delta_tau, task Jacobian) of the track law on the head model, target fixed."""
-    from pydrake.systems.framework import DiagramBuilder
+    """q -> (phi, delta_tau, task Jacobian) of the head layer's track on the head model, target fixed."""
+    from dexter_drake.control_config import HeadControl
+    from dexter_drake.diagrams import stability_loops as L
 
-    from dexter_drake.app import stability
-    from dexter_drake.systems.controllers import Controller
-    from dexter_drake.systems.perception import TargetProjection
-
-    plant = stability._head_plant()
-    builder = DiagramBuilder()
-    kin = builder.AddSystem(stability._head_kinematics(plant))
-    ctrl = builder.AddSystem(Controller(stability.track_law()))
-    proj = builder.AddSystem(TargetProjection(stability.camera_model(), target))
-    stability._wire_track(builder, kin, ctrl, proj)
-    builder.ExportInput(kin.get_input_port(), "q")
-    for port in ("phi", "delta_tau", "task_jacobian"):
-        builder.ExportOutput(ctrl.GetOutputPort(port), port)
-    diagram = builder.Build()
+    plant, camera = _head_model()
+    loop = L.head_loop(HeadControl(), plant, camera, target, enabled=("track",), closed=False)
+    diagram, track = loop.diagram, loop.head.tracks["track"]
     context = diagram.CreateDefaultContext()
 
     def evaluate(q):
         diagram.get_input_port(0).FixValue(context, np.asarray(q, dtype=float))
-        out = [np.array(diagram.GetOutputPort(p).Eval(context)) for p in ("phi", "delta_tau", "task_jacobian")]
+        sub = track.GetMyContextFromRoot(context)
+        out = [np.array(track.GetOutputPort(p).Eval(sub)) for p in ("phi", "delta_tau", "task_jacobian")]
         return float(out[0][0]), out[1], out[2].reshape(4, 4)
 
     return plant, evaluate
@@ -431,9 +438,9 @@ def test_track_law_needs_vergence_to_centre_both_images():
     from dexter_drake.app import stability
 
     q = np.array([0.1, -0.4, 0.0, 0.0])  # parallel cameras
-    plant = stability._head_plant()
+    plant, camera = _head_model()
     verged = np.array([0.1, -0.4, math.atan(0.11 / 0.7), math.atan(0.11 / 0.7)])
-    target = stability._centred_target(plant, verged)  # 0.7 m ahead, on the midline
+    target = stability._centred_target(plant, camera, verged)  # 0.7 m ahead, on the midline
     _, evaluate = _track_open_loop(target)
     phi_fix, delta_fix, J = evaluate(verged)
     assert phi_fix < 1e-12 and np.allclose(delta_fix, 0.0, atol=1e-12)
@@ -455,7 +462,7 @@ def test_track_law_needs_vergence_to_centre_both_images():
 
 def test_saccade_holds_neutral_vergence_and_leaves_it_out_of_the_gaze():
     from dexter_drake.resources import NEUTRAL_VERGENCE
-    from dexter_drake.systems.controllers import SaccadeLaw
+    from dexter_drake.control_laws import SaccadeLaw
 
     dut = SaccadeLaw(4, retarget=False, target=(0.3, -0.4))
     assert dut.m == 4 and dut.vergence == [2, 3]

@@ -218,7 +218,7 @@ def test_perception_system_blank_images_and_nan_poses_give_no_nan():
 def test_perception_system_finds_a_rendered_ball():
     from pydrake.systems.sensors import ImageRgba8U
 
-    from dexter_drake.systems.controllers import pose_vector
+    from dexter_drake.control_laws import pose_vector
     from dexter_drake.systems.perception import StereoPerception
     from pydrake.math import RigidTransform, RotationMatrix
 

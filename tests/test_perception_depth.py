@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.physics, pytest.mark.render]
 
 def _perceive(station, context, dut, dut_context, head_q):
     """Puts the head at `head_q`, renders both cameras and runs one perception update."""
-    from dexter_drake.systems.controllers import pose_vector
+    from dexter_drake.control_laws import pose_vector
 
     station.set_positions(context, "head", head_q)
     plant_context = station.plant_context(context)
@@ -38,7 +38,7 @@ def _setup(name, colours):
     context = station.diagram.CreateDefaultContext()
     station.hold(context)
     cam = station.info.cameras["left_camera"]
-    dut = StereoPerception([colour(c) for c in colours], P.CameraModel(cam.width, cam.height, cam.fov_y), 0.1)
+    dut = StereoPerception([colour(c) for c in colours], cam.pinhole, 0.1)
     return station, context, dut, dut.CreateDefaultContext()
 
 

@@ -290,7 +290,7 @@ def _head_setup(scenario, **gains):
     sc = _scenario(scenario)
     head = _with_gains(sc.control, "head", **gains).head
     plant = L.head_plant(sc.layout)
-    camera = L.camera_model(sc.cameras)
+    camera = L.camera_model(sc)
     return head, plant, camera
 
 
