@@ -8,10 +8,11 @@ the table scenario, the same blind starts as bench_schema, and REACHTOUCH(red)
 on the station at the bench's two reachable placements), changing only
 `control.head.period` and `control.head.offset` (docs/control_basis.md, "Rates").
 
-Per setting: SEARCHTRACK success rate and mean simulated time to the end, the
-track error |u - c| (px, left image) at the end, the overshoot of the track error
-(the largest rise of |u - c| after it first fell below 20 px, px), and
-REACHTOUCH outcomes. DEFAULT = False: about 10 minutes on one core.
+Per setting: SEARCHTRACK(green) on the table (an extended blob) and SEARCHTRACK(red)
+on the station (a compact ball) from the same blind starts: successes, mean
+simulated time to the end, the track error |u - c| (px, left image) at the end
+and its overshoot (see `_searchtrack`); REACHTOUCH(red)'s outcomes at the
+bench's two placements. DEFAULT = False: about 15 minutes on one shared core.
 
     python -m bench.run --only head_rate
 """
@@ -43,9 +44,13 @@ def _with_head(scenario, period: float, offset: float, perception_offset: float)
     return dataclasses.replace(scenario, control=dataclasses.replace(scenario.control, head=head))
 
 
-def _searchtrack(scenario, starts) -> dict:
+def _searchtrack(scenario, colour: str, starts) -> dict:
+    """SEARCHTRACK(colour) from each head start: outcome, simulated time, the track error
+    |u - c| (left image, px) sampled every 20 ms, its value at the end and its overshoot
+    (the largest rise above its running minimum once the stimulus is seen: a track that
+    passes the centre and comes back shows it, a monotone one gives ~0)."""
     policy = load_shipped_policy("SEARCHTRACK")
-    ss = make_schema_station(scenario, "SEARCHTRACK", "green", policy.learner, policy.params)
+    ss = make_schema_station(scenario, "SEARCHTRACK", colour, policy.learner, policy.params)
     centre = ss.station.info.cameras["left_camera"].pinhole.principal_point
     out = {"success": 0, "duration": [], "final_error": [], "overshoot": []}
     for head in starts:
@@ -60,9 +65,10 @@ def _searchtrack(scenario, starts) -> dict:
         t0 = context.get_time()
         while True:
             run = executor.advance()
-            blob = np.asarray(ss.perception.GetOutputPort("left_blob").Eval(ss.perception.GetMyContextFromRoot(context)))
-            errors.append(float(np.linalg.norm(blob[P.BLOB_U:P.BLOB_V + 1] - centre)) if blob[P.BLOB_FOUND] > 0.5
-                          else np.nan)
+            sub = ss.perception.GetMyContextFromRoot(context)
+            blob = np.asarray(ss.perception.GetOutputPort("left_blob").Eval(sub))
+            if blob[P.BLOB_FOUND] > 0.5:
+                errors.append(float(np.linalg.norm(blob[P.BLOB_U:P.BLOB_V + 1] - centre)))
             if run.episode == episode and not run.running and run.outcome is not None:
                 break
             if context.get_time() - t0 > 30.0:
@@ -70,14 +76,10 @@ def _searchtrack(scenario, starts) -> dict:
         run = executor.run_state()
         out["success"] += int(run.outcome is not None and run.outcome.value == "success")
         out["duration"].append(context.get_time() - t0)
-        e = np.asarray(errors)
-        seen = e[np.isfinite(e)]
-        out["final_error"].append(float(seen[-1]) if seen.size else np.nan)
-        below = np.flatnonzero(np.isfinite(e) & (e < 20.0))
-        if below.size:
-            after = e[below[0]:]
-            after = after[np.isfinite(after)]
-            out["overshoot"].append(float(np.max(after) - after[0]))
+        if errors:
+            e = np.asarray(errors)
+            out["final_error"].append(float(e[-1]))
+            out["overshoot"].append(float(np.max(e - np.minimum.accumulate(e))))
     return out
 
 
@@ -101,18 +103,19 @@ def run(quick: bool) -> list[dict]:
     placements = [[0.5, 0.22, 0.79], [0.488, 0.151, 0.79]]
     rows = []
     for label, period, offset, p_offset in SETTINGS:
-        st = _searchtrack(_with_head(resolve_scenario("table"), period, offset, p_offset), starts)
-        rows += _finite([
-            {"name": f"SEARCHTRACK(green) {label}: successes of {n} blind starts", "value": st["success"], "unit": ""},
-            {"name": f"SEARCHTRACK(green) {label}: simulated time", "value": float(np.mean(st["duration"])),
-             "unit": "s"},
-            {"name": f"SEARCHTRACK(green) {label}: track error at the end (mean)",
-             "value": float(np.nanmean(st["final_error"])), "unit": "px"},
-            {"name": f"SEARCHTRACK(green) {label}: overshoot after first < 20 px (mean)",
-             "value": float(np.mean(st["overshoot"])) if st["overshoot"] else float("nan"), "unit": "px"},
-            {"name": f"SEARCHTRACK(green) {label}: largest overshoot", "value":
-             float(np.max(st["overshoot"])) if st["overshoot"] else float("nan"), "unit": "px"},
-        ])
+        for scenario, colour in (("table", "green"), ("station", "red")):
+            st = _searchtrack(_with_head(resolve_scenario(scenario), period, offset, p_offset), colour, starts)
+            name = f"SEARCHTRACK({colour}) on {scenario} {label}"
+            rows += _finite([
+                {"name": f"{name}: successes of {n} blind starts", "value": st["success"], "unit": ""},
+                {"name": f"{name}: simulated time (mean)", "value": float(np.mean(st["duration"])), "unit": "s"},
+                {"name": f"{name}: track error at the end (mean)",
+                 "value": float(np.mean(st["final_error"])) if st["final_error"] else float("nan"), "unit": "px"},
+                {"name": f"{name}: overshoot (mean)",
+                 "value": float(np.mean(st["overshoot"])) if st["overshoot"] else float("nan"), "unit": "px"},
+                {"name": f"{name}: overshoot (largest)",
+                 "value": float(np.max(st["overshoot"])) if st["overshoot"] else float("nan"), "unit": "px"},
+            ])
         if not quick:
             outcomes = _reachtouch(_with_head(resolve_scenario("station"), period, offset, p_offset), placements)
             rows += _finite([{"name": f"REACHTOUCH(red) {label}: outcomes at the bench's two placements",

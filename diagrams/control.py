@@ -43,6 +43,7 @@ from dexter_drake.control_config import (ArmControl, HeadControl, quiescence_con
 from dexter_drake.predicate import Predicate
 from dexter_drake.resources import (ARM_JOINTS, HAND_COUPLERS, HAND_JOINTS, HEAD_JOINTS, full_posture, get_frame,
                                     pd_gains, set_positions)
+from dexter_drake.diagrams.station import make_station
 from dexter_drake.control_laws import ReachLaw, SaccadeLaw, TouchLaw, TrackLaw
 from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite, ReferenceIntegrator
 from dexter_drake.systems.kinematics import Coupling, FramePoint, ResourceKinematics
@@ -499,8 +500,6 @@ def make_controlled_station(scenario, meshcat=None, *, colours: Sequence[str] | 
         side: which arm and hand reach and touch.
         station_kwargs: passed to `make_station`.
     """
-    from dexter_drake.diagrams.station import make_station
-
     station = make_station(scenario, meshcat, cameras=True, **station_kwargs)
     if colours is None:
         colours = sorted({o.colour for o in scenario.objects})

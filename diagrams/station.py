@@ -30,20 +30,30 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
+
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
+                              MeshcatVisualizer, MeshcatVisualizerParams, RenderCameraCore, RenderEngineVtkParams,
+                              SceneGraph)
+from pydrake.math import RigidTransform
+from pydrake.multibody.meshcat import ContactVisualizer
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder
+from pydrake.systems.primitives import Demultiplexer, MatrixGain, ZeroOrderHold
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
 
 from dexter_drake import perception as P
 from dexter_drake.dexter_model import SceneModel, add_station_plant, set_object_position
 from dexter_drake.resources import (
     FINGERTIP_BODIES, HANDS, Resource, full_posture, make_resources, set_positions)
 from dexter_drake.scenario import Scenario
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from pydrake.geometry import SceneGraph
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.systems.framework import Context, Diagram
+from dexter_drake.systems.camera_scene import add_camera_scene
+from dexter_drake.systems.contact_sensing import FingertipForceSensor
+from dexter_drake.systems.ground_truth import ObjectPoses
+from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH, MotorUnits
 
 CAMERA_NAMES = ("left_camera", "right_camera")
 RENDERER = "dexter_vtk"
@@ -204,14 +214,6 @@ def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth:
     (Drake's RgbdSensorDiscrete also samples a 16-bit depth image, a third
     render per frame that nobody here reads; docs/robot_model.md.)
     """
-    from pydrake.common.value import AbstractValue
-    from pydrake.geometry import (
-        ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, RenderCameraCore)
-    from pydrake.math import RigidTransform
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ZeroOrderHold
-    from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
-
     info = CameraInfo(width=model.width, height=model.height, fov_y=model.fov_y)
     core = RenderCameraCore(RENDERER, info, ClippingRange(model.near, model.far), RigidTransform())
     builder = DiagramBuilder()
@@ -238,10 +240,6 @@ def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth:
 
 
 def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, StationCamera]:
-    from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
-
-    from dexter_drake.systems.camera_scene import add_camera_scene
-
     # Mesa's software rasteriser (llvmpipe) otherwise starts a thread per core;
     # for 320 x 240 images one thread is as fast and leaves the cores to the
     # simulation (and to parallel trials). An explicit setting wins.
@@ -280,12 +278,6 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     Returns:
         A Station (diagram, plant, scene_graph, info).
     """
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Demultiplexer, MatrixGain
-
-    from dexter_drake.systems.contact_sensing import FingertipForceSensor
-    from dexter_drake.systems.ground_truth import ObjectPoses
-
     builder = DiagramBuilder()
     plant, scene_graph, scene = add_station_plant(builder, scenario, with_pd_gains=motor_units)
     plant.set_name("plant")
@@ -293,8 +285,6 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     nx = plant.num_multibody_states()
 
     if motor_units:
-        from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH, MotorUnits
-
         units = builder.AddSystem(MotorUnits(
             plant, resources, period=scenario.time_step,
             bandwidth=reference_bandwidth or DEFAULT_REFERENCE_BANDWIDTH))
@@ -338,12 +328,8 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
     if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
         if contact_visualizer:
-            from pydrake.multibody.meshcat import ContactVisualizer
-
             ContactVisualizer.AddToBuilder(builder, plant, meshcat)
 
     diagram = builder.Build()

@@ -12,13 +12,12 @@ from typing import Sequence
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 
 def unpack_object_poses(vector: Sequence[float], names: Sequence[str]) -> dict[str, RigidTransform]:
     """Turns an ``object_poses`` vector back into {name: X_WO}."""
-    from pydrake.common.eigen_geometry import Quaternion
-
     v = np.asarray(vector, dtype=float).reshape(len(names), 7)
     out = {}
     for name, row in zip(names, v):
