@@ -19,12 +19,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
 
 from dexter_drake import perception as P
-from dexter_drake.dexter_model import set_object_position
 from dexter_drake.policy_io import load_shipped_policy
 from dexter_drake.diagrams.control import (HeadLayer, LimbLayer, add_perception, add_station_head_layer,
                                            add_station_limb_layer)
 from dexter_drake.diagrams.station import make_station
-from dexter_drake.resources import full_posture, set_positions
 from dexter_drake.schema import REACHTOUCH, SEARCHTRACK, get_schema
 from dexter_drake.systems.perception import SIGMA_PORTS
 from dexter_drake.systems.robot_world import SigmaSelector
@@ -78,20 +76,15 @@ class SchemaStation:
 
     def set_positions(self, context, resource: str, q) -> None:
         """Puts a resource at q (rad) at rest, with its motor unit's reference (root context)."""
-        res = self.station.info.resources[resource]
-        q = full_posture(resource, q)  # the head also takes (pan, tilt): neutral vergence
-        set_positions(self.station.plant, self.station.plant.GetMyMutableContextFromRoot(context), res, q)
-        units = self.station.diagram.GetSubsystemByName("motor_units")
-        units.set_reference(units.GetMyMutableContextFromRoot(context), res, q)
+        self.station.set_positions(context, resource, q)
 
     def set_object_position(self, context, name: str, position) -> None:
         """Places a ball at rest at `position` (m, world; root context)."""
-        set_object_position(self.station.plant, self.station.plant.GetMyMutableContextFromRoot(context),
-                            name, position)
+        self.station.set_object_position(context, name, position)
 
     def park_object(self, context, name: str) -> None:
         """Puts a ball out of every camera's view (root context)."""
-        self.set_object_position(context, name, self.station.info.scene.park_positions[name])
+        self.station.park_object(context, name)
 
     def arm(self, context) -> str:
         """The arm REACHTOUCH bound ("" if none, or for SEARCHTRACK)."""

@@ -150,7 +150,7 @@ def head_loop(config: HeadControl, plant, camera: P.CameraModel, target, *,
         motor = None
         q = builder.AddSystem(PassThrough(n)).get_output_port()
     head = add_head_layer(builder, config, plant=plant, camera=camera, track_keys=["track"], position=q,
-                          predicates=False, saccade_target=saccade_target)
+                          predicates=False, saccade_target=saccade_target, colour="target")
     proj = builder.AddSystem(TargetProjection(camera, target))
     for side in ("left", "right"):
         builder.Connect(head.kinematics.GetOutputPort(f"{side}_camera_pose"), proj.GetInputPort(f"{side}_camera_pose"))
@@ -221,7 +221,7 @@ def limb_loop(config: ArmControl, plant, reach_target, ball_centre, *,
                           arm_position=split.get_output_port(0), hand_position=split.get_output_port(1),
                           fingertip_forces=contact.get_output_port(), grasp=grasp_point(plant),
                           closed=tuple(float(v) for v in hand_hi[1:4]), hand_servo_stiffness=None,
-                          arm_servo_stiffness=None, predicates=False, approach=False)
+                          arm_servo_stiffness=None, predicates=False, approach=False, colour="target")
     for i in (1, 2, 3):
         builder.Connect(limb.hand_kinematics.GetOutputPort(f"tip{i}_pose"), contact.GetInputPort(f"tip{i}_pose"))
     stereo = np.zeros(P.STEREO_SIZE)

@@ -28,7 +28,6 @@ torques for all actuators, N m) instead of `{r}.position`.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from typing import Mapping, Sequence
 
@@ -151,12 +150,14 @@ class Station:
         plant: its MultibodyPlant.
         scene_graph: its SceneGraph.
         info: StationInfo.
+        motor_units: its MotorUnits (None without motor units).
     """
 
     diagram: "Diagram"
     plant: "MultibodyPlant"
     scene_graph: "SceneGraph"
     info: StationInfo
+    motor_units: object = None
 
     def plant_context(self, context: "Context") -> "Context":
         """The plant's (mutable) subcontext of a station context."""
@@ -184,10 +185,9 @@ class Station:
         res = self.info.resources[resource]
         q = full_posture(resource, q)
         set_positions(self.plant, self.plant_context(context), res, q)
-        if self.info.motor_units:
-            motor_units = self.diagram.GetSubsystemByName("motor_units")
-            sub = motor_units.GetMyMutableContextFromRoot(context)
-            motor_units.set_reference(sub, res, q)
+        if self.motor_units is not None:
+            sub = self.motor_units.GetMyMutableContextFromRoot(context)
+            self.motor_units.set_reference(sub, res, q)
 
     def set_object_position(self, context: "Context", name: str, position: Sequence[float]) -> None:
         """Places a ball at rest at `position` (m, world)."""
@@ -337,4 +337,5 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     info = StationInfo(scenario=scenario, resources=resources, cameras=models,
                        object_names=object_names, ball_names=scene.balls, scene=scene,
                        time_step=scenario.time_step, motor_units=motor_units)
-    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, info=info)
+    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, info=info,
+                   motor_units=units if motor_units else None)
