@@ -10,7 +10,8 @@ Every law works on float arrays and on the object arrays of Drake's
 AutoDiffXd, so the closed loops built from them can be linearised; the laws
 compare values (saturation, contact thresholds), so symbolic Expressions are
 evaluated on the laws directly where needed (the saccade's SOS proof).
-Gains: `control_config.Gains` (the scenario's `control:` block).
+Gains: `control_config.Gains` (the scenario's `control:` block); a law built
+without them takes the block's defaults, so no number is written twice.
 """
 
 from __future__ import annotations
@@ -21,8 +22,11 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake import perception, potentials
-from dexter_drake.control_config import Gains
+from dexter_drake.control_config import ArmControl, Gains, HeadControl, saccade_grid, touch_parameters
 from dexter_drake.resources import NEUTRAL_VERGENCE
+
+#: The control block's defaults: a law built without gains gets the layer's (one place each).
+_HEAD, _ARM = HeadControl(), ArmControl()
 
 
 def scalar_value(x) -> float:
@@ -115,7 +119,7 @@ class ReachLaw(ControlLaw):
     """
 
     def __init__(self, n: int, sigma: str = "stereo.red", tau: str = "right_arm",
-                 gains: Gains = Gains(0.08, 0.03, 0.05), target_offset=(0.0, 0.0, 0.0),
+                 gains: Gains | None = None, target_offset=(0.0, 0.0, 0.0),
                  approach=None, approach_weight: float = 0.1, hold_time: float = 0.0,
                  period: float | None = None):
         if hold_time > 0 and not period:
@@ -127,7 +131,7 @@ class ReachLaw(ControlLaw):
         self.approach_weight = approach_weight
         self.n, self.m = n, 3 if self.approach is None else 6
         self.inputs = {"sigma": perception.STEREO_SIZE, "hand_pose": 12, "hand_jacobian": 6 * n}
-        self.gains = gains
+        self.gains = gains if gains is not None else _ARM.reach
         self.target_offset = np.asarray(target_offset, dtype=float)
 
     def _target(self, sigma, state):
@@ -193,7 +197,7 @@ class TrackLaw(ControlLaw):
     """
 
     def __init__(self, n: int, camera: perception.CameraModel, sigma: str = "red", tau: str = "head",
-                 gains: Gains = Gains(0.13, 20.0, 0.1), nominal_depth: float = 1.0):
+                 gains: Gains | None = None, nominal_depth: float | None = None):
         self.name = f"track(sigma=left_image.{sigma}+right_image.{sigma}, tau={tau})"
         self.n, self.m = n, 4
         self.camera = camera
@@ -201,8 +205,8 @@ class TrackLaw(ControlLaw):
                        "stereo_sigma": perception.STEREO_SIZE,
                        "left_camera_pose": 12, "right_camera_pose": 12,
                        "left_camera_jacobian": 6 * n, "right_camera_jacobian": 6 * n}
-        self.gains = gains
-        self.nominal_depth = nominal_depth
+        self.gains = gains if gains is not None else _HEAD.track
+        self.nominal_depth = nominal_depth if nominal_depth is not None else _HEAD.track_nominal_depth
 
     def evaluate(self, u, state):
         sides = ("left", "right")
@@ -264,8 +268,8 @@ class TouchLaw(ControlLaw):
     """
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
-                 tau: str = "right_hand", params: potentials.TouchParameters = potentials.TouchParameters(),
-                 gains: Gains = Gains(0.08, 0.5, 0.03, per_joint=True), n_base: int = 0,
+                 tau: str = "right_hand", params: potentials.TouchParameters | None = None,
+                 gains: Gains | None = None, n_base: int = 0,
                  closed: Sequence[float] = (2.44, 2.44, 2.44), drive_base: bool = False,
                  base_weight: float = 1.0):
         if drive_base and not n_base:
@@ -279,12 +283,12 @@ class TouchLaw(ControlLaw):
         if drive_base:
             self.increment_weights = np.concatenate([np.ones(n), np.full(n_base, base_weight)])
         self.closing_joints = list(closing_joints)
-        self.params = params
+        self.params = params if params is not None else touch_parameters(_ARM, None)
         self.inputs = {"sigma": 3 * self.fingers, "position": n}
         self.inputs.update({f"tip{i + 1}_jacobian": 6 * n for i in range(self.fingers)})
         if n_base:
             self.inputs.update({f"tip{i + 1}_base_jacobian": 6 * n_base for i in range(self.fingers)})
-        self.gains = gains
+        self.gains = gains if gains is not None else _ARM.touch
 
     @property
     def jacobian_columns(self) -> int:
@@ -322,8 +326,8 @@ class SaccadeLaw(ControlLaw):
     """
 
     def __init__(self, n: int, pan_tilt: tuple[int, int] = (0, 1), tau: str = "head",
-                 grid: potentials.SaccadeGrid = potentials.SaccadeGrid(),
-                 gains: Gains = Gains(0.13, 1e-3, 0.15), arrive: float = 0.03, retarget: bool = True,
+                 grid: potentials.SaccadeGrid | None = None,
+                 gains: Gains | None = None, arrive: float | None = None, retarget: bool = True,
                  target: Sequence[float] | None = None, vergence: Sequence[int] | None = None,
                  vergence_target: Sequence[float] | float | None = None):
         self.name = f"saccade(sigma=head_joints, tau={tau})"
@@ -335,16 +339,16 @@ class SaccadeLaw(ControlLaw):
             vergence_target = NEUTRAL_VERGENCE
         self.vergence_target = np.broadcast_to(np.asarray(vergence_target, dtype=float),
                                                (len(self.vergence),)).copy()
-        self.grid = grid
+        self.grid = grid if grid is not None else saccade_grid(_HEAD.saccade_grid)
         self.inputs = {"sigma": n}
-        self.gains = gains
-        self.arrive = arrive
+        self.gains = gains if gains is not None else _HEAD.saccade
+        self.arrive = arrive if arrive is not None else _HEAD.saccade_arrive
         self.retarget = retarget
         self.target = None if target is None else np.asarray(target, dtype=float)
         if not retarget and self.target is None:
             raise ValueError("a saccade without retargeting needs a fixed target")
         # A fixed target needs no state (so the loop is one difference equation for Linearize).
-        self.state_size = 2 + grid.size if retarget else 0
+        self.state_size = 2 + self.grid.size if retarget else 0
 
     def initial_state(self):
         state = np.zeros(self.state_size)

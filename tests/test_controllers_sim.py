@@ -342,6 +342,7 @@ def _simulate_arm(levels, seconds=4.0, period=0.04):
     from dexter_drake.diagrams import stability_loops as L
     from dexter_drake.resources import ARM_JOINTS
     from dexter_drake.systems.analysis_models import MotorUnitModel
+    from dexter_drake.control_config import Gains
     from dexter_drake.control_laws import JointLimitLaw, ReachLaw
     from dexter_drake.systems.controllers import Controller, LevelSpec, PrioritizedComposite
     from dexter_drake.systems.kinematics import FramePoint, ResourceKinematics
@@ -359,7 +360,7 @@ def _simulate_arm(levels, seconds=4.0, period=0.04):
     b = DiagramBuilder()
     kin = b.AddSystem(ResourceKinematics(plant, ARM_JOINTS, [FramePoint("hand", "palm_face", "right_hand")],
                                          model_instance="right_arm"))
-    reach = b.AddSystem(Controller(ReachLaw(7), period))
+    reach = b.AddSystem(Controller(ReachLaw(7, gains=Gains(0.08, 0.03, 0.05)), period))
     limits = b.AddSystem(Controller(JointLimitLaw(lo, hi), period))
     one = b.AddSystem(ConstantVectorSource([1.0]))
     b.Connect(one.get_output_port(), reach.GetInputPort("enable"))
