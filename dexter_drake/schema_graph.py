@@ -19,6 +19,7 @@ from pathlib import Path
 import pydot
 
 from dexter_drake.mmi import mmi_reward
+from dexter_drake.policy_io import SchemaPolicy, load_policy, shipped_policy_path
 from dexter_drake.schema import Outcome, SchemaSpec, get_schema
 
 _OUTCOME_STYLE = {
@@ -87,8 +88,6 @@ def reference_graph(spec: SchemaSpec) -> pydot.Dot:
 
 def policy_graph(policy) -> pydot.Dot:
     """The learned policy's graph: observed transitions under its greedy actions."""
-    from dexter_drake.policy_io import SchemaPolicy
-
     assert isinstance(policy, SchemaPolicy)
     spec = policy.spec
     greedy = policy.greedy
@@ -115,8 +114,6 @@ def schema_graph_dot(name_or_policy_file: str | Path) -> pydot.Dot:
         ConfigError: on a corrupt policy file.
         KeyError: on an unknown schema name.
     """
-    from dexter_drake.policy_io import load_policy, shipped_policy_path
-
     path = Path(name_or_policy_file)
     if path.suffix == ".json" or path.exists():
         return policy_graph(load_policy(path))
