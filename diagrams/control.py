@@ -304,7 +304,8 @@ def add_limb_layer(builder, config: ArmControl, *, plant, side: str, reach_keys:
 
     reaches, approaches = {}, {}
     for key in reach_keys:
-        reach = builder.AddSystem(Controller(ReachLaw(na, sigma=f"stereo.{colour or key.split('.', 1)[-1]}", tau=arm, gains=config.reach,
+        sigma = f"stereo.{colour or key.split('.', 1)[-1]}"
+        reach = builder.AddSystem(Controller(ReachLaw(na, sigma=sigma, tau=arm, gains=config.reach,
                                                       target_offset=reach_target_offset, period=period),
                                              period, offset))
         builder.Connect(arm_kin.GetOutputPort("grasp_pose"), reach.GetInputPort("hand_pose"))
@@ -409,7 +410,8 @@ def add_perception(builder, station, station_system, colours: Sequence[str], kin
     """One StereoPerception of the head cameras for `colours`, at the camera rate and the
     config's `head.perception_offset`, its camera poses from the head layer's kinematics."""
     perception = builder.AddSystem(StereoPerception(
-        [colour_class(c) for c in colours], camera_model(station), period=1.0 / station.info.cameras["left_camera"].rate,
+        [colour_class(c) for c in colours], camera_model(station),
+        period=1.0 / station.info.cameras["left_camera"].rate,
         offset=station.info.scenario.control.head.perception_offset, depth=depth))
     connect_perception(builder, perception, station_system, kinematics)
     return perception

@@ -373,7 +373,8 @@ def analyse_searchtrack(scenario: Scenario | None = None, samples: int = DEFAULT
     h = loop.head
     period, offset = _timing(loop.motor, h.saccade)
     return StabilityResult(
-        name="SEARCHTRACK", controller=f"SEARCHTRACK: {h.saccade.controller_name} ◁ {h.tracks['track'].controller_name}",
+        name="SEARCHTRACK",
+        controller=f"SEARCHTRACK: {h.saccade.controller_name} ◁ {h.tracks['track'].controller_name}",
         period_s=period, offset_s=offset, gains=_gains_of(h.controllers, h.composite, nullspace=True),
         method="Linearize + sampled Lyapunov (phi_track)", stable=verdict == "stable", verdict=verdict,
         margin=1.0 - rho, region=f"{used} random (head pose, target) pairs, target in both images",
