@@ -139,7 +139,10 @@ def test_reach_from_random_starts_puts_the_grasp_point_on_the_target(rig):
         ball = np.array([rng.uniform(0.5, 0.75), rng.uniform(-0.3, 0.05), TABLE_TOP + BALL_RADIUS])
         arm = res.clip(res.home + rng.uniform(-0.3, 0.3, size=res.size))
         _start(rig, ball=ball, head=_looking_at(ball, rng, 0.1), arm=arm)
-        seq = _run(rig, "reach.red", also=("track.red",), settle=0.3)
+        # The layer's reach is the schema's gentle one (at most 0.02 rad per 40 ms period,
+        # 0.5 rad/s: control.arm.reach), so a start up to 0.3 rad off home plus the way
+        # to the ball takes longer than the head's track: 12 s of simulated time.
+        seq = _run(rig, "reach.red", also=("track.red",), settle=0.3, timeout=12.0)
         assert _collapse(seq) == "X01", (start, _collapse(seq))
         stereo = _out(cs, context, "perception.red.stereo")
         assert stereo[P.STEREO_FOUND] == 1.0
