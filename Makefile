@@ -3,14 +3,18 @@
 #   make test   runs the test suite
 #   make bench  runs the benchmarks (writes bench/results/*.json and prints a table)
 # Each target bootstraps .venv from pyproject.toml and installs the Debian packages it
-# needs (graphviz for `dot`; EGL/Mesa for headless camera rendering) when missing.
+# needs (graphviz for `dot`; EGL/Mesa for headless camera rendering; chromium to check
+# a Meshcat recording as a browser draws it) when missing.
 
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SYSTEM_PACKAGES := graphviz libegl1 libegl-mesa0 libgl1-mesa-dri libglib2.0-0
+SYSTEM_PACKAGES := graphviz libegl1 libegl-mesa0 libgl1-mesa-dri libglib2.0-0 chromium
 JOBS ?= 2
+# setuptools prints an information-only notice ("Editable installation.") on every
+# editable install of a package-dir layout; it is not a warning about this project.
+PIP_QUIET := PYTHONWARNINGS="ignore:Editable installation"
 
 export DRAKE_ALLOW_NETWORK := meshcat
 export MPLBACKEND := Agg
@@ -22,7 +26,7 @@ all: test
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PIP_QUIET) $(PY) -m pip install --quiet -e ".[test,notebook]"
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -33,7 +37,7 @@ venv: $(STAMP)
 venv-check: $(STAMP)
 	@cd / && $(CURDIR)/$(PY) -c "import dexter_drake, pathlib, sys; sys.exit(pathlib.Path(dexter_drake.__file__).resolve().parent != pathlib.Path('$(CURDIR)/dexter_drake').resolve())" \
 	  || { echo ".venv imports dexter_drake from another folder: reinstalling it from $(CURDIR)"; \
-	       $(CURDIR)/$(PY) -m pip install --quiet --no-deps -e $(CURDIR); }
+	       $(PIP_QUIET) $(CURDIR)/$(PY) -m pip install --quiet --no-deps -e $(CURDIR); }
 
 system-deps:
 	@missing=""; \

@@ -226,14 +226,24 @@ def _proximity(friction: tuple[float, float] = FRICTION):
     return props
 
 
+#: The floor's side and the contact box's depth, m.
+FLOOR_SIZE = 8.0
+FLOOR_DEPTH = 1.0
+
+
 def add_floor(plant: "MultibodyPlant") -> None:
-    """A floor at z = 0: a half space for contact, a large thin box to look at."""
-    from pydrake.geometry import Box, HalfSpace
+    """A floor at z = 0: a large box for contact (top face at z = 0), a thin one to look at.
+
+    A box, not a HalfSpace: Drake warns on every build that rigid half spaces take
+    no part in deformable contact; the box is as flat where anything lands.
+    """
+    from pydrake.geometry import Box
     from pydrake.math import RigidTransform
 
     world = plant.world_body()
-    plant.RegisterCollisionGeometry(world, RigidTransform(), HalfSpace(), "floor", _proximity())
-    plant.RegisterVisualGeometry(world, RigidTransform([0.0, 0.0, -0.005]), Box(8.0, 8.0, 0.01),
+    plant.RegisterCollisionGeometry(world, RigidTransform([0.0, 0.0, -FLOOR_DEPTH / 2]),
+                                    Box(FLOOR_SIZE, FLOOR_SIZE, FLOOR_DEPTH), "floor", _proximity())
+    plant.RegisterVisualGeometry(world, RigidTransform([0.0, 0.0, -0.005]), Box(FLOOR_SIZE, FLOOR_SIZE, 0.01),
                                  "floor", np.array(FLOOR_RGBA))
 
 

@@ -318,7 +318,14 @@ def shipped_scenario_path(name: str) -> Path:
 
 
 def resolve_scenario(name_or_path: str | Path) -> Scenario:
-    """Loads a shipped scenario by name, or a scenario file by path."""
+    """Loads a shipped scenario by name, or a scenario file by path.
+
+    Neither (e.g. the file name "three_objects" of the shipped "three-objects"):
+    a ConfigError listing the shipped names.
+    """
     if str(name_or_path) in SHIPPED:
         return load_scenario(shipped_scenario_path(str(name_or_path)))
+    if not Path(name_or_path).exists():
+        raise ConfigError(str(name_or_path), "", "no such file and no shipped scenario of that name; "
+                          f"shipped: {', '.join(SHIPPED)}")
     return load_scenario(name_or_path)

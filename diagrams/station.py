@@ -243,6 +243,30 @@ def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, C
     return models
 
 
+def front_camera(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(camera, target) positions, m, world: Meshcat's default view of a station.
+
+    From in front of the table, looking back at the robot, a little above the
+    shoulders: both WAMs, both hands, the stereo head, the table and every ball
+    are in view and apart (seen from the side the two arms overlap).
+    """
+    layout = scenario.layout
+    torso = np.asarray(layout.torso_position, dtype=float)
+    tables = [np.asarray(o.position, dtype=float) for o in scenario.objects if o.shape == "table"]
+    table = tables[0] if tables else torso + [0.6, 0.0, 0.75]
+    target = np.array([0.5 * (torso[0] + table[0]), torso[1], 0.5 * (table[2] + layout.shoulder_height)])
+    ahead = table[0] - torso[0] if table[0] != torso[0] else 0.6
+    camera = target + np.array([1.6 * ahead + 0.9, 0.3, 0.45])
+    return camera, target
+
+
+def frame_from_front(meshcat, scenario: Scenario) -> None:
+    """Points Meshcat's camera at the station from the front (`front_camera`); live views
+    and recordings (`StaticHtml`) open there."""
+    camera, target = front_camera(scenario)
+    meshcat.SetCameraPose(camera, target)
+
+
 def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
                  cameras: bool = True, contact_visualizer: bool = False,
                  reference_bandwidth: float | None = None) -> Station:
@@ -323,6 +347,7 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
+        frame_from_front(meshcat, scenario)
         if contact_visualizer:
             from pydrake.multibody.meshcat import ContactVisualizer
 

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import platform
 import sys
+from importlib import metadata
 
 from dexter_drake.errors import ConfigError
 
@@ -31,11 +33,38 @@ class UsageError(Exception):
     """A bad combination of command-line options (exit status 2)."""
 
 
+def version_text() -> str:
+    """The package's, Drake's and Python's versions, on one line (`--version`)."""
+
+    def installed(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return (f"dexter-drake {installed('dexter-drake')} (drake {installed('drake')}, "
+            f"Python {platform.python_version()})")
+
+
+class _Parser(argparse.ArgumentParser):
+    """Reports an unknown option with the usage of the subcommand it was given to."""
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = self._subcommands.choices.get(getattr(parsed, "command", None), self)
+            command.error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="dexter-drake",
-        description="Affordance exploration with an intrinsic reward (Hart, ICDL 2009) on Drake.")
+        description="Affordance exploration with an intrinsic reward (Hart, ICDL 2009) on Drake.",
+        epilog="Run `dexter-drake COMMAND --help` for a command's options.")
+    parser.add_argument("--version", action="version", version=version_text())
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    parser._subcommands = subparsers
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(subparsers)
     return parser

@@ -18,18 +18,21 @@ from pathlib import Path
 
 EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
 MODE_CHOICES = ("sampled", "physics", "paper")
+SHIPPED_NAMES = ("table", "three-objects", "novel-surprise")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default="sampled", choices=MODE_CHOICES,
-                   help="world the explorer acts in: sampled (the paper's simulator), physics "
-                   "(every trial on the simulated robot) or paper (1 physics trial, the rest sampled "
-                   "with a calibration fitted from it)")
+                   help="world the explorer acts in: sampled (the paper's simulator; seconds), physics "
+                   "(every trial on the simulated robot; hours) or paper (1 physics trial, the rest sampled "
+                   "with a calibration fitted from it; minutes; what `make demo` runs) (default: sampled)")
     p.add_argument("--trials", type=int, default=25, help="trials per experiment (default 25)")
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: print only)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder: OUT/<experiment>/summary.json, trials.npz, fig_*.png "
+                        "(default: print the summary only)")
     p.add_argument("--calibration", default=None, help="sampled-world calibration YAML "
                    "(default: the shipped paper calibration)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
@@ -96,12 +99,14 @@ def _explore(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="run the paper's three experiments",
                               description="Reproduce Hart (2009) Sec. IV: table, three-objects, novel-surprise.")
-    p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES)
+    p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES,
+                   help="which of the paper's experiments (Sec. IV) to run (default: all)")
     _common(p)
     p.set_defaults(func=_reproduce)
     p = subparsers.add_parser("explore", help="run a model exploration program on a scenario file",
                               description="Explore a user scenario (YAML) like the paper's experiments.")
-    p.add_argument("--scenario", required=True, help="scenario YAML file")
+    p.add_argument("--scenario", required=True,
+                   help="scenario YAML file, or a shipped name (" + ", ".join(SHIPPED_NAMES) + ")")
     _common(p)
     p.set_defaults(func=_explore)
 

@@ -1,16 +1,21 @@
-"""`dexter-drake report`: docs/results.md from result folders; the `exploration` graph target.
+"""`dexter-drake report`: a results page from result folders; the `exploration` graph target.
 
-    dexter-drake report [--sampled DIR] [--paper DIR] [--physics DIR] [--out docs/results.md]
+    dexter-drake report [--sampled DIR] [--paper DIR] [--physics DIR] [--out FILE.md] [--force]
     dexter-drake graph exploration [--scenario three-objects] --out FILE.svg
 
 Each DIR is an `--out` folder of `dexter-drake reproduce` in that mode. See
-`dexter_drake.app.report`.
+`dexter_drake.app.report`. Without `--out` the page is DIR/results.md (of the
+first DIR given); a file tracked by git (e.g. the committed docs/results.md) is
+overwritten only with `--force`.
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
 from pathlib import Path
+
+from dexter_drake.errors import ConfigError
 
 
 def _exploration_diagram(scenario: str | None):
@@ -36,17 +41,40 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from dexter_drake.app.report import write_report
 
     folders = {m: getattr(args, m) for m in ("sampled", "paper", "physics") if getattr(args, m)}
-    write_report(folders, args.out)
-    print(f"wrote {args.out}")
+    if not folders:
+        raise ConfigError("<command line>", "--sampled/--paper/--physics", "give at least one result folder")
+    out = args.out if args.out is not None else next(iter(folders.values())) / "results.md"
+    if not args.force and is_tracked(out):
+        raise ConfigError(str(out), "--out", "is a file tracked by git (committed results); "
+                                             "give --force to overwrite it, or another --out")
+    write_report(folders, out)
+    print(f"wrote {out} (figures in {out.parent / out.stem}/)")
     return 0
+
+
+def is_tracked(path: Path) -> bool:
+    """Whether `path` is a file under git version control (False without git or a repository)."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    try:
+        done = subprocess.run(["git", "ls-files", "--error-unmatch", path.name], cwd=path.resolve().parent,
+                              capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return done.returncode == 0
 
 
 def register(subparsers) -> None:
     _register_graph_targets()
-    p = subparsers.add_parser("report", help="write docs/results.md from result folders",
-                              description="Sets sampled, paper-mode and physics results beside the paper's.")
+    p = subparsers.add_parser("report", help="write a results page (Markdown) from result folders",
+                              description="Sets sampled, paper-mode and physics results beside the paper's "
+                                          "in one Markdown page, with the figures copied beside it.")
     p.add_argument("--sampled", type=Path, default=None, help="a `reproduce --mode sampled --out` folder")
     p.add_argument("--paper", type=Path, default=None, help="a `reproduce --mode paper --out` folder")
     p.add_argument("--physics", type=Path, default=None, help="a `reproduce --mode physics --out` folder")
-    p.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the Markdown file to write")
+    p.add_argument("--out", type=Path, default=None,
+                   help="the Markdown file to write (default: results.md in the first folder given)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite --out even when git tracks it (e.g. docs/results.md)")
     p.set_defaults(func=_cmd_report)

@@ -35,6 +35,20 @@ from dexter_drake.errors import ConfigError
 
 SCHEMA_NAMES = ("searchtrack", "reachtouch")
 
+LEARN_DESCRIPTION = """\
+Learns a schema from scratch with Q-learning and the MMI reward; writes the
+policy JSON (states, actions, Q values, seed, versions) and the learning curve.
+
+modes:
+  robot     every episode on the simulated station with the real controllers
+            and predicates (the default; minutes)
+  recorded  Q-learning on the predicate transitions recorded on the robot
+            (a policy file's recorded_transitions, by default the shipped
+            policy's; seconds)
+
+example:
+  dexter-drake learn-schema reachtouch --colour red --mode recorded --out rt.json"""
+
 
 class _DotDiagram:
     """Presents a pydot graph where `dexter-drake graph` expects a Diagram."""
@@ -61,8 +75,9 @@ def _register_graph_targets() -> None:
 def register(subparsers) -> None:
     from dexter_drake.colours import COLOURS
 
-    learn = subparsers.add_parser("learn-schema", help="learn SEARCHTRACK or REACHTOUCH with the MMI",
-                                  description=__doc__.split("\n\n")[1])
+    learn = subparsers.add_parser(
+        "learn-schema", help="learn SEARCHTRACK or REACHTOUCH with the MMI",
+        formatter_class=argparse.RawDescriptionHelpFormatter, description=LEARN_DESCRIPTION)
     learn.add_argument("schema", choices=SCHEMA_NAMES)
     learn.add_argument("--colour", required=True, choices=sorted(COLOURS), help="the schema's colour class")
     learn.add_argument("--episodes", type=int, default=None,
@@ -80,7 +95,9 @@ def register(subparsers) -> None:
                        help="learning-curve plot (default: next to --out)")
     learn.set_defaults(func=_cmd_learn)
 
-    run = subparsers.add_parser("run-schema", help="run one schema on the simulated robot until it ends")
+    run = subparsers.add_parser("run-schema", help="run one schema on the simulated robot until it ends",
+                                description="Runs one schema execution on the simulated station until "
+                                            "it ends and prints its outcome, MMI reward and duration.")
     run.add_argument("behaviour", help='e.g. "REACHTOUCH(red)" or "SEARCHTRACK(green)"')
     run.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
     run.add_argument("--seed", type=int, default=0, help="seed of the start pose (default 0)")

@@ -2,12 +2,14 @@
 
     dexter-drake graph station --out station.svg [--depth N] [--scenario FILE]
     dexter-drake view station [--scenario FILE] [--duration S] [--record FILE.html]
-                              [--images DIR]
+                              [--images DIR] [--hold | --no-hold] [--sliders]
 
 `graph` writes a diagram's graph as .svg, .png (both need graphviz's `dot`) or
-.dot. `view` simulates the station in Meshcat (printing its URL); `--record`
-also writes Meshcat's self-contained HTML replay, `--images` the left and right
-camera images (PNG) at the end.
+.dot. `view` simulates the station in Meshcat (printing its URL), seen from the
+front, and keeps the server up until Ctrl+C; `--record` writes Meshcat's
+self-contained HTML replay instead (and exits), `--images` the left and right
+camera images (PNG) at the end; `--sliders` poses the robot with Drake's
+JointSliders.
 
 Diagram targets live in `GRAPH_TARGETS` (name -> builder); other modules add
 theirs with `register_graph_target` (e.g. "exploration", "schema reachtouch").
@@ -18,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import io
+import logging
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -27,6 +31,21 @@ from dexter_drake.errors import ConfigError
 # ("schema reachtouch"): the command line joins the target words.
 GRAPH_TARGETS: dict[str, Callable[[str | None], object]] = {}
 GRAPH_FORMATS = (".svg", ".png", ".dot")
+#: Targets drawn to a depth by default: the whole exploration diagram nested to the
+#: leaves is about 11,000 px wide; at depth 1 it is readable unzoomed.
+DEFAULT_DEPTH = {"exploration": 1}
+#: How long each JointSliders.Run call lasts before Ctrl+C is checked, s.
+SLIDER_SLICE_S = 1.0
+
+
+class _GraphHelpFormatter(argparse.HelpFormatter):
+    """Lists the graph targets as they are when help is printed (modules register theirs
+    after the `graph` parser is made)."""
+
+    def _get_help_string(self, action):
+        if action.dest == "target":
+            return "what to draw: " + ", ".join(sorted(GRAPH_TARGETS))
+        return super()._get_help_string(action)
 
 
 def register_graph_target(name: str, build: Callable[[str | None], object]) -> None:
@@ -72,10 +91,11 @@ def _cmd_graph(args: argparse.Namespace) -> int:
     if out.suffix not in GRAPH_FORMATS:
         raise ConfigError("<command line>", "--out",
                           f"unknown format {out.suffix!r}; use one of {', '.join(GRAPH_FORMATS)}")
-    if args.depth is not None and args.depth < 0:
-        raise ConfigError("<command line>", "--depth", f"must be >= 0, got {args.depth}")
+    depth = args.depth if args.depth is not None else DEFAULT_DEPTH.get(target, -1)
+    if depth < -1:
+        raise ConfigError("<command line>", "--depth", f"must be >= 0 (or -1: everything), got {depth}")
     diagram = GRAPH_TARGETS[target](args.scenario)
-    write_bytes(out, diagram_graph_bytes(diagram, out.suffix, args.depth))
+    write_bytes(out, diagram_graph_bytes(diagram, out.suffix, None if depth == -1 else depth))
     print(f"wrote {out}")
     return 0
 
@@ -107,9 +127,14 @@ def _cmd_view(args: argparse.Namespace) -> int:
         raise ConfigError("<command line>", "--duration", f"must be > 0 s, got {args.duration}")
     if args.rate < 0.0:
         raise ConfigError("<command line>", "--rate", f"must be >= 0, got {args.rate}")
+    if args.sliders and (args.record or args.images):
+        raise ConfigError("<command line>", "--sliders", "poses the robot by hand: give it without "
+                                                         "--record and --images")
     scenario = resolve_scenario(args.scenario or "station")
     meshcat = StartMeshcat()
     print(f"meshcat: {meshcat.web_url()}", flush=True)
+    if args.sliders:
+        return _pose_with_sliders(make_station(scenario, meshcat, cameras=False), meshcat)
     station = make_station(scenario, meshcat, cameras=args.images is not None,
                            contact_visualizer=True)
     context = station.diagram.CreateDefaultContext()
@@ -124,7 +149,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         meshcat.StopRecording()
         meshcat.PublishRecording()
         write_text(args.record, meshcat.StaticHtml())
-        print(f"wrote {args.record}")
+        print(f"wrote {args.record} (opens in any browser, no server needed)")
     if args.images is not None:
         out = Path(args.images)
         for name in station.info.cameras:
@@ -132,28 +157,79 @@ def _cmd_view(args: argparse.Namespace) -> int:
             rgb = np.array(image.data, copy=True)[:, :, :3]
             write_bytes(out / f"{name}.png", png_bytes(rgb))
             print(f"wrote {out / f'{name}.png'}")
-    if args.hold:
-        try:
-            input("simulation done; press Enter to stop the Meshcat server ")
-        except EOFError:
-            pass
+    hold = args.hold if args.hold is not None else not (args.record or args.images)
+    if hold:
+        serve_until_interrupted(meshcat, f"simulated {args.duration:g} s")
+    return 0
+
+
+def serve_until_interrupted(meshcat, what: str) -> None:
+    """Keeps the Meshcat server (and its URL) up until Ctrl+C, saying so first."""
+    print(f"{what}; Meshcat keeps serving {meshcat.web_url()} until you press Ctrl+C", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("stopped the Meshcat server", flush=True)
+
+
+def with_joint_sliders(station, meshcat):
+    """(Diagram, JointSliders): the station beside Drake's JointSliders on its plant (a
+    slider per joint position, named "<joint>/<model instance>")."""
+    from pydrake.multibody.meshcat import JointSliders
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    sliders = builder.AddNamedSystem("joint_sliders", JointSliders(meshcat, station.plant))
+    return builder.Build(), sliders
+
+
+def _pose_with_sliders(station, meshcat) -> int:
+    """Drake's JointSliders for every joint of the station's plant (each resource's joints,
+    and the balls' free joints): moving a slider poses the robot kinematically (no
+    simulation). Runs until Meshcat's Stop button (or Escape) or Ctrl+C."""
+    diagram, sliders = with_joint_sliders(station, meshcat)
+    print(f"{len(meshcat.GetSliderNames())} joint sliders in Meshcat's control panel; "
+          "press Stop there (or Escape) or Ctrl+C here to end", flush=True)
+    # JointSliders.Run blocks in C++, where Ctrl+C is not seen: run it in slices; a
+    # slice that ends before its time is the Stop button.
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    try:
+        while True:
+            started = time.monotonic()
+            sliders.Run(diagram, timeout=SLIDER_SLICE_S)
+            drake_log.setLevel(logging.WARNING)  # its "press Stop" line once, not every slice
+            if time.monotonic() - started < 0.9 * SLIDER_SLICE_S:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        drake_log.setLevel(level)
+    print("stopped the Meshcat server", flush=True)
     return 0
 
 
 def register(subparsers) -> None:
     """Adds the `graph` and `view` subcommands."""
     graph = subparsers.add_parser("graph", help="write a diagram's graph (.svg, .png, .dot)",
-                                  description="Writes the graph of a Drake Diagram.")
-    graph.add_argument("target", nargs="+",
-                       help="what to draw: " + ", ".join(sorted(GRAPH_TARGETS)) + " (and others registered)")
+                                  description="Writes the graph of a Drake Diagram.",
+                                  formatter_class=_GraphHelpFormatter)
+    graph.add_argument("target", nargs="+", help="what to draw: (the registered targets)")
     graph.add_argument("--out", required=True, help="output file: .svg, .png or .dot")
     graph.add_argument("--depth", type=int, default=None,
-                       help="nesting depth to draw (0: one block; default: everything)")
+                       help="nesting depth to draw (0: one block; -1: everything; default: "
+                            + ", ".join(f"{d} for {t}" for t, d in sorted(DEFAULT_DEPTH.items()))
+                            + ", everything otherwise)")
     graph.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
     graph.set_defaults(func=_cmd_graph)
 
-    view = subparsers.add_parser("view", help="simulate a diagram shown in Meshcat",
-                                 description="Simulates the station with Meshcat.")
+    view = subparsers.add_parser(
+        "view", help="simulate a diagram shown in Meshcat",
+        description="Simulates the station in Meshcat, seen from the front. A live view keeps "
+                    "the Meshcat server (its printed URL) up until Ctrl+C; with --record it writes "
+                    "a self-contained HTML replay and exits.")
     view.add_argument("target", choices=["station"], help="what to simulate")
     view.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
     view.add_argument("--duration", type=float, default=3.0, help="simulated time, s (default 3)")
@@ -163,7 +239,11 @@ def register(subparsers) -> None:
                       help="write the left and right camera images (PNG) here at the end")
     view.add_argument("--rate", type=float, default=1.0,
                       help="target real-time rate (0: as fast as possible; default 1)")
-    view.add_argument("--hold", action="store_true",
-                      help="keep the Meshcat server up after the simulation until Enter")
+    view.add_argument("--hold", action=argparse.BooleanOptionalAction, default=None,
+                      help="keep the Meshcat server up after the simulation until Ctrl+C (default: "
+                           "yes for a live view, no with --record or --images)")
+    view.add_argument("--sliders", action="store_true",
+                      help="pose the robot by hand with Drake's JointSliders, one per joint of "
+                           "every resource (no simulation); until Stop or Ctrl+C")
     view.set_defaults(func=_cmd_view)
 

@@ -32,7 +32,7 @@ from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
 from dexter_drake.atomic_io import write_bytes, write_json, write_npz
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
-from dexter_drake.scenario import load_scenario, resolve_scenario, shipped_scenario_path
+from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
 
 
 def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | None,
@@ -119,11 +119,13 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
             jobs: int = 1, out: Path | None = None, calibration: str | None = None,
             overrides: Mapping[str, str] | None = None, show_progress: bool = True,
             record: str | None = None) -> dict:
-    """Runs a user's scenario file; output folder named after the scenario."""
+    """Runs a user's scenario file (or a shipped scenario by name); output folder named after
+    the scenario."""
     check_mode(mode)
     if trials < 1:
         raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
-    scenario = load_scenario(scenario_file)
+    scenario = resolve_scenario(scenario_file)  # a file, or a shipped name
+    file = str(shipped_scenario_path(scenario_file)) if scenario_file in SHIPPED else str(scenario_file)
     cal = load_calibration(calibration) if calibration else None
-    p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
+    p = prepare(scenario.name, scenario, file, seed, actions, cal, overrides)
     return execute(p, mode, trials, jobs, out, show_progress, record)
