@@ -115,3 +115,21 @@ def test_bad_scenario_exits_2_without_traceback(tmp_path, case):
         assert len(lines) == 1 and str(path) in lines[0]
         if field:
             assert field in lines[0]
+
+
+def _svg_size_pt(text: str) -> tuple[float, float]:
+    m = re.search(r'<svg width="([\d.]+)pt" height="([\d.]+)pt"', text)
+    return float(m.group(1)), float(m.group(2))
+
+
+def test_exploration_graph_defaults_to_a_readable_size(tmp_path):
+    """Depth 1, top to bottom: about square and under 4,000 pt a side (drawn whole and
+    left to right it is over 9,000 pt wide)."""
+    out = tmp_path / "exploration.svg"
+    assert cli.main(["graph", "exploration", "--out", str(out)]) == 0
+    width, height = _svg_size_pt(out.read_text())
+    assert width <= 4000 and height <= 4000, (width, height)
+    assert 0.5 < width / height < 2.0
+    wide = tmp_path / "wide.svg"
+    assert cli.main(["graph", "exploration", "--out", str(wide), "--depth", "-1", "--rank", "LR"]) == 0
+    assert _svg_size_pt(wide.read_text())[0] > 2 * width

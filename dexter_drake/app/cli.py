@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "dexter_drake.app.cli_explore",  # reproduce, explore
     "dexter_drake.app.cli_schema",  # learn-schema, run-schema
     "dexter_drake.app.cli_report",  # report; graph exploration
+    "dexter_drake.app.plot",  # plot
     "dexter_drake.app.cli_stability",  # stability
 )
 

@@ -31,9 +31,12 @@ from dexter_drake.errors import ConfigError
 # ("schema reachtouch"): the command line joins the target words.
 GRAPH_TARGETS: dict[str, Callable[[str | None], object]] = {}
 GRAPH_FORMATS = (".svg", ".png", ".dot")
-#: Targets drawn to a depth by default: the whole exploration diagram nested to the
-#: leaves is about 11,000 px wide; at depth 1 it is readable unzoomed.
+#: Targets drawn to a depth by default (the whole exploration diagram nested to the
+#: leaves is about 9,300 pt wide).
 DEFAULT_DEPTH = {"exploration": 1}
+#: Targets laid out top to bottom by default: the exploration diagram's ~50 blocks in
+#: one flat level are 8,300 pt wide left to right and about square top to bottom.
+DEFAULT_RANK = {"exploration": "TB"}
 #: How long each JointSliders.Run call lasts before Ctrl+C is checked, s.
 SLIDER_SLICE_S = 1.0
 
@@ -69,9 +72,15 @@ def _station_diagram(scenario: str | None):
 register_graph_target("station", _station_diagram)
 
 
-def diagram_graph_bytes(diagram, suffix: str, depth: int | None = None) -> bytes:
-    """The diagram's graph in the format named by `suffix` (".svg", ".png", ".dot")."""
+def diagram_graph_bytes(diagram, suffix: str, depth: int | None = None, rank: str | None = None) -> bytes:
+    """The diagram's graph in the format named by `suffix` (".svg", ".png", ".dot").
+
+    `rank`: the layout direction, "LR" (Drake's, left to right) or "TB" (top to
+    bottom: a wide, flat diagram becomes about square).
+    """
     dot = diagram.GetGraphvizString() if depth is None else diagram.GetGraphvizString(max_depth=depth)
+    if rank is not None:
+        dot = dot.replace("rankdir=LR", f"rankdir={rank}", 1)
     if suffix == ".dot":
         return dot.encode("utf-8")
     import pydot
@@ -95,7 +104,8 @@ def _cmd_graph(args: argparse.Namespace) -> int:
     if depth < -1:
         raise ConfigError("<command line>", "--depth", f"must be >= 0 (or -1: everything), got {depth}")
     diagram = GRAPH_TARGETS[target](args.scenario)
-    write_bytes(out, diagram_graph_bytes(diagram, out.suffix, None if depth == -1 else depth))
+    rank = args.rank or DEFAULT_RANK.get(target)
+    write_bytes(out, diagram_graph_bytes(diagram, out.suffix, None if depth == -1 else depth, rank))
     print(f"wrote {out}")
     return 0
 
@@ -222,6 +232,9 @@ def register(subparsers) -> None:
                        help="nesting depth to draw (0: one block; -1: everything; default: "
                             + ", ".join(f"{d} for {t}" for t, d in sorted(DEFAULT_DEPTH.items()))
                             + ", everything otherwise)")
+    graph.add_argument("--rank", choices=("LR", "TB"), default=None,
+                       help="layout direction: LR left to right, TB top to bottom (default: "
+                            + ", ".join(f"{r} for {t}" for t, r in sorted(DEFAULT_RANK.items())) + ", LR otherwise)")
     graph.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
     graph.set_defaults(func=_cmd_graph)
 

@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from dexter_drake.app.figures import figures
+from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.trial_pool import ProgressBar, sampled_trial
 from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
@@ -211,7 +211,7 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
         folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
         write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack["reward"]).items():
+        for name, data in figures(summary, stack, scenario_events(prepared.spec.scenario)).items():
             write_bytes(folder / name, data)
         write_json(folder / "physics_outcomes.json",
                    [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])

@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from dexter_drake.app import physics_mode
-from dexter_drake.app.figures import figures
+from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, prepare
 from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
@@ -57,7 +57,7 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
         folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in results]) for k in results[0]}
         write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack["reward"]).items():
+        for name, data in figures(summary, stack, scenario_events(prepared.spec.scenario)).items():
             write_bytes(folder / name, data)
         write_json(folder / "summary.json", summary)
     return summary
