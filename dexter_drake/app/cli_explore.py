@@ -5,15 +5,15 @@
     dexter-drake explore --scenario FILE [same options]
 
 Results go to DIR/<experiment>/ (summary.json, trials.npz, fig_*.png); see
-`dexter_drake.app.reproduce`. A bad scenario prints one line and exits 2 before
-anything is written.
+`dexter_drake.app.reproduce`. A run ends with a table of the headline metrics
+beside the paper's, the files written and the next command
+(`dexter_drake.app.run_summary`; `--json`: one JSON line per experiment). A bad
+scenario prints one line and exits 2 before anything is written.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
@@ -38,6 +38,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an exploration field, e.g. --set normalisation=none (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true",
+                   help="end with one JSON line per experiment instead of the table beside the paper")
     p.add_argument("--record", default=None, metavar="FILE.html",
                    help="record the first physics trial in Meshcat as HTML (physics/paper modes)")
 
@@ -54,11 +56,11 @@ def _overrides(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _report(summaries: dict) -> None:
-    for name, s in summaries.items():
-        line = {"experiment": name, "habituation_step": s["habituation_step"],
-                "actions_before_quiescence": s["actions_before_quiescence"], "headline": s["headline"]}
-        print(json.dumps(line, sort_keys=True))
+def _report(summaries: dict, args) -> None:
+    """The end of a run: a table beside the paper, the files, the next command (or JSON lines)."""
+    from dexter_drake.app.run_summary import json_lines, run_summary
+
+    print(json_lines(summaries) if args.json else run_summary(summaries, args.out, args.command), flush=True)
 
 
 def _check_record(args) -> None:
@@ -81,7 +83,7 @@ def _reproduce(args) -> int:
     summaries = reproduce(names, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
                           args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
                           record=args.record)
-    _report(summaries)
+    _report(summaries, args)
     return 0
 
 
@@ -92,7 +94,7 @@ def _explore(args) -> int:
     s = explore(args.scenario, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
                 args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
                 record=args.record)
-    _report({s["experiment"]: s})
+    _report({s["experiment"]: s}, args)
     return 0
 
 
