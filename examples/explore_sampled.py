@@ -21,6 +21,11 @@ from dexter_drake.sampled_world import load_calibration, paper_calibration
 from dexter_drake.scenario import resolve_scenario
 
 
+def quiescence_text(first: int) -> str:
+    """When a model first went quiescent, in words (`first` < 0: it never did in this trial)."""
+    return f"first quiescent after {first} executions" if first >= 0 else "never quiescent in this trial"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="three-objects",
@@ -43,8 +48,7 @@ def main() -> None:
         print(f"{k:>4}  {names[result.action[k]]:<20} {'yes' if result.success[k] else 'no':>3} "
               f"{result.reward[k]:>7.3f}  {state_symbol(result.predicates[k])}")
     for name, model, first in zip(config.actions, result.models, result.first_quiescence_execution):
-        print(f"{name}: {model.count} samples, Sigma = {model.magnitude:.3g}, "
-              f"first quiescent after {first if first >= 0 else 'never'} executions")
+        print(f"{name}: {model.count} samples, Sigma = {model.magnitude:.3g}, " + quiescence_text(first))
     if args.save_memory:
         save_memory(args.save_memory, dict(zip(config.actions, result.models)))
         print(f"memory written to {args.save_memory}")
