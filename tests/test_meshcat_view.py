@@ -53,9 +53,11 @@ def test_recording_shows_table_and_balls_from_the_front_in_a_browser(tmp_path):
 
     html, shot = tmp_path / "station.html", tmp_path / "station.png"
     _record(html)
+    # Its own profile (no hand-off to another running browser); no --virtual-time-budget,
+    # which stalls on a loaded machine: the replay draws its first frame on load.
     done = subprocess.run([BROWSER, "--headless", "--no-sandbox", "--disable-gpu",
-                           "--disable-background-networking", "--window-size=800,600",
-                           "--virtual-time-budget=5000", f"--screenshot={shot}", html.as_uri()],
+                           "--disable-background-networking", f"--user-data-dir={tmp_path / 'profile'}",
+                           "--window-size=800,600", f"--screenshot={shot}", html.as_uri()],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert done.returncode == 0 and shot.is_file(), done.stderr[-2000:]
     rgb = (mpimg.imread(shot)[..., :3] * 255).astype(np.uint8)
@@ -84,8 +86,8 @@ def test_live_view_keeps_serving_until_interrupted():
         with urllib.request.urlopen(url, timeout=30) as page:
             assert page.status == 200 and b"meshcat" in page.read().lower()
         dut.send_signal(signal.SIGINT)
-        out, _ = dut.communicate(timeout=60)
-        assert dut.returncode == 0 and "stopped the Meshcat server" in out
+        out, err = dut.communicate(timeout=60)
+        assert dut.returncode == 0 and "stopped the Meshcat server" in out, (out, err[-2000:])
     finally:
         if dut.poll() is None:
             dut.kill()

@@ -175,8 +175,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 def serve_until_interrupted(meshcat, what: str) -> None:
     """Keeps the Meshcat server (and its URL) up until Ctrl+C, saying so first."""
-    print(f"{what}; Meshcat keeps serving {meshcat.web_url()} until you press Ctrl+C", flush=True)
     try:
+        print(f"{what}; Meshcat keeps serving {meshcat.web_url()} until you press Ctrl+C", flush=True)
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
