@@ -78,7 +78,7 @@ def register(subparsers) -> None:
     learn = subparsers.add_parser(
         "learn-schema", help="learn SEARCHTRACK or REACHTOUCH with the MMI",
         formatter_class=argparse.RawDescriptionHelpFormatter, description=LEARN_DESCRIPTION)
-    learn.add_argument("schema", choices=SCHEMA_NAMES)
+    learn.add_argument("schema", choices=SCHEMA_NAMES, help="the schema to learn (Fig. 2)")
     learn.add_argument("--colour", required=True, choices=sorted(COLOURS), help="the schema's colour class")
     learn.add_argument("--episodes", type=int, default=None,
                        help="learning episodes (default: 150 recorded, 60 robot)")
