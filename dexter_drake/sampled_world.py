@@ -44,7 +44,7 @@ import numpy as np
 
 from dexter_drake.errors import ConfigError
 from dexter_drake.qlearning import rng_stream
-from dexter_drake.scenario import Scenario, SceneObject, parse_behaviour
+from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
 FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
@@ -144,19 +144,44 @@ class Calibration:
         return self.searchtrack if schema == "SEARCHTRACK" else self.reachtouch
 
 
+#: Bounds of a calibration's numbers (feature units: px, px/s, m, m/s; the last entry
+#: relative), wide enough for any real camera and arm and narrow enough that no scaled
+#: feature, square or scatter sum can overflow a float.
+MAX_NOISE = 1e3
+MODEL_SCALE_RANGE = (1e-9, 1e6)
+MAX_FOCAL_LENGTH_PX = 1e5
+
+
 def validate_calibration(cal: Calibration, file: str = "<calibration>") -> Calibration:
-    """Checks meaning; ConfigError naming the field."""
+    """Checks meaning and physical ranges; ConfigError naming the field."""
+    def finite_in(field: str, values, low: float, high: float, what: str):
+        for x in values:
+            if not (math.isfinite(x) and low <= x <= high):
+                raise ConfigError(file, field, f"{what}, got {x:g}")
+
     if not cal.reach_origins or any(len(o) != 3 for o in cal.reach_origins):
         raise ConfigError(file, "reach_origins", "need at least one [x, y, z] (m)")
-    if not cal.reach_radius > 0.0:
-        raise ConfigError(file, "reach_radius", f"must be > 0 m, got {cal.reach_radius}")
+    for i, o in enumerate(cal.reach_origins):
+        finite_in(f"reach_origins[{i}]", o, -MAX_DISTANCE_M, MAX_DISTANCE_M,
+                  f"must be within {MAX_DISTANCE_M:g} m")
+    if not (math.isfinite(cal.reach_radius) and 0.0 < cal.reach_radius <= MAX_SIZE_M):
+        raise ConfigError(file, "reach_radius", f"must be in (0, {MAX_SIZE_M:g}] m, got {cal.reach_radius}")
     cam = cal.camera
     if len(cam.position) != 3 or len(cam.target) != 3:
         raise ConfigError(file, "camera.position", "position and target need 3 entries (m)")
-    if not cam.focal_length > 0.0:
-        raise ConfigError(file, "camera.focal_length", "must be > 0 px")
-    if len(cam.image_size) != 2 or any(s <= 0 for s in cam.image_size):
-        raise ConfigError(file, "camera.image_size", "need [width, height] > 0 px")
+    finite_in("camera.position", cam.position, -MAX_DISTANCE_M, MAX_DISTANCE_M, f"must be within {MAX_DISTANCE_M:g} m")
+    finite_in("camera.target", cam.target, -MAX_DISTANCE_M, MAX_DISTANCE_M, f"must be within {MAX_DISTANCE_M:g} m")
+    axis = np.asarray(cam.target, float) - np.asarray(cam.position, float)
+    if np.linalg.norm(axis) < 1e-3:
+        raise ConfigError(file, "camera.target", "must be at least 1 mm from camera.position (it sets the optical axis)")
+    if np.linalg.norm(np.cross(axis / np.linalg.norm(axis), [0.0, 0.0, 1.0])) < 1e-6:
+        raise ConfigError(file, "camera.target", "the optical axis must not be vertical (the image's "
+                                                 "horizontal is the axis crossed with z)")
+    if not (math.isfinite(cam.focal_length) and 0.0 < cam.focal_length <= MAX_FOCAL_LENGTH_PX):
+        raise ConfigError(file, "camera.focal_length", f"must be in (0, {MAX_FOCAL_LENGTH_PX:g}] px, "
+                                                       f"got {cam.focal_length}")
+    if len(cam.image_size) != 2 or any(not (math.isfinite(s) and 0 < s <= MAX_IMAGE_PX) for s in cam.image_size):
+        raise ConfigError(file, "camera.image_size", f"need [width, height] in (0, {MAX_IMAGE_PX}] px")
     for schema in FEATURE_DIMS:
         key = schema.lower()
         b = cal.behaviour(schema)
@@ -168,8 +193,9 @@ def validate_calibration(cal: Calibration, file: str = "<calibration>") -> Calib
             v = getattr(b, name)
             if len(v) != FEATURE_DIMS[schema]:
                 raise ConfigError(file, f"{key}.{name}", f"need {FEATURE_DIMS[schema]} entries, got {len(v)}")
-            if any(x < 0.0 for x in v) or (name == "model_scale" and any(x <= 0.0 for x in v)):
-                raise ConfigError(file, f"{key}.{name}", "entries must be >= 0 (model_scale > 0)")
+        finite_in(f"{key}.noise", b.noise, 0.0, MAX_NOISE, f"entries must be in [0, {MAX_NOISE:g}] (feature units)")
+        low, high = MODEL_SCALE_RANGE
+        finite_in(f"{key}.model_scale", b.model_scale, low, high, f"entries must be in [{low:g}, {high:g}]")
     return cal
 
 

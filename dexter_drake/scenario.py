@@ -25,6 +25,35 @@ SHAPES = ("ball", "table")
 SCHEMAS = ("SEARCHTRACK", "REACHTOUCH")
 _BEHAVIOUR = re.compile(r"^\s*([A-Z]+)\s*\(\s*([a-z]+)\s*\)\s*$")
 
+#: A scenario or experiment name becomes an output folder's name, so it is a name, never a
+#: path: ASCII letters, digits, "_", "-" and "." (not first), at most NAME_MAX_LENGTH long.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+NAME_MAX_LENGTH = 64
+
+#: Physically meaningful bounds (SI units). Dexter's workspace is a few metres across; the
+#: bounds are generous, and exist so that no product or square of them overflows a float.
+MAX_DISTANCE_M = 100.0  # positions, offsets
+MAX_SIZE_M = 10.0  # object sizes, layout lengths
+MAX_MASS_KG = 1000.0
+MAX_RELOCATION_M2 = 1.0  # relocation variance per axis (or its spread, m, squared)
+MAX_IMAGE_PX = 8192
+MAX_RATE_HZ = 1000.0
+MAX_COUNT = 10 ** 9  # action counts (appears_after, after, hold)
+MAX_TIME_CONSTANT = 1e6  # executions
+
+
+def check_name(name: str, source: str, field: str = "name") -> str:
+    """Returns `name` if it is a safe name (see NAME_PATTERN); ConfigError naming the source."""
+    if not isinstance(name, str) or not name:
+        raise ConfigError(source, field, "must not be empty")
+    if len(name) > NAME_MAX_LENGTH:
+        raise ConfigError(source, field, f"longer than {NAME_MAX_LENGTH} characters ({len(name)})")
+    if not NAME_PATTERN.fullmatch(name):
+        shown = name.encode("unicode_escape").decode("ascii")
+        raise ConfigError(source, field, f"{shown!r} is not a name: use ASCII letters, digits, '_', "
+                                         "'-' and '.' (not first); it names an output folder")
+    return name
+
 
 @dataclasses.dataclass
 class Displacement:
@@ -212,62 +241,70 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
     def fail(field: str, reason: str):
         raise ConfigError(file, field, reason)
 
-    if not scenario.name:
-        fail("name", "must not be empty")
-    if not scenario.time_step > 0.0:
-        fail("time_step", f"must be > 0, got {scenario.time_step}")
+    def within(field: str, value: float, low: float, high: float, *, open_low: bool = False):
+        if not math.isfinite(value):
+            fail(field, f"must be finite, got {value}")
+        if not (low < value if open_low else low <= value):
+            fail(field, f"must be {'>' if open_low else '>='} {low:g}, got {value:g}")
+        if value > high:
+            fail(field, f"must be <= {high:g}, got {value:g}")
+
+    def point(field: str, values: list, n: int = 3, bound: float = MAX_DISTANCE_M):
+        if len(values) != n:
+            fail(field, f"must have {n} entries [x, y, z] (m)")
+        for v in values:
+            within(field, v, -bound, bound)
+
+    check_name(scenario.name, file)
+    within("time_step", scenario.time_step, 0.0, 1.0, open_low=True)
     lay = scenario.layout
-    if len(lay.torso_position) != 3:
-        fail("layout.torso_position", "must have 3 entries [x, y, z]")
+    point("layout.torso_position", lay.torso_position)
     for key in ("shoulder_spacing", "shoulder_height", "camera_baseline"):
-        if not getattr(lay, key) > 0.0:
-            fail(f"layout.{key}", f"must be > 0, got {getattr(lay, key)}")
+        within(f"layout.{key}", getattr(lay, key), 0.0, MAX_SIZE_M, open_low=True)
+    for key in ("pan_above_shoulders", "tilt_above_pan"):
+        within(f"layout.{key}", getattr(lay, key), -MAX_SIZE_M, MAX_SIZE_M)
     cam = scenario.cameras
-    if cam.width <= 0 or cam.height <= 0:
-        fail("cameras.width", "image size must be positive")
+    within("cameras.width", cam.width, 1, MAX_IMAGE_PX)
+    within("cameras.height", cam.height, 1, MAX_IMAGE_PX)
     if not 0.0 < cam.fov_y < math.pi:
         fail("cameras.fov_y", f"must be in (0, pi) rad, got {cam.fov_y}")
-    if not cam.rate > 0.0:
-        fail("cameras.rate", f"must be > 0 Hz, got {cam.rate}")
+    within("cameras.rate", cam.rate, 0.0, MAX_RATE_HZ, open_low=True)
+    within("cameras.far", cam.far, 0.0, 10 * MAX_DISTANCE_M, open_low=True)
     if not 0.0 < cam.near < cam.far:
         fail("cameras.near", "need 0 < near < far")
 
     names = set()
     for i, obj in enumerate(scenario.objects):
         at = f"objects[{i}]"
-        if not obj.name:
-            fail(f"{at}.name", "must not be empty")
+        check_name(obj.name, file, f"{at}.name")
         if obj.name in names:
             fail(f"{at}.name", f"duplicate object name {obj.name!r}")
         names.add(obj.name)
         if obj.colour not in COLOURS:
-            fail(f"{at}.colour", f"unknown colour {obj.colour!r}; known: {', '.join(sorted(COLOURS))}")
+            fail(f"{at}.colour", f"unknown colour {obj.colour[:40]!r}; known: {', '.join(sorted(COLOURS))}")
         if obj.shape not in SHAPES:
-            fail(f"{at}.shape", f"unknown shape {obj.shape!r}; known: {', '.join(SHAPES)}")
-        if len(obj.position) != 3:
-            fail(f"{at}.position", "must have 3 entries [x, y, z] (m)")
+            fail(f"{at}.shape", f"unknown shape {obj.shape[:40]!r}; known: {', '.join(SHAPES)}")
+        point(f"{at}.position", obj.position)
         want = 1 if obj.shape == "ball" else 3
         if obj.size and len(obj.size) != want:
             fail(f"{at}.size", f"a {obj.shape} needs {want} size entries")
-        if any(s <= 0.0 for s in obj.size):
-            fail(f"{at}.size", "sizes must be > 0")
-        if not obj.mass > 0.0:
-            fail(f"{at}.mass", f"must be > 0 kg, got {obj.mass}")
-        if obj.relocation_variance < 0.0:
-            fail(f"{at}.relocation_variance", f"must be >= 0, got {obj.relocation_variance}")
+        for v in obj.size:
+            within(f"{at}.size", v, 0.0, MAX_SIZE_M, open_low=True)
+        within(f"{at}.mass", obj.mass, 0.0, MAX_MASS_KG, open_low=True)
         if obj.relocation_units not in ("m2", "m"):
-            fail(f"{at}.relocation_units", f"must be 'm2' (variance) or 'm' (spread), got {obj.relocation_units!r}")
-        if obj.appears_after < 0:
-            fail(f"{at}.appears_after", f"must be >= 0, got {obj.appears_after}")
+            fail(f"{at}.relocation_units", f"must be 'm2' (variance) or 'm' (spread), got {obj.relocation_units[:40]!r}")
+        spread_bound = math.sqrt(MAX_RELOCATION_M2) if obj.relocation_units == "m" else MAX_RELOCATION_M2
+        within(f"{at}.relocation_variance", obj.relocation_variance, 0.0, spread_bound)
+        within(f"{at}.appears_after", obj.appears_after, 0, MAX_COUNT)
         for j, d in enumerate(obj.displacements):
-            if d.after < 0:
-                fail(f"{at}.displacements[{j}].after", f"must be >= 0, got {d.after}")
-            if len(d.offset) != 3:
-                fail(f"{at}.displacements[{j}].offset", "must have 3 entries [x, y, z] (m)")
+            within(f"{at}.displacements[{j}].after", d.after, 0, MAX_COUNT)
+            point(f"{at}.displacements[{j}].offset", d.offset)
 
     colours_present = {o.colour for o in scenario.objects}
     seen = set()
     for i, text in enumerate(scenario.behaviours):
+        if len(text) > 2 * NAME_MAX_LENGTH:
+            fail(f"behaviours[{i}]", f"longer than {2 * NAME_MAX_LENGTH} characters")
         try:
             _, col = parse_behaviour(text)
         except ValueError as e:
@@ -279,16 +316,17 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
             fail(f"behaviours[{i}]", f"no object of colour {col!r} in the scenario")
 
     ex = scenario.exploration
-    if not 0.0 <= ex.epsilon <= 1.0:
-        fail("exploration.epsilon", f"must be in [0, 1], got {ex.epsilon}")
-    if ex.rho < 0.0:
-        fail("exploration.rho", f"must be >= 0, got {ex.rho}")
-    if ex.epsilon_m < 0.0:
-        fail("exploration.epsilon_m", f"must be >= 0, got {ex.epsilon_m}")
-    if not 0.0 < ex.learning_rate <= 1.0:
-        fail("exploration.learning_rate", f"must be in (0, 1], got {ex.learning_rate}")
-    if not 0.0 <= ex.discount < 1.0:
+    within("exploration.epsilon", ex.epsilon, 0.0, 1.0)
+    within("exploration.rho", ex.rho, 0.0, 10.0)
+    within("exploration.epsilon_m", ex.epsilon_m, 0.0, 1e6)
+    within("exploration.learning_rate", ex.learning_rate, 0.0, 1.0, open_low=True)
+    if not (math.isfinite(ex.discount) and 0.0 <= ex.discount < 1.0):
         fail("exploration.discount", f"must be in [0, 1), got {ex.discount}")
+    within("exploration.hold", ex.hold, 1, MAX_COUNT)
+    within("exploration.filter_time_constant", ex.filter_time_constant, 0.0, MAX_TIME_CONSTANT)
+    within("exploration.q_initial", ex.q_initial, 0.0, 1.0)
+    if not (math.isfinite(ex.surprise_alpha) and 0.0 < ex.surprise_alpha < 1.0):
+        fail("exploration.surprise_alpha", f"must be in (0, 1), got {ex.surprise_alpha}")
     return scenario
 
 

@@ -16,8 +16,7 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
+from dexter_drake.bounded_parse import parse_yaml
 from dexter_drake.errors import ConfigError, read_input_text
 
 T = TypeVar("T")
@@ -27,9 +26,22 @@ def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
 
 
+#: Integer fields hold counts and indices: int64, the type the arrays that use them have.
+INT_LIMIT = 2 ** 63
+
+
 def _describe(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
+    """A short description of a parsed value, built without ever printing a large one."""
+    if isinstance(value, dict):
+        return f"a mapping of {len(value)} entries"
+    if isinstance(value, list):
+        return f"a list of {len(value)} items"
+    if isinstance(value, str):
+        text = repr(value[:40])
+        return text if len(value) <= 40 else text[:-1] + "...'"
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= INT_LIMIT:
+        return f"an integer of {value.bit_length()} bits"
+    return repr(value)
 
 
 def check_schema(raw: Any, schema: Any, path: str, file: str) -> None:
@@ -74,12 +86,14 @@ def check_schema(raw: Any, schema: Any, path: str, file: str) -> None:
     if schema is float:
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):
             raise ConfigError(file, path, f"expected a number, got {_describe(raw)}")
-        if not math.isfinite(raw):
-            raise ConfigError(file, path, f"must be finite, got {raw}")
+        if isinstance(raw, int) and abs(raw) >= INT_LIMIT or not math.isfinite(raw):
+            raise ConfigError(file, path, f"must be finite, got {_describe(raw)}")
         return
     if schema is int:
         if isinstance(raw, bool) or not isinstance(raw, int):
             raise ConfigError(file, path, f"expected an integer, got {_describe(raw)}")
+        if abs(raw) >= INT_LIMIT:
+            raise ConfigError(file, path, f"out of range, got {_describe(raw)}")
         return
     if schema is bool:
         if not isinstance(raw, bool):
@@ -109,13 +123,7 @@ def load_typed(schema: type[T], *, filename: str | Path | None = None,
     file = str(filename) if filename is not None else name
     if filename is not None:
         data = read_input_text(filename)
-    try:
-        raw = yaml.safe_load(data)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise ConfigError(file, "", f"broken YAML{where}: {problem}") from None
+    raw = parse_yaml(data, file)
     if raw is None:
         raw = {}
     check_schema(raw, schema, "", file)

@@ -154,6 +154,5 @@ def test_unknown_mode_is_a_clear_error(capsys):
 
     with pytest.raises(ConfigError, match="mode"):
         check_mode("warp")
-    with pytest.raises(SystemExit) as e:
-        _main(["reproduce", "--mode", "warp"], capsys)
-    assert e.value.code == 2 and "--mode" in capsys.readouterr().err
+    code, io = _main(["reproduce", "--mode", "warp"], capsys)
+    assert code == 2 and "--mode" in io.err and len(io.err.strip().splitlines()) == 1

@@ -28,7 +28,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=25, help="trials per experiment (default 25)")
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default 0)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1; at most the usable "
+                   "cores unless --force)")
+    p.add_argument("--force", action="store_true", help="allow --jobs above the usable cores")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: print only)")
     p.add_argument("--calibration", default=None, help="sampled-world calibration YAML "
                    "(default: the shipped paper calibration)")
@@ -46,7 +48,7 @@ def _overrides(items: list[str]) -> dict[str, str]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ConfigError("--set", item, "expected FIELD=VALUE")
+            raise ConfigError("--set", item[:40], "expected FIELD=VALUE")
         out[key.strip()] = value.strip()
     return out
 

@@ -31,7 +31,8 @@ import numpy as np
 from dexter_drake.app.figures import figures
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.trial_pool import ProgressBar, sampled_trial
-from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
+from dexter_drake.app.result_folder import result_folder, write_run
+from dexter_drake.atomic_io import json_bytes, npz_bytes
 
 def _array_fields() -> tuple[str, ...]:
     """The per-trial arrays (the fields of the sampled world's TrialResult but the models)."""
@@ -208,14 +209,12 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     summary["physics"] = _physics_summary([r["physics"] for r in physics], prepared.names)
     summary.update(extra)
     if out is not None:
-        folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
-        write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack["reward"]).items():
-            write_bytes(folder / name, data)
-        write_json(folder / "physics_outcomes.json",
-                   [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])
+        files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
+                 **figures(summary, stack["reward"]),
+                 "physics_outcomes.json": json_bytes(
+                     [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])}
         if fitted is not None:
-            write_text(folder / "calibration_fitted.yaml", calibration_yaml(fitted))
-        write_json(folder / "summary.json", summary)
+            files["calibration_fitted.yaml"] = calibration_yaml(fitted).encode("utf-8")
+        summary = write_run(result_folder(out, prepared.experiment), files, summary)
     return summary

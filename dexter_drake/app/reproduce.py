@@ -13,8 +13,10 @@ are aggregated in trial order, so `--jobs 1` and `--jobs 2` give byte-identical
 * `fig_reward.png`, `fig_variance_change.png`, `fig_quiescence.png`: like the
   paper's Figs. 3-5 (a), (b) and 4(c).
 
-Everything is checked before anything is written (a bad scenario raises
-ConfigError and leaves OUT untouched); every file is written atomically.
+Everything is checked before anything runs or is written (a bad scenario or an
+unusable OUT raises ConfigError and leaves OUT untouched); each OUT/<experiment>/
+is written whole (`dexter_drake.app.result_folder`: a temporary sibling renamed
+into place, with the sha256 of every file in `summary.json`).
 """
 
 from __future__ import annotations
@@ -27,9 +29,10 @@ import numpy as np
 from dexter_drake.app import physics_mode
 from dexter_drake.app.figures import figures
 from dexter_drake.app.metrics import summarise
-from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, prepare
+from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, check_run_size, prepare
 from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
-from dexter_drake.atomic_io import write_bytes, write_json, write_npz
+from dexter_drake.app.result_folder import check_output_folder, result_folder, write_run
+from dexter_drake.atomic_io import npz_bytes
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
 from dexter_drake.scenario import load_scenario, resolve_scenario, shipped_scenario_path
@@ -54,12 +57,10 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
     summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
                         prepared.names, results)
     if out is not None:
-        folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in results]) for k in results[0]}
-        write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack["reward"]).items():
-            write_bytes(folder / name, data)
-        write_json(folder / "summary.json", summary)
+        files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
+                 **figures(summary, stack["reward"])}
+        summary = write_run(result_folder(out, prepared.experiment), files, summary)
     return summary
 
 
@@ -69,8 +70,9 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
               record: str | None = None) -> dict[str, dict]:
     """Runs shipped experiments (all checked before any runs or writes)."""
     check_mode(mode)
-    if trials < 1:
-        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
+    check_run_size(trials, actions)
+    if out is not None:
+        check_output_folder(out)
     cal = load_calibration(calibration) if calibration else None
     prepared = []
     for name in experiments:
@@ -121,9 +123,12 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
             record: str | None = None) -> dict:
     """Runs a user's scenario file; output folder named after the scenario."""
     check_mode(mode)
-    if trials < 1:
-        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
+    check_run_size(trials, actions)
+    if out is not None:
+        check_output_folder(out)
     scenario = load_scenario(scenario_file)
     cal = load_calibration(calibration) if calibration else None
+    if out is not None:
+        result_folder(out, scenario.name, str(scenario_file))
     p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
     return execute(p, mode, trials, jobs, out, show_progress, record)

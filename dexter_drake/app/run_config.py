@@ -11,7 +11,7 @@ from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import NORMALISATIONS, SURPRISES, ExplorerConfig
 from dexter_drake.intrinsic_reward import reward_names
 from dexter_drake.sampled_world import Calibration, SampledWorld, paper_calibration
-from dexter_drake.scenario import Scenario
+from dexter_drake.scenario import Scenario, validate
 
 EXPERIMENTS = ("table", "three-objects", "novel-surprise")
 MODES = ("sampled", "physics", "paper")
@@ -69,13 +69,16 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
 
 
 def apply_overrides(scenario: Scenario, overrides: Mapping[str, str], file: str = "--set") -> Scenario:
-    """Returns a copy with `exploration` fields replaced from text (for ablations)."""
+    """Returns a copy with `exploration` fields replaced from text (for ablations).
+
+    Only the types are checked here; `prepare` passes the result through the
+    scenario's own validation, naming `--set` as the source."""
     ex = scenario.exploration
     values = {}
     for key, text in overrides.items():
         fields = {f.name: f for f in dataclasses.fields(ex)}
         if key not in fields:
-            raise ConfigError(file, f"exploration.{key}", f"unknown field (known: {', '.join(fields)})")
+            raise ConfigError(file, f"exploration.{key[:40]}", f"unknown field (known: {', '.join(fields)})")
         kind = type(getattr(ex, key))
         try:
             if kind is bool:
@@ -85,7 +88,7 @@ def apply_overrides(scenario: Scenario, overrides: Mapping[str, str], file: str 
             else:
                 values[key] = kind(text)
         except ValueError:
-            raise ConfigError(file, f"exploration.{key}", f"expected a {kind.__name__}, got {text!r}") from None
+            raise ConfigError(file, f"exploration.{key}", f"expected a {kind.__name__}, got {text[:40]!r}") from None
     return dataclasses.replace(scenario, exploration=dataclasses.replace(ex, **values))
 
 
@@ -99,6 +102,22 @@ class RunSpec:
     model_config: ModelConfig
     seed: int
     actions: int
+
+
+#: Most step records one run may hold (trials x actions): its per-step arrays take
+#: about 40 bytes a step (three behaviours), so this bounds a run's memory near 1 GB.
+MAX_RUN_STEPS = 25 * 10 ** 6
+
+
+def check_run_size(trials: int, actions: int) -> None:
+    """ConfigError unless 1 <= trials, 1 <= actions and trials * actions <= MAX_RUN_STEPS."""
+    if trials < 1:
+        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
+    if actions < 1:
+        raise ConfigError("--actions", "actions", f"must be >= 1, got {actions}")
+    if trials * actions > MAX_RUN_STEPS:
+        raise ConfigError("--trials", "trials", f"{trials} trials x {actions} actions is more than the "
+                                                f"{MAX_RUN_STEPS} steps one run may hold (a resource limit)")
 
 
 def check_mode(mode: str) -> None:
@@ -121,9 +140,10 @@ def prepare(experiment: str, scenario: Scenario, file: str, seed: int, actions: 
     """Checks a run's inputs (raises ConfigError) without writing anything."""
     if actions < 1:
         raise ConfigError("--actions", "actions", f"must be >= 1, got {actions}")
-    if overrides:
-        scenario = apply_overrides(scenario, overrides)
     config, model_config = explorer_config(scenario, file)
+    if overrides:  # the file passed; whatever fails now came from the command line
+        scenario = validate(apply_overrides(scenario, overrides), "--set")
+        config, model_config = explorer_config(scenario, "--set")
     cal = calibration or paper_calibration()
     SampledWorld(scenario, cal, config.actions)  # every behaviour has its object
     spec = RunSpec(scenario, cal, config, model_config, int(seed), int(actions))

@@ -80,10 +80,10 @@ def run_trials(spec: RunSpec, trials: int, jobs: int = 1, progress: Callable[[],
     Args:
         pool: a `worker_pool` to use (else one is made when `jobs` > 1).
     """
-    if pool is None and jobs > 1:
+    if pool is None and jobs > 1 and trials > 1:
         with worker_pool(min(jobs, trials)) as own:
             return run_trials(spec, trials, jobs, progress, own)
-    tasks = [(spec, t) for t in range(trials)]
+    tasks = ((spec, t) for t in range(trials))  # lazily: nothing is built per trial before it runs
     results = []
     if pool is None:
         for task in tasks:
