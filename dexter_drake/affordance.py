@@ -18,14 +18,15 @@ Models save and load as JSON (the robot's memory), written atomically.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
+import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from dexter_drake.atomic_io import write_json
+from dexter_drake.bounded_parse import parse_json
 from dexter_drake.errors import ConfigError, read_input_text
 
 #: How the "zero mean, unit variance" initialisation enters the estimate.
@@ -98,6 +99,29 @@ def variance_magnitude(covariance: np.ndarray, kind: str = "trace") -> float:
     raise ValueError(f"unknown magnitude {kind!r}; known: {', '.join(MAGNITUDES)}")
 
 
+#: Said once per process (Python's warning registry keys on the text) however often it happens.
+NON_FINITE_WARNING = ("affordance model: an update that would have made the model non-finite was "
+                      "rejected (the model keeps its previous estimate; see rejected_updates)")
+
+
+def fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
+            x: np.ndarray) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """One Welford step: (count + 1, mean, scatter) with sample `x` folded in (model units).
+
+    Returns None, changing nothing, when the result would not be finite (a sample
+    so far out that its square overflows): NaN or inf never enters a model.
+    """
+    n = count + 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        delta = x - mean
+        new_mean = mean + delta / n
+        new_scatter = scatter + np.outer(delta, x - new_mean)
+        new_scatter = 0.5 * (new_scatter + new_scatter.T)
+    if not (np.all(np.isfinite(new_mean)) and np.all(np.isfinite(new_scatter))):
+        return None
+    return n, new_mean, new_scatter
+
+
 @dataclasses.dataclass
 class GaussianAffordanceModel:
     """An incrementally estimated Gaussian Pr(f | r_mmi, a).
@@ -111,6 +135,9 @@ class GaussianAffordanceModel:
         magnitude: Sigma(M) after the latest update.
         change: Sigma(M_n) - Sigma(M_{n-1}) of the latest update (NaN before
             the first update).
+        rejected_updates: updates refused because they would have made the
+            mean, scatter or magnitude non-finite (`fold_in`); a run reports
+            any as an error rather than a normal-looking result.
     """
 
     dim: int
@@ -120,6 +147,7 @@ class GaussianAffordanceModel:
     scatter: np.ndarray = None  # type: ignore[assignment]
     magnitude: float = float("nan")
     change: float = float("nan")
+    rejected_updates: int = 0
 
     def __post_init__(self):
         if self.dim < 1:
@@ -177,14 +205,17 @@ class GaussianAffordanceModel:
         x = self.scale(features)
         if not np.all(np.isfinite(x)):
             raise ValueError(f"non-finite features {x}")
-        self.count += 1
-        delta = x - self.data_mean
-        self.data_mean = self.data_mean + delta / self.count
-        self.scatter = self.scatter + np.outer(delta, x - self.data_mean)
-        self.scatter = 0.5 * (self.scatter + self.scatter.T)
-        new = variance_magnitude(self.covariance(), self.config.magnitude)
-        self.change = new - self.magnitude
-        self.magnitude = new
+        folded = fold_in(self.count, self.data_mean, self.scatter, x)
+        if folded is not None:
+            trial = GaussianAffordanceModel(self.dim, self.config, *folded)
+            if math.isfinite(trial.magnitude) and math.isfinite(trial.magnitude - self.magnitude):
+                self.change = trial.magnitude - self.magnitude
+                self.count, self.data_mean, self.scatter = folded
+                self.magnitude = trial.magnitude
+                return self.change
+        self.rejected_updates += 1
+        warnings.warn(NON_FINITE_WARNING, RuntimeWarning, stacklevel=2)
+        self.change = 0.0
         return self.change
 
     def predicted_change(self, features: Sequence[float]) -> float:
@@ -222,7 +253,7 @@ class GaussianAffordanceModel:
 
     def copy(self) -> "GaussianAffordanceModel":
         return GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
-                                       self.scatter.copy(), self.magnitude, self.change)
+                                       self.scatter.copy(), self.magnitude, self.change, self.rejected_updates)
 
     # -- memory -----------------------------------------------------------
     def to_json(self) -> dict:
@@ -236,55 +267,112 @@ class GaussianAffordanceModel:
             "scatter": [[float(v) for v in row] for row in self.scatter],
             "magnitude": self.magnitude,
             "change": None if not math.isfinite(self.change) else self.change,
+            "rejected_updates": self.rejected_updates,
         }
 
     @classmethod
-    def from_json(cls, data: dict, file: str = "<memory>", field: str = "") -> "GaussianAffordanceModel":
-        """Rebuilds a model; raises ConfigError naming the field on bad data."""
+    def from_json(cls, data: Any, file: str = "<memory>", field: str = "") -> "GaussianAffordanceModel":
+        """Rebuilds a model; raises ConfigError naming the field on bad data.
+
+        Checked: dim an integer in [1, MAX_DIM]; the config's values; data_mean
+        (dim,) and scatter (dim, dim) finite, the scatter symmetric and positive
+        semi-definite (a sum of outer products is); count an integer >= 0;
+        change null or finite.
+        """
         at = (lambda k: f"{field}.{k}" if field else k)
+        if not isinstance(data, dict):
+            raise ConfigError(file, field, "must be an object")
+        dim = data.get("dim")
+        if isinstance(dim, bool) or not isinstance(dim, int) or not 1 <= dim <= MAX_DIM:
+            raise ConfigError(file, at("dim"), f"must be an integer in [1, {MAX_DIM}], got {_short(dim)}")
+        cfg = data.get("config", {})
         try:
-            dim = int(data["dim"])
-            cfg = data.get("config", {})
-            config = ModelConfig(prior=cfg.get("prior", "replace"),
-                                 prior_weight=float(cfg.get("prior_weight", 1.0)),
+            if not isinstance(cfg, dict):
+                raise TypeError("must be an object")
+            scale = cfg.get("feature_scale", ())
+            weight = cfg.get("prior_weight", 1.0)
+            if not isinstance(scale, list | tuple) or any(
+                    isinstance(v, bool) or not isinstance(v, int | float) for v in [weight, *scale]):
+                raise TypeError("prior_weight and feature_scale must be numbers")
+            config = ModelConfig(prior=cfg.get("prior", "replace"), prior_weight=float(weight),
                                  magnitude=cfg.get("magnitude", "trace"),
-                                 feature_scale=tuple(float(s) for s in cfg.get("feature_scale", ())))
-        except (KeyError, TypeError, ValueError) as e:
-            raise ConfigError(file, at("config" if "dim" in data else "dim"), str(e)) from None
+                                 feature_scale=tuple(float(v) for v in scale))
+        except (TypeError, ValueError) as e:
+            raise ConfigError(file, at("config"), str(e)) from None
+        arrays = {}
         for key, shape in (("data_mean", (dim,)), ("scatter", (dim, dim))):
-            try:
-                arr = np.asarray(data[key], dtype=float)
-            except (KeyError, TypeError, ValueError) as e:
-                raise ConfigError(file, at(key), f"missing or not numeric ({e})") from None
+            raw = data.get(key)
+            if not _numeric_nest(raw, len(shape)):
+                raise ConfigError(file, at(key), f"missing or not a {'list' if len(shape) == 1 else 'matrix'} "
+                                                 "of numbers")
+            arr = np.asarray(raw, dtype=float)
             if arr.shape != shape:
                 raise ConfigError(file, at(key), f"expected shape {shape}, got {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ConfigError(file, at(key), "must be finite")
+            arrays[key] = arr
+        s = arrays["scatter"]
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(s))))
+        if np.max(np.abs(s - s.T)) > tol:
+            raise ConfigError(file, at("scatter"), "must be symmetric")
+        lowest = float(np.linalg.eigvalsh(s)[0])
+        if lowest < -tol * dim:
+            raise ConfigError(file, at("scatter"), f"must be positive semi-definite (an eigenvalue is {lowest:.3g})")
         count = data.get("count")
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            raise ConfigError(file, at("count"), f"must be an integer >= 0, got {count!r}")
+        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= 10 ** 12:
+            raise ConfigError(file, at("count"), f"must be an integer in [0, 10^12], got {_short(count)}")
         change = data.get("change")
-        model = cls(dim, config, count, np.asarray(data["data_mean"], float),
-                    np.asarray(data["scatter"], float))
+        if change is not None and (isinstance(change, bool) or not isinstance(change, int | float)
+                                   or not math.isfinite(change)):
+            raise ConfigError(file, at("change"), f"must be null or a finite number, got {_short(change)}")
+        rejected = data.get("rejected_updates", 0)
+        if isinstance(rejected, bool) or not isinstance(rejected, int) or rejected < 0:
+            raise ConfigError(file, at("rejected_updates"), f"must be an integer >= 0, got {_short(rejected)}")
+        model = cls(dim, config, count, arrays["data_mean"], 0.5 * (s + s.T), rejected_updates=rejected)
         model.change = float("nan") if change is None else float(change)
         return model
 
 
+#: Largest feature dimension a memory may hold (the schemas' are 5 and 7).
+MAX_DIM = 64
+MEMORY_FORMAT = "dexter-drake affordance memory"
+MEMORY_VERSION = 1
+
+
+def _short(value: Any) -> str:
+    """A value for an error message, never long (a list or mapping is only named)."""
+    if isinstance(value, (list, dict)):
+        return f"a {type(value).__name__} of {len(value)}"
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _numeric_nest(raw: Any, depth: int) -> bool:
+    """Is `raw` a list (depth 1) or list of lists (depth 2) of numbers (not bools)?"""
+    if not isinstance(raw, list):
+        return False
+    if depth == 1:
+        return all(isinstance(v, int | float) and not isinstance(v, bool) for v in raw)
+    return all(_numeric_nest(row, depth - 1) for row in raw)
+
+
 def save_memory(path: str | Path, models: dict[str, GaussianAffordanceModel]) -> None:
     """Writes the robot's affordance memory (action name -> model) atomically as JSON."""
-    write_json(path, {"format": "dexter-drake affordance memory", "version": 1,
+    write_json(path, {"format": MEMORY_FORMAT, "version": MEMORY_VERSION,
                       "models": {name: m.to_json() for name, m in models.items()}})
 
 
 def load_memory(path: str | Path) -> dict[str, GaussianAffordanceModel]:
     """Reads a memory written by `save_memory`; ConfigError on a corrupt file."""
     file = str(path)
-    text = read_input_text(path)
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ConfigError(file, "", f"not valid JSON at line {e.lineno}: {e.msg}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("models"), dict):
+    data = parse_json(read_input_text(path), file)
+    if not isinstance(data, dict):
+        raise ConfigError(file, "", "a memory file must hold a JSON object")
+    if data.get("format") != MEMORY_FORMAT:
+        raise ConfigError(file, "format", f"expected {MEMORY_FORMAT!r}, got {_short(data.get('format'))}")
+    if data.get("version") != MEMORY_VERSION or isinstance(data.get("version"), bool):
+        raise ConfigError(file, "version", f"this version reads {MEMORY_VERSION}, got {_short(data.get('version'))}")
+    if not isinstance(data.get("models"), dict):
         raise ConfigError(file, "models", "missing or not a mapping")
     return {name: GaussianAffordanceModel.from_json(m, file, f"models.{name}")
             for name, m in data["models"].items()}

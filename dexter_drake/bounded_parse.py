@@ -109,10 +109,6 @@ def _bounded_int(text: str) -> int:
     return int(text)
 
 
-def _no_constant(name: str):
-    raise ValueError(f"{name} is not a number this file may hold")
-
-
 def _json_depth(data: Any) -> int:
     deepest = 0
     stack = [(data, 1)]
@@ -132,9 +128,12 @@ def _json_depth(data: Any) -> int:
 
 
 def parse_json(text: str, file: str) -> Any:
-    """The data of a JSON document, after the bounds checks (NaN/Infinity rejected)."""
+    """The data of a JSON document, after the bounds checks.
+
+    NaN and Infinity parse (as Python's json does), so that the loader's field
+    checks, which all require finite numbers, can name the field that holds them."""
     try:
-        data = json.loads(text, parse_int=_bounded_int, parse_constant=_no_constant)
+        data = json.loads(text, parse_int=_bounded_int)
     except RecursionError:
         raise ConfigError(file, "", f"nested more than {MAX_DEPTH} levels deep") from None
     except json.JSONDecodeError as e:

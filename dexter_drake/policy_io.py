@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
-import json
 import math
 import platform
 from importlib import resources
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from dexter_drake.atomic_io import write_json
+from dexter_drake.bounded_parse import parse_json
 from dexter_drake.colours import COLOURS
 from dexter_drake.errors import ConfigError, read_input_text
 from dexter_drake.qlearning import QTable
@@ -135,6 +135,32 @@ def _finite_row(row: Any, n: int, file: str, field: str, *, nonnegative: bool = 
     return np.asarray(out)
 
 
+def _check_transitions(rows: list, spec: SchemaSpec, file: str, key: str, counts: tuple[str, ...],
+                       durations: tuple[str, ...]) -> None:
+    """Each row names the schema's action and two of its state keys, with an integer
+    count >= 1 and finite durations >= 0 (s) where the row kind has them."""
+    for i, row in enumerate(rows):
+        at = f"{key}[{i}]"
+        if not isinstance(row, dict) or not isinstance(row.get("action"), str) \
+                or row["action"] not in spec.action_names:
+            raise ConfigError(file, at, f"must name one of the schema's actions {list(spec.action_names)}")
+        for k in ("state", "next_state"):
+            if not isinstance(row.get(k), str):
+                raise ConfigError(file, f"{at}.{k}", "must be a state key string")
+            try:
+                check_state_key(row[k], len(spec.components))
+            except ValueError as e:
+                raise ConfigError(file, f"{at}.{k}", str(e)) from None
+        for k in counts:
+            c = row.get(k)
+            if isinstance(c, bool) or not isinstance(c, int) or not 1 <= c <= 10 ** 12:
+                raise ConfigError(file, f"{at}.{k}", f"must be an integer in [1, 10^12], got {c!r}")
+        for k in durations:
+            d = row.get(k)
+            if isinstance(d, bool) or not isinstance(d, (int, float)) or not (math.isfinite(d) and 0 <= d <= 1e6):
+                raise ConfigError(file, f"{at}.{k}", f"must be a finite duration in [0, 10^6] s, got {d!r}")
+
+
 def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | None = None) -> SchemaPolicy:
     """Checks a policy document and builds the policy; ConfigError on any problem."""
     if not isinstance(data, dict):
@@ -197,9 +223,11 @@ def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | Non
             raise ConfigError(file, f"greedy.{state}",
                               f"says {action!r} but the Q values give {expected.get(state)!r}")
     seed = need("seed", int, "an integer")
+    if not 0 <= seed < 2 ** 63:
+        raise ConfigError(file, "seed", "must be in [0, 2^63)")
     episodes = need("episodes", int, "an integer")
-    if episodes < 0:
-        raise ConfigError(file, "episodes", f"must be >= 0, got {episodes}")
+    if not 0 <= episodes <= 10 ** 9:
+        raise ConfigError(file, "episodes", f"must be in [0, 10^9], got {episodes}")
     mode = need("mode", str, "a string")
     if mode not in MODES:
         raise ConfigError(file, "mode", f"unknown mode {mode!r}; known: {', '.join(MODES)}")
@@ -216,17 +244,11 @@ def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | Non
     curve_raw = need("learning_curve", list, "a list")
     curve = list(_finite_row(curve_raw, len(curve_raw), file, "learning_curve")) if curve_raw else []
     transitions = need("transitions", list, "a list")
-    for i, row in enumerate(transitions):
-        if not isinstance(row, dict) or row.get("action") not in spec.action_names:
-            raise ConfigError(file, f"transitions[{i}]", "must name one of the schema's actions")
-        for key in ("state", "next_state"):
-            try:
-                check_state_key(str(row.get(key, "")), len(spec.components))
-            except ValueError as e:
-                raise ConfigError(file, f"transitions[{i}].{key}", str(e)) from None
+    _check_transitions(transitions, spec, file, "transitions", ("count",), ())
     recorded = data.get("recorded_transitions", [])
     if not isinstance(recorded, list):
         raise ConfigError(file, "recorded_transitions", "must be a list")
+    _check_transitions(recorded, spec, file, "recorded_transitions", ("count",), ("duration",))
     found_versions = need("versions", dict, "an object")
     return SchemaPolicy(spec=spec, learner=learner, colour=colour, seed=seed, episodes=episodes,
                         mode=mode, params=params, curve=[float(c) for c in curve],
@@ -238,12 +260,7 @@ def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | Non
 def load_policy(path: str | Path, expect_schema: str | None = None) -> SchemaPolicy:
     """Reads and checks a policy file; ConfigError naming the file and field on any problem."""
     file = str(path)
-    text = read_input_text(path)
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ConfigError(file, "", f"not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
-    return policy_from_json(data, file, expect_schema)
+    return policy_from_json(parse_json(read_input_text(path), file), file, expect_schema)
 
 
 def shipped_policy_path(schema: str) -> Path:

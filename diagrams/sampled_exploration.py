@@ -19,9 +19,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
-from dexter_drake.exploration import ExplorerConfig, StepRecord
+from dexter_drake.exploration import ExplorerConfig
 from dexter_drake.sampled_world import Calibration, SampledWorld
 from dexter_drake.scenario import Scenario
+from dexter_drake.step_columns import StepColumns
 from dexter_drake.systems.affordance_memory import AffordanceMemory
 from dexter_drake.systems.explorer import ModelExplorer
 from dexter_drake.systems.sampled_world import EXPLORER_OFFSET, SampledWorldSystem
@@ -111,16 +112,18 @@ def trial_result(built, context, explorer_context, records) -> TrialResult:
     """Collects a finished trial's per-step records and the explorer's and memories' state.
 
     Shared by the sampled and the physics exploration diagrams; `built` is either
-    diagram's handle with `explorer` and `memories`.
+    diagram's handle with `explorer` and `memories`; `records` a `StepColumns`
+    or a list of StepRecords.
     """
     program = built.explorer.program(explorer_context)
     models = [m.memory(m.GetMyContextFromRoot(context)).model for m in built.memories]
+    if not isinstance(records, StepColumns):
+        columns = StepColumns(len(records), len(built.memories))
+        for r in records:
+            columns.append(r)
+        records = columns
     return TrialResult(
-        action=np.array([r.action for r in records], np.int64),
-        success=np.array([r.success for r in records], bool),
-        reward=np.array([r.reward for r in records]),
-        change=np.array([r.change for r in records]),
-        predicates=np.array([r.predicates for r in records], np.int64),
+        **records.arrays(),
         first_quiescence_execution=program.first_quiescence_execution.copy(),
         first_quiescence_step=program.first_quiescence_step.copy(),
         settled_quiescence_execution=np.where([p == 1 for p in program.predicates()],
@@ -136,11 +139,11 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     explorer_context = built.explorer.GetMyContextFromRoot(context)
-    records: list[StepRecord] = []
+    records = StepColumns(actions, len(built.memories))  # memory: a fixed ~65 B per action
 
     def monitor(root_context):
         rec = built.explorer.record(explorer_context)
-        if rec is not None and (not records or rec.step != records[-1].step):
+        if rec is not None and rec.step != records.last_step:
             records.append(rec)
         return None
 

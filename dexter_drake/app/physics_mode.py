@@ -30,8 +30,9 @@ import numpy as np
 
 from dexter_drake.app.figures import figures
 from dexter_drake.app.metrics import summarise
-from dexter_drake.app.trial_pool import ProgressBar, sampled_trial
 from dexter_drake.app.result_folder import result_folder, write_run
+from dexter_drake.app.run_config import check_models_finite
+from dexter_drake.app.trial_pool import ProgressBar, sampled_trial
 from dexter_drake.atomic_io import json_bytes, npz_bytes
 
 def _array_fields() -> tuple[str, ...]:
@@ -51,6 +52,7 @@ def _physics_one(args, on_action: Callable[[], None] | None = None) -> dict:
                           on_action=(lambda k, rec: on_action()) if on_action else None)
     r = t.result
     out = {k: getattr(r, k) for k in _array_fields()}
+    out["rejected_updates"] = np.array([m.rejected_updates for m in r.models], np.int64)
     out["physics"] = {
         "trial": int(trial), "wall_s": float(t.wall_s), "sim_s": float(t.sim_s),
         "policy_source": t.policy_source,
@@ -205,6 +207,7 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     if bar:
         bar.close()
     arrays = [{k: r[k] for k in r if k != "physics"} for r in results]
+    check_models_finite(prepared, arrays)
     summary = summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
     summary["physics"] = _physics_summary([r["physics"] for r in physics], prepared.names)
     summary.update(extra)

@@ -29,9 +29,9 @@ import numpy as np
 from dexter_drake.app import physics_mode
 from dexter_drake.app.figures import figures
 from dexter_drake.app.metrics import summarise
-from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, check_run_size, prepare
-from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
 from dexter_drake.app.result_folder import check_output_folder, result_folder, write_run
+from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size, prepare
+from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
 from dexter_drake.atomic_io import npz_bytes
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
@@ -54,6 +54,7 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
     results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None, pool)
     if bar:
         bar.close()
+    check_models_finite(prepared, results)
     summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
                         prepared.names, results)
     if out is not None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
+import numpy as np
+
 from dexter_drake.affordance import MAGNITUDES, PRIORS, ModelConfig
 from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import NORMALISATIONS, SURPRISES, ExplorerConfig
@@ -148,3 +150,15 @@ def prepare(experiment: str, scenario: Scenario, file: str, seed: int, actions: 
     SampledWorld(scenario, cal, config.actions)  # every behaviour has its object
     spec = RunSpec(scenario, cal, config, model_config, int(seed), int(actions))
     return Prepared(experiment, spec, config.action_names)
+
+
+def check_models_finite(prepared: Prepared, results) -> None:
+    """ConfigError if any trial's models refused updates that would have made them
+    non-finite (`affordance.fold_in`): such a run has no trustworthy summary."""
+    for t, r in enumerate(results):
+        rejected = r.get("rejected_updates")
+        if rejected is not None and np.any(rejected > 0):
+            i = int(np.argmax(rejected > 0))
+            raise ConfigError(f"run {prepared.experiment}", f"models.{prepared.names[i]}",
+                              f"trial {t}: {int(rejected[i])} updates would have made the model non-finite "
+                              "(check the calibration's noise and model_scale, and the scenario's sizes)")

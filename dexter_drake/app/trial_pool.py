@@ -24,7 +24,8 @@ def sampled_trial(args: tuple[RunSpec, int]) -> dict[str, np.ndarray]:
     return {"action": r.action, "success": r.success, "reward": r.reward, "change": r.change,
             "predicates": r.predicates, "first_quiescence_execution": r.first_quiescence_execution,
             "first_quiescence_step": r.first_quiescence_step,
-            "settled_quiescence_execution": r.settled_quiescence_execution, "executions": r.executions}
+            "settled_quiescence_execution": r.settled_quiescence_execution, "executions": r.executions,
+            "rejected_updates": np.array([m.rejected_updates for m in r.models], np.int64)}
 
 
 class ProgressBar:
