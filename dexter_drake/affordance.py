@@ -199,13 +199,19 @@ class GaussianAffordanceModel:
     def update(self, features: Sequence[float]) -> float:
         """Folds in one successful execution's features; returns Sigma-dot.
 
+        An update whose result would not be finite (e.g. a feature that overflows
+        its scale) is rejected: counted in `rejected_updates`, warned about once,
+        and the model is left as it was (Sigma-dot 0).
+
         Raises:
             ValueError: on a wrong size or a non-finite feature (NaN never enters).
         """
-        x = self.scale(features)
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"non-finite features {x}")
-        folded = fold_in(self.count, self.data_mean, self.scatter, x)
+        raw = np.asarray(features, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(raw)):
+            raise ValueError(f"non-finite features {raw}")
+        with np.errstate(over="ignore"):
+            x = self.scale(raw)
+        folded = fold_in(self.count, self.data_mean, self.scatter, x) if np.all(np.isfinite(x)) else None
         if folded is not None:
             trial = GaussianAffordanceModel(self.dim, self.config, *folded)
             if math.isfinite(trial.magnitude) and math.isfinite(trial.magnitude - self.magnitude):

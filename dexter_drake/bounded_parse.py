@@ -78,14 +78,25 @@ def _check_scalar_ints(root: yaml.Node, file: str) -> None:
             stack.extend(node.value)
 
 
+def _check_event_depth(text: str, file: str) -> None:
+    """ConfigError as soon as the parser's events open more than MAX_DEPTH collections."""
+    depth = 0
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ConfigError(file, "", f"nested more than {MAX_DEPTH} levels deep")
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+
+
 def parse_yaml(text: str, file: str) -> Any:
     """The plain data of a YAML document (None if empty), after the bounds checks."""
     loader = yaml.SafeLoader(text)
     try:
         try:
+            _check_event_depth(text, file)  # before the (recursive) composer sees the nesting
             node = loader.get_single_node()
-        except RecursionError:
-            raise ConfigError(file, "", f"nested more than {MAX_DEPTH} levels deep") from None
         except yaml.YAMLError as e:
             mark = getattr(e, "problem_mark", None)
             where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -31,13 +31,9 @@ SUMMARY = "summary.json"
 def check_output_folder(out: str | os.PathLike, source: str = "--out") -> Path:
     """Checks that `out` is, or can be made, a folder this process writes into; removes the
     leftovers of killed runs in it. Creates nothing. ConfigError naming `source` otherwise."""
-    try:
-        path = Path(out).absolute()
-        os.stat(path.parent)  # a NUL byte in the path raises ValueError here
-    except ValueError as e:
-        raise ConfigError(source, "", f"not a usable path ({e})") from None
-    except OSError:
-        pass
+    if "\0" in str(out):
+        raise ConfigError(source, "", "not a usable path (it holds a NUL byte)")
+    path = Path(out).absolute()
     probe = path
     while not probe.exists():
         if probe.is_symlink():
