@@ -318,10 +318,12 @@ class GaussianAffordanceModel:
                 raise ConfigError(file, at(key), "must be finite")
             arrays[key] = arr
         s = arrays["scatter"]
-        tol = 1e-9 * max(1.0, float(np.max(np.abs(s))))
-        if np.max(np.abs(s - s.T)) > tol:
-            raise ConfigError(file, at("scatter"), "must be symmetric")
-        lowest = float(np.linalg.eigvalsh(s)[0])
+        with np.errstate(over="ignore", invalid="ignore"):
+            tol = 1e-9 * max(1.0, float(np.max(np.abs(s))))
+            asymmetry = float(np.max(np.abs(s - s.T)))
+            lowest = float(np.linalg.eigvalsh(s)[0]) if np.isfinite(asymmetry) else -math.inf
+        if not (np.isfinite(tol) and asymmetry <= tol):
+            raise ConfigError(file, at("scatter"), "must be symmetric (and its entries below 1e300)")
         if lowest < -tol * dim:
             raise ConfigError(file, at("scatter"), f"must be positive semi-definite (an eigenvalue is {lowest:.3g})")
         count = data.get("count")
@@ -334,7 +336,10 @@ class GaussianAffordanceModel:
         rejected = data.get("rejected_updates", 0)
         if isinstance(rejected, bool) or not isinstance(rejected, int) or rejected < 0:
             raise ConfigError(file, at("rejected_updates"), f"must be an integer >= 0, got {_short(rejected)}")
-        model = cls(dim, config, count, arrays["data_mean"], 0.5 * (s + s.T), rejected_updates=rejected)
+        try:
+            model = cls(dim, config, count, arrays["data_mean"], 0.5 * (s + s.T), rejected_updates=rejected)
+        except ValueError as e:  # e.g. a feature_scale that does not match dim
+            raise ConfigError(file, at("config"), str(e)) from None
         model.change = float("nan") if change is None else float(change)
         return model
 

@@ -18,12 +18,16 @@ import yaml
 
 from dexter_drake.errors import ConfigError
 
+#: libyaml's parser where PyYAML has it (about 10x faster), else the pure-Python one.
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 #: Deepest nesting of mappings and lists accepted (the shipped files use at most 5).
 MAX_DEPTH = 32
 #: Most nodes a YAML document may have with its aliases expanded (shipped: a few hundred).
 MAX_NODES = 200_000
-#: Most digits of an integer literal (int64 has 19).
-MAX_INT_DIGITS = 20
+#: Most digits of an integer literal: any such integer converts to a finite float
+#: (1.8e308 has 309 digits), so the loaders' range checks can name its field.
+MAX_INT_DIGITS = 300
 
 
 def _expanded_size(root: yaml.Node, file: str) -> None:
@@ -81,7 +85,7 @@ def _check_scalar_ints(root: yaml.Node, file: str) -> None:
 def _check_event_depth(text: str, file: str) -> None:
     """ConfigError as soon as the parser's events open more than MAX_DEPTH collections."""
     depth = 0
-    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+    for event in yaml.parse(text, Loader=_LOADER):
         if isinstance(event, yaml.CollectionStartEvent):
             depth += 1
             if depth > MAX_DEPTH:
@@ -92,10 +96,11 @@ def _check_event_depth(text: str, file: str) -> None:
 
 def parse_yaml(text: str, file: str) -> Any:
     """The plain data of a YAML document (None if empty), after the bounds checks."""
-    loader = yaml.SafeLoader(text)
+    loader = None
     try:
         try:
             _check_event_depth(text, file)  # before the (recursive) composer sees the nesting
+            loader = _LOADER(text)
             node = loader.get_single_node()
         except yaml.YAMLError as e:
             mark = getattr(e, "problem_mark", None)
@@ -111,7 +116,8 @@ def parse_yaml(text: str, file: str) -> Any:
         except yaml.YAMLError as e:
             raise ConfigError(file, "", f"broken YAML: {str(e).splitlines()[0]}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _bounded_int(text: str) -> int:

@@ -233,9 +233,11 @@ def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | Non
         raise ConfigError(file, "mode", f"unknown mode {mode!r}; known: {', '.join(MODES)}")
     learning = need("learning", dict, "an object")
     fields = {f.name for f in dataclasses.fields(LearningParams)}
-    for key in learning:
+    for key, value in learning.items():
         if key not in fields:
             raise ConfigError(file, f"learning.{key}", "unknown parameter")
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) or value is None and key == "time_limit"):
+            raise ConfigError(file, f"learning.{key}", f"must be a number, got {type(value).__name__}")
     try:
         params = LearningParams(**learning)
     except (TypeError, ValueError) as e:

@@ -86,8 +86,10 @@ def check_schema(raw: Any, schema: Any, path: str, file: str) -> None:
     if schema is float:
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):
             raise ConfigError(file, path, f"expected a number, got {_describe(raw)}")
-        if isinstance(raw, int) and abs(raw) >= INT_LIMIT or not math.isfinite(raw):
-            raise ConfigError(file, path, f"must be finite, got {_describe(raw)}")
+        if isinstance(raw, int) and abs(raw) >= INT_LIMIT:
+            raise ConfigError(file, path, f"out of range, got {_describe(raw)}")
+        if not math.isfinite(raw):
+            raise ConfigError(file, path, f"must be finite, got {raw}")
         return
     if schema is int:
         if isinstance(raw, bool) or not isinstance(raw, int):

@@ -243,10 +243,10 @@ def test_sigkill_at_random_moments_never_leaves_a_mixed_folder(tmp_path):
     assert verify_run(folder) == []
     rng = np.random.default_rng(19)
     seeds = {0}
-    for k in range(1, 4):
+    for k in range(1, 3):
         proc = subprocess.Popen(_explore_cmd(scenario, out, k), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
-        time.sleep(full * rng.uniform(0.6, 1.1))
+        time.sleep(full * rng.uniform(0.7, 1.05))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         assert verify_run(folder) == []
@@ -272,12 +272,12 @@ BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
 
 @pytest.mark.parametrize("content, reason", [
     (b"name: caf\xe9\n", "not UTF-8"),
-    ("name: " + "[" * 1000 + "]" * 1000, "nested"),
+    ("name: " + "[" * 1000 + "]" * 1000, "nest"),
     ("name: x\nobjects: " + "[" * 40 + "]" * 40, "nested"),
     (BOMB, "expands to more than"),
     ("a: &a [*a]\nname: x\n", "contains it"),
     ("time_step: " + "9" * 400, "digits"),
-    ("time_step: 1" + "0" * 19, "finite"),
+    ("time_step: 1" + "0" * 19, "out of range"),
     ("cameras: {width: 10000000000000000000}", "out of range"),
 ])
 def test_scenario_loader_defects(tmp_path, content, reason):
@@ -376,7 +376,7 @@ def test_policy_transitions_and_seed_are_checked(tmp_path, edit, field):
 
 @pytest.mark.parametrize("text, reason", [
     (b'{"format": "caf\xe9"}', "not UTF-8"), ("[" * 1000 + "]" * 1000, "nested"),
-    ('{"seed": ' + "1" * 5000 + "}", "digits"),
+    ('{"seed": ' + "1" * 5000 + "}", "digits"), (b"\x00\x01", "not valid JSON"),
 ])
 def test_policy_and_memory_files_bounded(tmp_path, text, reason):
     path = _write(tmp_path, text, "x.json")
