@@ -97,6 +97,7 @@ def register(subparsers) -> None:
 
 
 def _cmd_learn(args: argparse.Namespace) -> int:
+    from dexter_drake.app.result_folder import check_output_folder
     from dexter_drake.policy_io import SchemaPolicy, load_policy, save_policy, shipped_policy_path, versions
     from dexter_drake.schema import get_schema
     from dexter_drake.schema_learning import (LearningParams, TransitionModel, greedy_transition_counts,
@@ -109,6 +110,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".json":
         raise ConfigError("<command line>", "--out", "must be a .json file")
+    check_output_folder(out.parent)
     params = LearningParams()
     recorded_rows: list[dict] = []
     if args.mode == "recorded":
