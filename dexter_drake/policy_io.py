@@ -32,6 +32,9 @@ from dexter_drake.schema_learning import Learner, LearningParams
 FORMAT = "dexter-drake/schema-policy"
 FORMAT_VERSION = 1
 MODES = ("robot", "recorded", "model")
+#: Largest magnitude of a Q value, visit count or curve point in a policy file (MMI returns
+#: are at most 1; counts of a long learning run are far below this).
+VALUE_LIMIT = 1e12
 
 
 @dataclasses.dataclass
@@ -127,8 +130,9 @@ def _finite_row(row: Any, n: int, file: str, field: str, *, nonnegative: bool = 
         raise ConfigError(file, field, f"must be a list of {n} numbers (one per action)")
     out = []
     for x in row:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise ConfigError(file, field, f"must hold finite numbers, got {x!r}")
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or abs(x) > VALUE_LIMIT:
+            raise ConfigError(file, field, f"must hold finite numbers of magnitude <= {VALUE_LIMIT:g}, "
+                                           f"got {str(x)[:40]}")
         if nonnegative and x < 0:
             raise ConfigError(file, field, f"must be >= 0, got {x!r}")
         out.append(float(x))
@@ -196,8 +200,8 @@ def policy_from_json(data: Any, file: str = "<policy>", expect_schema: str | Non
                                            f"{list(spec.action_names)}")
     n = len(spec.actions)
     initial = need("initial_q", (int, float), "a number")
-    if not math.isfinite(initial):
-        raise ConfigError(file, "initial_q", "must be finite")
+    if not math.isfinite(initial) or abs(initial) > VALUE_LIMIT:
+        raise ConfigError(file, "initial_q", f"must be finite, of magnitude <= {VALUE_LIMIT:g}")
 
     def table(key: str, nonnegative: bool) -> dict[str, np.ndarray]:
         rows = need(key, dict, "an object of state -> list")

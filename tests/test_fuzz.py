@@ -196,7 +196,7 @@ def calibration_cases():
 POLICY_BAD = [
     ("format", ["other", 1, None]), ("format_version", [2, "1", True, 10 ** 30]),
     ("schema", ["GRASP", 3]), ("colour", ["mauve", []]), ("components", [["x"], "x"]),
-    ("actions", [["fly"], 5]), ("initial_q", [NAN, INF, "x", None]),
+    ("actions", [["fly"], 5]), ("initial_q", [NAN, INF, "x", None, 10 ** 200]),
     ("seed", [-1, 10 ** 19, "x", 1.5, None]), ("episodes", [-1, 10 ** 12, "x"]),
     ("mode", ["dream", 3]), ("learning", [[], "x"]), ("learning.discount", [5, NAN, "x"]),
     ("learning.bogus", [1]), ("learning_curve", [[NAN], "x", [None]]),
@@ -207,7 +207,7 @@ POLICY_BAD = [
     ("recorded_transitions[0].count", [0, 1.5, None]),
     ("recorded_transitions[0].next_state", ["zzz", 1]),
     ("recorded_transitions[0].action", ["fly"]),
-    ("versions", ["x", [1]]), ("q", ["x", {"1--": [1]}, {"bad": [0, 0, 0]}]),
+    ("versions", ["x", [1]]), ("q", ["x", {"1--": [1]}, {"bad": [0, 0, 0]}, {"1--": [10 ** 250, 0, 0, 0]}]),
     ("visits", [{"1--": [-1, 0, 0, 0]}]), ("greedy", ["x"]),
 ]
 

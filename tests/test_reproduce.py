@@ -108,7 +108,7 @@ def test_same_seed_same_bytes_with_one_or_two_jobs(tmp_path, capsys):
     for jobs in (1, 2):
         out = tmp_path / f"j{jobs}"
         code, io = _main(["reproduce", "--experiment", "novel-surprise", "--trials", "6", "--actions", "40",
-                          "--seed", "11", "--jobs", str(jobs), "--out", str(out)], capsys)
+                          "--seed", "11", "--jobs", str(jobs), "--force", "--out", str(out)], capsys)
         assert code == 0
         assert "novel-surprise [" in io.err and "6/6" in io.err  # the progress bar
         outs.append((out / "novel-surprise" / "summary.json").read_bytes())
