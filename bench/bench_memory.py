@@ -11,10 +11,13 @@ process's peak after a 10-action warm-up run (imports, one Diagram built):
   and the whole result folder written.
 
 Paths: `diagram` is the Drake Diagram every run uses
-(`diagrams.sampled_exploration.run_trial`); `plain` is `bench.plain_loop`, the
-same functions in a numpy loop (its arrays stand in for the record), used where
-the Diagram is too slow for the size on a shared machine. DEFAULT = False: the
-10^6 row takes tens of minutes; run with `--only memory`.
+(`diagrams.sampled_exploration.run_trial`, about 1.3 ms per action on an idle
+core); `records` is the fastest faithful path for the sizes the Diagram cannot
+reach on a shared machine: the same record keeping (`StepColumns` fed one
+`StepRecord` per action) and everything after it, with seeded draws in place of
+the simulation, whose own memory does not grow with the actions (compare the
+Diagram's `trial` rows). `plain` (`bench.plain_loop`) is kept for a reader with
+an idle machine. DEFAULT = False: run with `--only memory`.
 """
 
 from __future__ import annotations
@@ -28,11 +31,30 @@ import time
 from pathlib import Path
 
 DEFAULT = False
-SIZES = {"diagram": (10 ** 4, 10 ** 5), "plain": (10 ** 6,)}
+SIZES = {"diagram": (10 ** 4, 10 ** 5), "records": (10 ** 4, 10 ** 5, 10 ** 6)}
 
 
 def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _synthetic_trial(actions: int, n: int) -> dict:
+    """A trial's result made by the record keeping of `run_trial` (`StepColumns` fed one
+    StepRecord per action) from seeded draws instead of the simulation."""
+    import numpy as np
+
+    from dexter_drake.exploration import StepRecord
+    from dexter_drake.step_columns import StepColumns
+
+    rng = np.random.default_rng(0)
+    cols = StepColumns(actions, n)
+    for k in range(actions):
+        a = int(rng.integers(n + 1))
+        cols.append(StepRecord(k, a, bool(a < n), float(rng.random()), rng.random(n),
+                               tuple(int(x) for x in rng.integers(0, 2, n)), 0))
+    return {**cols.arrays(), "first_quiescence_execution": np.full(n, 3), "first_quiescence_step": np.full(n, 5),
+            "settled_quiescence_execution": np.full(n, 3), "executions": np.full(n + 1, actions // (n + 1)),
+            "rejected_updates": np.zeros(n, np.int64)}
 
 
 def _child(path: str, actions: int) -> dict:
@@ -49,6 +71,8 @@ def _child(path: str, actions: int) -> dict:
     def trial(spec):
         if path == "diagram":
             return sampled_trial((spec, 0))
+        if path == "records":
+            return _synthetic_trial(spec.actions, len(spec.config.actions))
         from bench.plain_loop import run_trial_plain
 
         r = run_trial_plain(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0,

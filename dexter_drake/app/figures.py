@@ -3,11 +3,30 @@
 from __future__ import annotations
 
 import io
+import warnings
 from typing import Mapping
 
 import numpy as np
 
 from dexter_drake.app.metrics import HABITUATION_LEVEL
+
+
+#: Most points a curve is drawn with: longer runs are drawn as block means (Agg cannot draw
+#: a million-point fill, and a figure of 10^6 actions is no more readable at 10^6 points).
+MAX_POINTS = 2000
+
+
+def _thin(values, limit: int = MAX_POINTS) -> np.ndarray:
+    """Block means of a per-step curve (None/NaN ignored), at most `limit` points."""
+    v = np.array([np.nan if x is None else x for x in values], float) if isinstance(values, list) \
+        else np.asarray(values, float)
+    k = -(-len(v) // limit)
+    if k <= 1:
+        return v
+    blocks = np.concatenate([v, np.full((-len(v)) % k, np.nan)]).reshape(-1, k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN block stays NaN
+        return np.nanmean(blocks, axis=1)
 
 
 def _png(fig) -> bytes:
@@ -24,10 +43,10 @@ def figures(summary: Mapping, rewards: np.ndarray) -> dict[str, bytes]:
     import matplotlib.pyplot as plt
 
     names = summary["action_names"][:-1]
-    steps = np.arange(1, len(summary["mean_reward"]) + 1)
+    steps = _thin(np.arange(1, len(summary["mean_reward"]) + 1))
     out = {}
-    mean = rewards.mean(axis=0)
-    std = rewards.std(axis=0)
+    mean = _thin(rewards.mean(axis=0))
+    std = _thin(rewards.std(axis=0))
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.fill_between(steps, mean - std, mean + std, alpha=0.25, label="±1 std over trials")
     ax.plot(steps, mean, lw=1.5, label="mean reward")
@@ -41,8 +60,7 @@ def figures(summary: Mapping, rewards: np.ndarray) -> dict[str, bytes]:
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
     for name in names:
-        ax.plot(steps, [np.nan if v is None else v for v in summary["mean_variance_change"][name]],
-                lw=1.3, label=name)
+        ax.plot(steps, _thin(summary["mean_variance_change"][name]), lw=1.3, label=name)
     ax.set(xlabel="action", ylabel="normalised |ΔΣ|", title="change in model variance")
     ax.legend(fontsize=8)
     fig.tight_layout()
