@@ -20,9 +20,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import platform
 import sys
 import tempfile
 import traceback
+from importlib import metadata
 
 from dexter_drake.errors import ConfigError
 
@@ -32,6 +34,7 @@ COMMAND_MODULES = (
     "dexter_drake.app.cli_explore",  # reproduce, explore
     "dexter_drake.app.cli_schema",  # learn-schema, run-schema
     "dexter_drake.app.cli_report",  # report; graph exploration
+    "dexter_drake.app.plot",  # plot
     "dexter_drake.app.cli_stability",  # stability
 )
 
@@ -40,13 +43,34 @@ class UsageError(Exception):
     """A bad combination of command-line options (exit status 2)."""
 
 
+def version_text() -> str:
+    """The package's, Drake's and Python's versions, on one line (`--version`)."""
+
+    def installed(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return (f"dexter-drake {installed('dexter-drake')} (drake {installed('drake')}, "
+            f"Python {platform.python_version()})")
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with its errors raised as UsageError, so `main` prints them as one line.
+    """argparse with its errors raised as UsageError, so `main` prints them as one line
+    naming the subcommand they were given to (an unknown option too).
 
     Subcommand parsers are made with the same class, so this holds for all of them."""
 
     def error(self, message: str):
         raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = self._subcommands.choices.get(getattr(parsed, "command", None), self)
+            command.error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
 
 
 #: Bounds of numeric options, checked by `main` for every subcommand that has them
@@ -97,8 +121,11 @@ def save_traceback(error: BaseException) -> str:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="dexter-drake",
-        description="Affordance exploration with an intrinsic reward (Hart, ICDL 2009) on Drake.")
+        description="Affordance exploration with an intrinsic reward (Hart, ICDL 2009) on Drake.",
+        epilog="Run `dexter-drake COMMAND --help` for a command's options.")
+    parser.add_argument("--version", action="version", version=version_text())
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    parser._subcommands = subparsers
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(subparsers)
     return parser

@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from dexter_drake.app.figures import figures
+from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.result_folder import result_folder, write_run
 from dexter_drake.app.run_config import check_models_finite
@@ -214,7 +214,7 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     if out is not None:
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
         files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
-                 **figures(summary, stack["reward"]),
+                 **figures(summary, stack, scenario_events(prepared.spec.scenario)),
                  "physics_outcomes.json": json_bytes(
                      [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])}
         if fitted is not None:

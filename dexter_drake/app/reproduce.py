@@ -27,15 +27,16 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from dexter_drake.app import physics_mode
-from dexter_drake.app.figures import figures
+from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.result_folder import check_output_folder, result_folder, write_run
-from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size, prepare
+from dexter_drake.app.run_config import (EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size,
+                                         prepare)
 from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
 from dexter_drake.atomic_io import npz_bytes
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
-from dexter_drake.scenario import load_scenario, resolve_scenario, shipped_scenario_path
+from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
 
 
 def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | None,
@@ -60,7 +61,7 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
     if out is not None:
         stack = {k: np.stack([r[k] for r in results]) for k in results[0]}
         files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
-                 **figures(summary, stack["reward"])}
+                 **figures(summary, stack, scenario_events(prepared.spec.scenario))}
         summary = write_run(result_folder(out, prepared.experiment), files, summary)
     return summary
 
@@ -122,14 +123,16 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
             jobs: int = 1, out: Path | None = None, calibration: str | None = None,
             overrides: Mapping[str, str] | None = None, show_progress: bool = True,
             record: str | None = None) -> dict:
-    """Runs a user's scenario file; output folder named after the scenario."""
+    """Runs a user's scenario file (or a shipped scenario by name); output folder named after
+    the scenario."""
     check_mode(mode)
     check_run_size(trials, actions)
     if out is not None:
         check_output_folder(out)
-    scenario = load_scenario(scenario_file)
+    scenario = resolve_scenario(scenario_file)  # a file, or a shipped name
+    file = str(shipped_scenario_path(scenario_file)) if scenario_file in SHIPPED else str(scenario_file)
     cal = load_calibration(calibration) if calibration else None
     if out is not None:
-        result_folder(out, scenario.name, str(scenario_file))
-    p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
+        result_folder(out, scenario.name, file)
+    p = prepare(scenario.name, scenario, file, seed, actions, cal, overrides)
     return execute(p, mode, trials, jobs, out, show_progress, record)
