@@ -51,10 +51,9 @@ def test_learn_schema_help_is_its_own_usage_only(capsys):
 
 
 def test_misspelt_option_prints_the_subcommands_usage(capsys):
-    with pytest.raises(SystemExit) as done:
-        cli.main(["reproduce", "--tirals", "3"])
-    assert done.value.code == 2
+    assert cli.main(["reproduce", "--tirals", "3"]) == 2  # one line (the error boundary, issue 19)
     err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
     assert "usage: dexter-drake reproduce" in err
     assert "unrecognized arguments: --tirals 3" in err
 

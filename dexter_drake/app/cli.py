@@ -63,7 +63,8 @@ class _Parser(argparse.ArgumentParser):
     Subcommand parsers are made with the same class, so this holds for all of them."""
 
     def error(self, message: str):
-        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+        usage = " ".join(self.format_usage().split())
+        raise UsageError(f"{self.prog}: {message[:300]} ({usage}; see {self.prog} --help)")
 
     def parse_args(self, args=None, namespace=None):
         parsed, extras = self.parse_known_args(args, namespace)
@@ -104,7 +105,7 @@ def check_options(args: argparse.Namespace) -> None:
                          "use at most that many, or add --force")
 
 
-def _one_line(text: str, limit: int = 400) -> str:
+def _one_line(text: str, limit: int = 2000) -> str:
     line = " ".join(str(text).split())
     return line if len(line) <= limit else line[:limit - 3] + "..."
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexter_drake.app.figures import figures, scenario_events
+from dexter_drake.app.figures import FIGURE_NAMES, figures, scenario_events
 from dexter_drake.app.result_folder import SUMMARY, verify_run, write_run
 from dexter_drake.errors import ConfigError
 from dexter_drake.scenario import SHIPPED, resolve_scenario
@@ -64,7 +64,8 @@ def redraw(root: str | Path, scenario: str | None = None) -> list[Path]:
         summary, arrays = load_run(folder)
         name = scenario or (summary["experiment"] if summary["experiment"] in SHIPPED else None)
         events = scenario_events(resolve_scenario(name)) if name else ()
-        problems = verify_run(folder)
+        # The figures are redrawn whatever they hold; the data must be the summary's own.
+        problems = [p for p in verify_run(folder) if p.split(":")[0] not in FIGURE_NAMES]
         if problems and "lists no files" not in problems[0]:  # older folders list none
             raise ConfigError(str(folder), "files", f"not one run's whole output ({problems[0]})")
         drawn = figures(summary, arrays, events)
