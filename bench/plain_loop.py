@@ -31,22 +31,27 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
               for i in range(len(config.actions))]
     state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
     n = len(config.actions)
+    reward_fn = config.make_reward()
     act = np.zeros(actions, np.int64)
     rew = np.zeros(actions)
     chg = np.zeros((actions, n))
     for k in range(actions):
         a = state.action
         out = world.outcome(k, a, seed, trial)
-        raw, count = math.nan, 0
+        raw, count, kw = math.nan, 0, {}
         if out.success:
+            before = models[a].copy() if reward_fn.needs_models else None
             raw = models[a].update(out.features)
             count = models[a].count
+            if before is not None:
+                kw = {"before": before, "after": models[a].copy(),
+                      "features": models[a].scale(out.features)}
         predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
         context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
                                   model_count=count, predicted=predicted,
-                                  context_p=context_p)
+                                  context_p=context_p, reward_fn=reward_fn, **kw)
         act[k], rew[k], chg[k] = rec.action, rec.reward, rec.change
     return {"action": act, "reward": rew, "change": chg,
             "first_quiescence_execution": state.first_quiescence_execution.copy(),

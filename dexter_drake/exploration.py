@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward
+from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward, prediction_error
 from dexter_drake.predicate import (Predicate, QuiescenceConfig, initial_state, predicate_of,
                                     quiescence_step, state_symbol)
 from dexter_drake.qlearning import QTable, epsilon_greedy
@@ -73,6 +73,7 @@ class ExplorerConfig:
         hold: consecutive quiet executions needed for predicate 1 (1: the
             paper's single test between successive executions).
         reward: name of the intrinsic reward (`intrinsic_reward.make_reward`).
+        reward_options: the reward's options, as (name, value) pairs.
         q_initial: value of an unvisited (state, action).
         min_samples: samples a model needs before it can be quiescent.
         filter_time_constant: time constant of the low-pass filter on the
@@ -95,6 +96,7 @@ class ExplorerConfig:
     normalisation: str = "running_max"
     hold: int = 1
     reward: str = "r_aff"
+    reward_options: tuple[tuple[str, float], ...] = ()
     q_initial: float = 0.0
     min_samples: int = 2
     surprise: str = "likelihood"
@@ -111,6 +113,10 @@ class ExplorerConfig:
             raise ValueError(f"surprise must be one of {SURPRISES}, got {self.surprise!r}")
         if self.hold < 1:
             raise ValueError(f"hold must be >= 1, got {self.hold}")
+
+    def make_reward(self) -> IntrinsicReward:
+        """The configured intrinsic reward with its options."""
+        return make_reward(self.reward, dict(self.reward_options))
 
     @property
     def action_names(self) -> tuple[str, ...]:
@@ -145,6 +151,10 @@ class ExplorerState:
         last_quiescence_execution: per model, executions of its action at its
             latest transition to 1 (-1: none yet). If the model is quiescent
             at the end of a trial, this counts the executions it took to settle.
+        reward_scale: running max of the reward family's |interest| (0: none
+            yet), what a normalising family divides by.
+        errors: per action, the prediction errors of its updates so far
+            (model units^2, oldest first), for learning progress.
     """
 
     q: QTable
@@ -157,12 +167,14 @@ class ExplorerState:
     first_quiescence_execution: np.ndarray
     first_quiescence_step: np.ndarray
     last_quiescence_execution: np.ndarray
+    reward_scale: float = 0.0
+    errors: tuple[tuple[float, ...], ...] = ()
 
     def copy(self) -> "ExplorerState":
         return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
                              self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
-                             self.last_quiescence_execution.copy())
+                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors)
 
     def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
         return _predicates(self.detectors, defined)
@@ -211,7 +223,8 @@ def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
                          executions=np.zeros(n + 1, dtype=np.int64),
                          first_quiescence_execution=np.full(n, -1, dtype=np.int64),
                          first_quiescence_step=np.full(n, -1, dtype=np.int64),
-                         last_quiescence_execution=np.full(n, -1, dtype=np.int64))
+                         last_quiescence_execution=np.full(n, -1, dtype=np.int64),
+                         errors=((),) * n)
 
 
 def choose_action(state: ExplorerState, config: ExplorerConfig, rng: np.random.Generator) -> int:
@@ -230,7 +243,8 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
                  defined: Sequence[bool], rng: np.random.Generator, model_count: int = 2,
                  predicted: Sequence[float] | None = None,
                  context_p: Sequence[float] | None = None,
-                 reward_fn: IntrinsicReward | None = None) -> tuple[ExplorerState, StepRecord]:
+                 reward_fn: IntrinsicReward | None = None, features: Sequence[float] | None = None,
+                 before=None, after=None) -> tuple[ExplorerState, StepRecord]:
     """Evaluates the action `state.action` and chooses the next one.
 
     Args:
@@ -252,12 +266,17 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         context_p: per model, the p-value of the perceived features under the
             model (NaN: undefined). With surprise "likelihood", a quiescent
             model whose p-value is below surprise_alpha shows 0.
-        reward_fn: the intrinsic reward (default: `config.reward`).
+        reward_fn: the intrinsic reward (default: `config.make_reward()`).
+        features: the features folded into the action's model, in model units
+            (`GaussianAffordanceModel.scale`); with `before`, they give the
+            update's prediction error.
+        before, after: the action's model before and after the update, for
+            the reward families that read models (`reward_fn.needs_models`).
 
     Returns:
         The new state and a record of the step.
     """
-    reward_fn = reward_fn or make_reward(config.reward)
+    reward_fn = reward_fn or config.make_reward()
     new = state.copy()
     n = len(config.actions)
     a = state.action
@@ -294,7 +313,26 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             new.first_quiescence_step[a] = state.step
         if now_quiet and predicate_of(state.detectors[a]) != Predicate.QUIESCENT:
             new.last_quiescence_execution[a] = new.executions[a]
-    reward = float(reward_fn(RewardInput(a, is_noop, updated, change, raw, config.rho)))
+    error = math.nan
+    if updated and features is not None and before is not None:
+        error = prediction_error(features, before)
+    past = state.errors[a] if a < len(state.errors) else ()
+    x = RewardInput(a, is_noop, updated, change, raw, config.rho,
+                    None if features is None else np.asarray(features, float), before, after,
+                    int(new.executions[a]), past, error)
+    interest = getattr(reward_fn, "interest", None)
+    if interest is None:  # a plain callable reward
+        reward = float(reward_fn(x))
+    elif is_noop:
+        reward = 0.0
+    else:
+        v = float(interest(x))
+        if getattr(reward_fn, "normalise", False):
+            new.reward_scale = max(new.reward_scale, abs(v))
+            v = v / new.reward_scale if new.reward_scale > 0.0 else 0.0
+        reward = v - config.rho
+    if math.isfinite(error):
+        new.errors = new.errors[:a] + (past + (error,),) + new.errors[a + 1:]
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)

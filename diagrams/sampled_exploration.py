@@ -69,6 +69,8 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
             i, model, config.epsilon_m, config.min_samples, period))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
+        if explorer.model_port(i) is not None:  # a reward family that reads models
+            builder.Connect(memory.GetOutputPort("model"), explorer.model_port(i))
         builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
         memories.append(memory)
     builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))

@@ -76,7 +76,9 @@ class AffordanceMemory(LeafSystem):
         report (output, 8: [outcome_id, count, updated (0/1), change,
         predicted_defined (0/1), predicted_change, context_p_defined (0/1),
         context_p]; no NaN leaves the system: an undefined value is 0 with
-        its flag 0).
+        its flag 0), model (output, abstract GaussianAffordanceModel: the
+        current model, a snapshot never modified afterwards; read by reward
+        families that compare the model before and after an update).
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, epsilon_m: float = 0.1,
@@ -97,6 +99,9 @@ class AffordanceMemory(LeafSystem):
         self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate)
         self.DeclareVectorOutputPort("report", REPORT_SIZE, self._calc_report,
                                      prerequisites_of_calc={self.abstract_state_ticket(self._state)})
+        self.DeclareAbstractOutputPort("model", lambda: AbstractValue.Make(model.copy()),
+                                       self._calc_model,
+                                       prerequisites_of_calc={self.abstract_state_ticket(self._state)})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
                                                     update=self._learn)
 
@@ -122,6 +127,9 @@ class AffordanceMemory(LeafSystem):
             new.context_p = new.model.context_p_value(context)
         state.get_mutable_abstract_state(self._state).set_value(new)
         return EventStatus.Succeeded()
+
+    def _calc_model(self, context, output):
+        output.set_value(self.memory(context).model)  # the state's model is replaced, never mutated
 
     def _calc_mean(self, context, output):
         output.SetFromVector(self.memory(context).model.mean())

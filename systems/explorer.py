@@ -40,7 +40,6 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState, StepRecord,
                                       explore_step, first_action)
-from dexter_drake.intrinsic_reward import make_reward
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Outcome
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
@@ -52,16 +51,18 @@ from dexter_drake.systems.sampled_world import EXPLORER_OFFSET
 
 
 class _ProgramState:
-    """Abstract state of the explorer: the program and the last step's record."""
+    """Abstract state of the explorer: the program, the last step's record and, for reward
+    families that read models, the model snapshots seen at the last decision (immutable)."""
 
-    __slots__ = ("program", "record")
+    __slots__ = ("program", "record", "models")
 
-    def __init__(self, program: ExplorerState, record: StepRecord | None):
+    def __init__(self, program: ExplorerState, record: StepRecord | None, models: tuple = ()):
         self.program = program
         self.record = record
+        self.models = models
 
     def __deepcopy__(self, memo) -> "_ProgramState":
-        return _ProgramState(self.program.copy(), self.record)  # records are immutable
+        return _ProgramState(self.program.copy(), self.record, self.models)  # both immutable
 
 
 class ModelExplorer(LeafSystem):
@@ -75,6 +76,8 @@ class ModelExplorer(LeafSystem):
     Ports:
         action_outcome (input, abstract Outcome).
         model_report_<i> (inputs, 8 each): one per behaviour's memory.
+        model_<i> (inputs, abstract GaussianAffordanceModel; only when the
+            reward family reads models): each memory's `model` output.
         action_request (output, 2): [request_id, action].
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
@@ -86,12 +89,17 @@ class ModelExplorer(LeafSystem):
         super().__init__()
         self._config = config
         self._seed, self._trial = int(seed), int(trial)
-        self._reward = make_reward(config.reward)
+        self._reward = config.make_reward()
         n = len(config.actions)
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
             Outcome(-1, -1, False, (), ())))
         self._reports = [self.DeclareVectorInputPort(f"model_report_{i}", BasicVector(REPORT_SIZE))
                          for i in range(n)]
+        self._models = []
+        if getattr(self._reward, "needs_models", False):
+            self._models = [self.DeclareAbstractInputPort(f"model_{i}", AbstractValue.Make(None))
+                            for i in range(n)]
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self._state = self.DeclareAbstractState(AbstractValue.Make(_ProgramState(initial, None)))
         ticket = {self.abstract_state_ticket(self._state)}
@@ -114,12 +122,24 @@ class ModelExplorer(LeafSystem):
     def model_report_port(self, i: int):
         return self._reports[i]
 
+    def model_port(self, i: int):
+        """The `model_<i>` input, or None when the reward reads no models."""
+        return self._models[i] if self._models else None
+
     def program(self, context) -> ExplorerState:
         """The program state held in `context` (read-only use)."""
         return context.get_abstract_state(self._state).get_value().program
 
     def record(self, context) -> StepRecord | None:
         return context.get_abstract_state(self._state).get_value().record
+
+    def _hold_models(self, context, state):
+        """At initialisation: the memories' initial models, the `before` of their first updates."""
+        held = context.get_abstract_state(self._state).get_value()
+        models = tuple(port.Eval(context) for port in self._models)
+        state.get_mutable_abstract_state(self._state).set_value(
+            _ProgramState(held.program, held.record, models))
+        return EventStatus.Succeeded()
 
     def _decide(self, context, state):
         program = self.program(context)
@@ -142,10 +162,18 @@ class ModelExplorer(LeafSystem):
                      for r in reports]
         defined = list(outcome.defined) if len(outcome.defined) == len(reports) else [True] * len(reports)
         rng = rng_stream(self._seed, self._trial, program.step + 1, RNG_CHOICE)
+        models, models_kw = (), {}
+        if self._models:
+            held = context.get_abstract_state(self._state).get_value().models
+            models = tuple(port.Eval(context) for port in self._models)
+            if success and held:
+                after = models[a]
+                models_kw = {"before": held[a], "after": after,
+                             "features": after.scale(outcome.features)}
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
-                                   context_p=context_p, reward_fn=self._reward)
-        state.get_mutable_abstract_state(self._state).set_value(_ProgramState(new, record))
+                                   context_p=context_p, reward_fn=self._reward, **models_kw)
+        state.get_mutable_abstract_state(self._state).set_value(_ProgramState(new, record, models))
         return EventStatus.Succeeded()
 
     def _calc_action_request(self, context, output):
