@@ -39,6 +39,13 @@ COLOURS: dict[str, ColourClass] = {
         ColourClass("yellow", (0.92, 0.80, 0.08, 1.0), (40.0, 70.0)),
         ColourClass("green", (0.12, 0.55, 0.16, 1.0), (95.0, 150.0)),
         ColourClass("blue", (0.08, 0.22, 0.88, 1.0), (205.0, 245.0)),
+        # The many-objects scene's further balls (hues 27, 86, 184, 274 and 315 deg),
+        # each band a few tens of degrees wide and clear of its neighbours'.
+        ColourClass("orange", (0.95, 0.45, 0.05, 1.0), (19.0, 35.0)),
+        ColourClass("lime", (0.55, 0.92, 0.08, 1.0), (77.0, 92.0)),
+        ColourClass("cyan", (0.08, 0.80, 0.85, 1.0), (172.0, 196.0)),
+        ColourClass("purple", (0.55, 0.10, 0.90, 1.0), (258.0, 290.0)),
+        ColourClass("magenta", (0.90, 0.10, 0.70, 1.0), (300.0, 332.0)),
     )
 }
 

@@ -42,7 +42,7 @@ import numpy as np
 
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import (nominal_position, object_position, object_present,
-                                        relocation_variance_m2)
+                                        relocates, relocation_variance_m2)
 from dexter_drake.scenario import Scenario, SceneObject
 
 #: Purpose key of the director's redraws (rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)).
@@ -125,12 +125,14 @@ def table_top(scenario: Scenario) -> TableTop | None:
 def _draw(scenario: Scenario, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
     """Draw number `attempt` of the relocation: 0 is the sampled world's own draw."""
     obj = scenario.objects[index]
-    variance = relocation_variance_m2(obj)
-    if attempt == 0 or variance <= 0.0:
+    if attempt == 0 or not relocates(obj):
         return object_position(obj, index, step, seed, trial)
     p = nominal_position(obj, step)
     rng = rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)
-    p[:2] += rng.normal(0.0, math.sqrt(variance), 2)
+    if obj.relocation_law == "uniform":
+        p[:2] += rng.uniform(-1.0, 1.0, 2) * np.asarray(obj.relocation_extent, float)
+    else:
+        p[:2] += rng.normal(0.0, math.sqrt(relocation_variance_m2(obj)), 2)
     return p
 
 
@@ -166,7 +168,7 @@ def scene_at(scenario: Scenario, step: int, seed: int, trial: int,
             if on_table and free:
                 break
             attempt += 1
-            if attempt >= max_attempts or relocation_variance_m2(obj) <= 0.0:
+            if attempt >= max_attempts or not relocates(obj):
                 lo, hi = top.usable(r) if top is not None else (p[:2], p[:2])
                 p[:2] = np.clip(p[:2], lo, hi)
                 clamped = True

@@ -65,6 +65,14 @@ def _relocation(seed: int, trial: int, step: int, index: int, variance: float) -
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def _uniform_relocation(seed: int, trial: int, step: int, index: int,
+                        extent: tuple[float, float]) -> np.ndarray:
+    out = rng_stream(seed, trial, step, RNG_RELOCATE, index).uniform(-1.0, 1.0, 2) * np.asarray(extent)
+    out.flags.writeable = False
+    return out
+
+
 @functools.lru_cache(maxsize=16)
 def step_draws(seed: int, trial: int, step: int, n_behaviours: int) -> tuple[np.ndarray, np.ndarray]:
     """The perception-noise and success draws of one step, in a fixed layout.
@@ -208,9 +216,16 @@ def object_present(obj: SceneObject, step: int) -> bool:
     return step >= obj.appears_after
 
 
+def relocates(obj: SceneObject) -> bool:
+    """Whether the object is moved afresh before every action."""
+    return obj.relocation_law == "uniform" or relocation_variance_m2(obj) > 0.0
+
+
 def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
-    """The object's nominal position at step k: position plus the displacements due by then."""
+    """The object's nominal position at step k: position plus k drifts plus the displacements due by then."""
     p = np.array(obj.position, dtype=float)
+    if obj.drift:
+        p += step * np.asarray(obj.drift, dtype=float)
     for d in obj.displacements:
         if step >= d.after:
             p += np.asarray(d.offset, dtype=float)
@@ -221,9 +236,14 @@ def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: i
     """Where the object is before action `step`: nominal plus a fresh relocation in x, y.
 
     The relocation is rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0,
-    sqrt(variance), 2): the law the physics scenario director shares.
+    sqrt(variance), 2), or with the "uniform" law (...).uniform(-1, 1, 2) times
+    the extent: the law the physics scenario director shares.
     """
     p = nominal_position(obj, step)
+    if obj.relocation_law == "uniform":
+        p[:2] += _uniform_relocation(int(seed), int(trial), int(step), int(index),
+                                     tuple(float(e) for e in obj.relocation_extent))
+        return p
     variance = relocation_variance_m2(obj)
     if variance > 0.0:
         p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)

@@ -61,6 +61,13 @@ class SceneObject:
         appears_after: number of actions before the object is placed (0: from
             the start).
         displacements: moves of the nominal position during a trial.
+        relocation_law: how the relocation is drawn: "gaussian" (variance
+            `relocation_variance` per axis) or "uniform" (uniform over
+            +-`relocation_extent` about the nominal position, whatever the
+            variance: the noisy-TV object, redrawn over the whole table).
+        relocation_extent: the uniform law's half-widths [x, y], m.
+        drift: added to the nominal position per action taken, [x, y, z] m
+            per action (a non-stationary object; empty: none).
     """
 
     name: str = ""
@@ -73,6 +80,13 @@ class SceneObject:
     relocation_units: str = "m2"
     appears_after: int = 0
     displacements: list[Displacement] = dataclasses.field(default_factory=list)
+    relocation_law: str = "gaussian"
+    relocation_extent: list[float] = dataclasses.field(default_factory=list)
+    drift: list[float] = dataclasses.field(default_factory=list)
+
+
+#: The relocation laws of `SceneObject.relocation_law`.
+RELOCATION_LAWS = ("gaussian", "uniform")
 
 
 @dataclasses.dataclass
@@ -259,6 +273,18 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
             fail(f"{at}.relocation_units", f"must be 'm2' (variance) or 'm' (spread), got {obj.relocation_units!r}")
         if obj.appears_after < 0:
             fail(f"{at}.appears_after", f"must be >= 0, got {obj.appears_after}")
+        if obj.relocation_law not in RELOCATION_LAWS:
+            fail(f"{at}.relocation_law", f"must be one of {', '.join(RELOCATION_LAWS)}, got {obj.relocation_law!r}")
+        if obj.relocation_law == "uniform" and (
+                len(obj.relocation_extent) != 2
+                or not all(math.isfinite(e) and e > 0.0 for e in obj.relocation_extent)):
+            fail(f"{at}.relocation_extent", "the uniform law needs 2 half-widths [x, y] > 0 (m)")
+        if obj.relocation_law != "uniform" and obj.relocation_extent:
+            fail(f"{at}.relocation_extent", "only the 'uniform' relocation_law takes an extent")
+        if obj.drift and (len(obj.drift) != 3 or not all(math.isfinite(v) for v in obj.drift)):
+            fail(f"{at}.drift", "must have 3 finite entries [x, y, z] (m per action)")
+        if obj.drift and obj.shape != "ball":
+            fail(f"{at}.drift", "only a ball can drift")
         for j, d in enumerate(obj.displacements):
             if d.after < 0:
                 fail(f"{at}.displacements[{j}].after", f"must be >= 0, got {d.after}")
@@ -307,7 +333,15 @@ SHIPPED = {
     "table": "table.yaml",
     "three-objects": "three_objects.yaml",
     "novel-surprise": "novel_surprise.yaml",
+    "noisy-tv": "noisy_tv.yaml",
+    "unreachable": "unreachable.yaml",
+    "drifting": "drifting.yaml",
+    "many-objects": "many_objects.yaml",
 }
+
+#: The shipped scenarios that test a curiosity (docs/rewards.md): the trap object of each.
+TRAPS = {"noisy-tv": "tv_ball", "unreachable": "far_ball", "drifting": "drifting_ball",
+         "many-objects": None}
 
 
 def shipped_scenario_path(name: str) -> Path:

@@ -71,7 +71,7 @@ def test_hsv_matches_colorsys():
 
 @pytest.mark.parametrize("name", sorted(COLOURS))
 def test_each_colour_class_segments_itself_only(name):
-    img = np.zeros((4, 6, 4), dtype=np.uint8)
+    img = np.zeros((4, len(COLOURS) + 2, 4), dtype=np.uint8)
     for k, rgba in enumerate([c.rgba for c in COLOURS.values()] + [ROBOT_RGBA, FLOOR_RGBA]):
         img[:, k] = (np.asarray(rgba) * 255).astype(np.uint8)
     mask = P.segment(img, COLOURS[name])

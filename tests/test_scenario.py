@@ -23,7 +23,7 @@ def test_paper_values_in_shipped_scenarios():
 
 
 @pytest.mark.parametrize("text, field, reason", [
-    ("objects: [{name: a, colour: purple}]", "objects[0].colour", "unknown colour"),
+    ("objects: [{name: a, colour: mauve}]", "objects[0].colour", "unknown colour"),
     ("objects: [{name: a, colour: red, position: [1, .nan, 0]}]", "objects[0].position[1]", "finite"),
     ("objects: [{name: a, colour: red, positon: [1, 0, 0]}]", "objects[0].positon", "unknown field"),
     ("objects: [{name: a, colour: red, relocation_variance: -0.1}]",
