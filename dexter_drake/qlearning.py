@@ -15,14 +15,98 @@ be carried and a trial gives the same result serial or in a worker process.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Sequence
 
 import numpy as np
 
 
 def rng_stream(seed: int, *keys: int) -> np.random.Generator:
-    """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose)."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+    """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose).
+
+    Exactly `np.random.default_rng(np.random.SeedSequence([seed, *keys]))`, bit for
+    bit, but faster: the SeedSequence hash of a run of 64 consecutive values of the
+    second key (the step) is computed at once in numpy (`seed_words`) and cached,
+    and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
+    """
+    entropy = (int(seed), *map(int, keys))
+    if len(entropy) < 3 or not all(0 <= k <= _M32 for k in entropy):
+        return np.random.default_rng(np.random.SeedSequence(list(entropy)))
+    step = entropy[2]
+    block = _seed_block(entropy[:2], step - step % _BLOCK, entropy[3:])
+    return np.random.Generator(np.random.PCG64(_Words(block[step % _BLOCK])))
+
+
+_M32 = 0xFFFFFFFF
+_BLOCK = 64
+# numpy's SeedSequence constants (numpy/random/bit_generator.pyx, after M. O'Neill's seed_seq_fe).
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R, _POOL = 0xCA01F9DD, 0x4973F715, 4
+
+
+class _Words(np.random.bit_generator.ISeedSequence):
+    """A seed sequence whose state words are already computed."""
+
+    __slots__ = ("words",)
+
+    def __init__(self, words: np.ndarray):
+        self.words = words
+
+    def generate_state(self, n_words, dtype=np.uint32):
+        if n_words != 4 or dtype != np.uint64:  # only what PCG64 asks for
+            raise ValueError("precomputed words serve PCG64 only")
+        return self.words.copy()
+
+
+def seed_words(entropy: np.ndarray) -> np.ndarray:
+    """SeedSequence(row).generate_state(4, uint64) for each row of 32-bit words, (m, 4).
+
+    numpy's algorithm (hashmix into a pool of 4 words, mix every pair, mix in
+    the remaining entropy, then draw the state) vectorised over rows.
+    """
+    ent = np.asarray(entropy, dtype=np.uint64)
+    m, length = ent.shape
+    h = _INIT_A
+
+    def hashmix(v):
+        nonlocal h
+        v = v ^ np.uint64(h)
+        h = (h * _MULT_A) & _M32
+        v = (v * np.uint64(h)) & np.uint64(_M32)
+        return v ^ (v >> np.uint64(16))
+
+    def mix(x, y):
+        r = (np.uint64(_MIX_L) * x - np.uint64(_MIX_R) * y) & np.uint64(_M32)
+        return r ^ (r >> np.uint64(16))
+
+    zero = np.zeros(m, np.uint64)
+    pool = [hashmix(ent[:, i] if i < length else zero) for i in range(_POOL)]
+    for src in range(_POOL):
+        for dst in range(_POOL):
+            if src != dst:
+                pool[dst] = mix(pool[dst], hashmix(pool[src]))
+    for src in range(_POOL, length):
+        for dst in range(_POOL):
+            pool[dst] = mix(pool[dst], hashmix(ent[:, src]))
+    hb = _INIT_B
+    out = np.empty((m, 2 * _POOL), np.uint32)
+    for i in range(2 * _POOL):
+        v = pool[i % _POOL] ^ np.uint64(hb)
+        hb = (hb * _MULT_B) & _M32
+        v = (v * np.uint64(hb)) & np.uint64(_M32)
+        out[:, i] = v ^ (v >> np.uint64(16))
+    return out.view("<u8").astype(np.uint64)
+
+
+@functools.lru_cache(maxsize=1024)
+def _seed_block(head: tuple[int, ...], first: int, tail: tuple[int, ...]) -> np.ndarray:
+    """seed_words of (*head, first + j, *tail) for j < _BLOCK (read-only)."""
+    steps = np.arange(first, first + _BLOCK, dtype=np.uint64)
+    rows = np.column_stack([np.full(_BLOCK, k, np.uint64) for k in head] + [steps]
+                           + [np.full(_BLOCK, k, np.uint64) for k in tail])
+    words = seed_words(rows)
+    words.flags.writeable = False
+    return words
 
 
 @dataclasses.dataclass

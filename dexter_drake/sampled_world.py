@@ -338,6 +338,12 @@ class SampledWorld:
             if idx is None:
                 raise ConfigError(scenario.name, "behaviours", f"no object of colour {colour!r}")
             self._objects.append(idx)
+        # Per behaviour, what `features` needs, computed once (same arithmetic as before).
+        self._noise = [np.asarray(calibration.behaviour(sc).noise, float) for sc, _ in self._parsed]
+        self._volume = [object_volume(scenario.objects[i]) for i in self._objects]
+        self._camera = _camera_frame(calibration.camera)
+        self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
+        self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -364,13 +370,14 @@ class SampledWorld:
         if not object_present(obj, step):
             return np.full(dim, np.nan)
         p = self._position(oi, step, seed, trial)
-        noise = np.asarray(self.calibration.behaviour(schema).noise, float)
-        e = self._draws(seed, trial, step)[0][action, :dim] * noise
+        e = self._draws(seed, trial, step)[0][action, :dim] * self._noise[action]
         if schema == "REACHTOUCH":
-            vol = object_volume(obj)
-            return np.concatenate([p + e[:3], e[3:6], [vol * (1.0 + e[6])]])
+            return np.concatenate([p + e[:3], e[3:6], [self._volume[action] * (1.0 + e[6])]])
         cam = self.calibration.camera
-        uv, depth = project(cam, p)
+        c, r = self._camera
+        pc = r @ (p - c)
+        depth = float(pc[2])
+        uv = cam.focal_length * pc[:2] / max(depth, 1e-6) + self._half_image  # = project(cam, p)
         area = visible_area(obj, cam, p, depth)
         return np.concatenate([uv + e[:2], e[2:4], [area * (1.0 + e[4])]])
 
@@ -392,11 +399,23 @@ class SampledWorld:
         return b.success_in_range if reach else b.success_out_of_range
 
     def context(self, step: int, seed: int, trial: int) -> np.ndarray:
-        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded)."""
+        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded).
+
+        Read-only and cached for the last few steps: an outcome asks for the
+        context after its action, and the next outcome runs in that context.
+        """
+        key = (int(seed), int(trial), int(step))
+        out = self._contexts.get(key)
+        if out is not None:
+            return out
         out = np.full((len(self.behaviours), 7), np.nan)
         for i in range(len(self.behaviours)):
             f = self.features(i, step, seed, trial)
             out[i, :f.shape[0]] = f
+        out.flags.writeable = False
+        if len(self._contexts) >= 8:
+            self._contexts.clear()
+        self._contexts[key] = out
         return out
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
@@ -405,7 +424,7 @@ class SampledWorld:
         after = (self.defined(step + 1), self.context(step + 1, seed, trial))
         if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
             return Outcome(step, action, False, (), *after)
-        f = self.features(action, step, seed, trial)
+        f = self.context(step, seed, trial)[action, :self.feature_dim(action)]
         if not np.all(np.isfinite(f)):
             return Outcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)

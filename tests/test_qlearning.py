@@ -42,3 +42,20 @@ def test_epsilon_greedy_is_greedy_at_zero_and_respects_the_mask():
 def test_rng_stream_is_reproducible():
     assert rng_stream(7, 1, 2).random() == rng_stream(7, 1, 2).random()
     assert rng_stream(7, 1, 2).random() != rng_stream(7, 1, 3).random()
+
+
+def test_rng_stream_is_numpys_seed_sequence_bit_for_bit():
+    """The cached, vectorised seeding equals default_rng(SeedSequence(keys)) for every key shape."""
+    import numpy as np
+
+    from dexter_drake.qlearning import rng_stream
+
+    keys = np.random.default_rng(3)
+    for _ in range(400):
+        length = int(keys.integers(1, 8))
+        high = 2 ** 33 if keys.random() < 0.2 else 300  # some keys beyond 32 bits: the slow path
+        k = [int(x) for x in keys.integers(0, high, length)]
+        want = np.random.default_rng(np.random.SeedSequence(k)).random(4)
+        np.testing.assert_array_equal(rng_stream(*k).random(4), want, err_msg=str(k))
+    # Steps in different cache blocks and the same block give independent streams.
+    assert rng_stream(0, 1, 63, 5).random() != rng_stream(0, 1, 64, 5).random()
