@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "dexter_drake.app.cli_schema",  # learn-schema, run-schema
     "dexter_drake.app.cli_report",  # report; graph exploration
     "dexter_drake.app.cli_stability",  # stability
+    "dexter_drake.app.cli_compare",  # compare
 )
 
 
