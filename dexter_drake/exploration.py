@@ -52,6 +52,13 @@ NORMALISATIONS = ("running_max", "running_max_data", "none")
 #:   "none": only executions change predicates (the literal reading).
 SURPRISES = ("likelihood", "change", "none")
 
+#: The form of the program's action values:
+#:   "joint": one Q table over the whole predicate state (the paper's tabular program);
+#:   "factored": one Q table per model's predicate, Q(s, a) = sum_i Q_i(s_i, a), each
+#:       component moved by 1/n of the TD error (a linear Q over one-hot predicates), so
+#:       with n models it learns over 4n entries per action instead of 4^n.
+Q_FORMS = ("joint", "factored")
+
 # Purposes of the random streams drawn by the explorer (see qlearning.rng_stream).
 RNG_CHOICE = 1
 _P_INDEX = 4  # the predicate's slot in a quiescence-detector state (predicate.py layout)
@@ -85,6 +92,7 @@ class ExplorerConfig:
         surprise_alpha: the "likelihood" test's significance level.
         quiescence_on: what epsilon_m is compared with: the "normalised"
             change (the one r_aff uses) or the "raw" change in model units.
+        q_form: one of `Q_FORMS`.
     """
 
     actions: tuple[str, ...]
@@ -103,6 +111,7 @@ class ExplorerConfig:
     surprise_alpha: float = 1e-4
     filter_time_constant: float = 0.0
     quiescence_on: str = "normalised"
+    q_form: str = "joint"
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:
@@ -113,6 +122,8 @@ class ExplorerConfig:
             raise ValueError(f"surprise must be one of {SURPRISES}, got {self.surprise!r}")
         if self.hold < 1:
             raise ValueError(f"hold must be >= 1, got {self.hold}")
+        if self.q_form not in Q_FORMS:
+            raise ValueError(f"q_form must be one of {Q_FORMS}, got {self.q_form!r}")
 
     def make_reward(self) -> IntrinsicReward:
         """The configured intrinsic reward with its options."""
@@ -218,7 +229,8 @@ def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
     n = len(config.actions)
     detectors = np.tile(initial_state(), (n, 1))
     key = state_symbol([Predicate.UNKNOWN] * n)
-    return ExplorerState(q=QTable(config.action_names, initial=config.q_initial), detectors=detectors,
+    initial = config.q_initial / n if config.q_form == "factored" else config.q_initial
+    return ExplorerState(q=QTable(config.action_names, initial=initial), detectors=detectors,
                          normaliser=0.0, step=0, state_key=key, action=-1,
                          executions=np.zeros(n + 1, dtype=np.int64),
                          first_quiescence_execution=np.full(n, -1, dtype=np.int64),
@@ -227,9 +239,27 @@ def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
                          errors=((),) * n)
 
 
+def action_values(q: QTable, state_key: str, config: ExplorerConfig) -> np.ndarray:
+    """Q(state, .): the joint table's row, or the factored components' sum."""
+    if config.q_form == "factored":
+        return sum(q.q(f"{i}:{c}") for i, c in enumerate(state_key))
+    return q.q(state_key)
+
+
+def _factored_update(q: QTable, key: str, action: int, reward: float, next_key: str,
+                     config: ExplorerConfig) -> None:
+    """One TD step of the summed Q: every component of `key` moves by lr * delta / n."""
+    target = reward + config.discount * float(np.max(action_values(q, next_key, config)))
+    delta = target - float(action_values(q, key, config)[action])
+    for i, c in enumerate(key):
+        row = q.q(f"{i}:{c}")
+        row[action] += config.learning_rate * delta / len(key)
+        q.values[f"{i}:{c}"] = row
+
+
 def choose_action(state: ExplorerState, config: ExplorerConfig, rng: np.random.Generator) -> int:
     """Epsilon-greedy over Q(state_key, .)."""
-    return epsilon_greedy(state.q.q(state.state_key), config.epsilon, rng)
+    return epsilon_greedy(action_values(state.q, state.state_key, config), config.epsilon, rng)
 
 
 def first_action(config: ExplorerConfig, rng: np.random.Generator) -> ExplorerState:
@@ -349,7 +379,10 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             if math.isfinite(q) and q < config.surprise_alpha:
                 preds[i] = Predicate.TRANSIENT
     new.state_key = state_symbol(preds)
-    new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)
+    if config.q_form == "factored":
+        _factored_update(new.q, state.state_key, a, reward, new.state_key, config)
+    else:
+        new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)
     new.step = state.step + 1
     new.action = choose_action(new, config, rng)
     record = StepRecord(step=state.step, action=a, success=updated, reward=reward, change=changes,

@@ -10,7 +10,7 @@ import pytest
 
 from bench.plain_loop import run_trial_plain
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
-from dexter_drake.exploration import ExplorerConfig, explore_step, initial_explorer_state
+from dexter_drake.exploration import ExplorerConfig, action_values, explore_step, initial_explorer_state
 from dexter_drake.intrinsic_reward import (FAMILIES, RewardInput, gaussian_entropy_change, gaussian_kl,
                                            make_reward, reward_names, windowed_progress)
 from dexter_drake.app.run_config import prepare
@@ -189,3 +189,22 @@ def test_the_diagram_passes_the_models_to_a_family_that_reads_them(name):
     np.testing.assert_array_equal(a.reward, plain["reward"])
     r_aff = run_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, 2, 0, 40)
     assert not np.array_equal(a.reward, r_aff.reward)  # the family is really in use
+
+
+def test_the_factored_program_sums_one_table_per_predicate_and_moves_each_by_its_share():
+    config = ExplorerConfig(("A", "B"), epsilon=0.0, q_form="factored", q_initial=0.2,
+                            normalisation="none", learning_rate=0.5, discount=0.0)
+    dut = initial_explorer_state(config)
+    assert dut.q.q("0:X")[0] == pytest.approx(0.1)  # q_initial split over the 2 components
+    before = dut.state_key  # "XX"
+    dut = dut.copy()
+    dut.action = 0
+    dut, rec = explore_step(dut, config, success=True, raw_change=0.5, defined=(True, True),
+                            rng=rng_stream(0, 0, 1, 1), model_count=1)
+    # Q(XX, A) was 0.2; reward 0.5 - 0.05 = 0.45; delta 0.25, each component +0.5 * 0.25 / 2.
+    assert dut.q.q(f"0:{before[0]}")[0] == pytest.approx(0.1 + 0.0625)
+    assert dut.q.q(f"1:{before[1]}")[0] == pytest.approx(0.1 + 0.0625)
+    # A state never met as a whole still has the values its parts learned.
+    assert action_values(dut.q, "X0", config)[0] == pytest.approx(0.1 + 0.0625 + 0.1)
+    with pytest.raises(ValueError, match="q_form"):
+        ExplorerConfig(("A",), q_form="deep")
