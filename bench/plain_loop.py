@@ -46,8 +46,11 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             if before is not None:
                 kw = {"before": before, "after": models[a].copy(),
                       "features": models[a].scale(out.features)}
-        predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
-        context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        predicted = context_p = None  # only the surprise check in use is evaluated
+        if config.surprise == "change":
+            predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        if config.surprise == "likelihood":
+            context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
                                   model_count=count, predicted=predicted,

@@ -214,7 +214,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
             model_config, feature_scale=scales.model_scale(i)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period))
+            i, model, config.epsilon_m, config.min_samples, period, config.surprise))
         builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
         if explorer.model_port(i) is not None:  # a reward family that reads models

@@ -66,7 +66,7 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period))
+            i, model, config.epsilon_m, config.min_samples, period, config.surprise))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
         if explorer.model_port(i) is not None:  # a reward family that reads models

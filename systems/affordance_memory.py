@@ -65,6 +65,9 @@ class AffordanceMemory(LeafSystem):
         epsilon_m: quiescence threshold for the `predicate` output.
         min_samples: samples needed before the predicate can be 1.
         period: the poll period, s (one action period).
+        surprise: which surprise check the explorer reads ("likelihood",
+            "change" or "none", `exploration.SURPRISES`): only that one is
+            evaluated on the perceived context (the others report undefined).
 
     Ports:
         action_outcome (input, abstract Outcome).
@@ -82,8 +85,9 @@ class AffordanceMemory(LeafSystem):
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, epsilon_m: float = 0.1,
-                 min_samples: int = 2, period: float = 1.0):
+                 min_samples: int = 2, period: float = 1.0, surprise: str | None = None):
         super().__init__()
+        self._surprise = surprise
         self._action = int(action)
         self._epsilon_m = float(epsilon_m)
         self._min_samples = int(min_samples)
@@ -123,8 +127,10 @@ class AffordanceMemory(LeafSystem):
                 new.updated = True
         if len(outcome.context) > self._action:
             context = outcome.context[self._action, :new.model.dim]
-            new.predicted_change = new.model.predicted_change(context)
-            new.context_p = new.model.context_p_value(context)
+            if self._surprise in (None, "change"):
+                new.predicted_change = new.model.predicted_change(context)
+            if self._surprise in (None, "likelihood"):
+                new.context_p = new.model.context_p_value(context)
         state.get_mutable_abstract_state(self._state).set_value(new)
         return EventStatus.Succeeded()
 
