@@ -151,8 +151,15 @@ def windowed_progress(errors: Sequence[float], window: int) -> float:
     return float(e[:half].mean() - e[half:].mean())
 
 
+class _Family:
+    """The reward of a family's interest: `reward_of(self, x)` (scale 1)."""
+
+    def __call__(self, x: RewardInput) -> float:
+        return reward_of(self, x)
+
+
 @dataclasses.dataclass(frozen=True)
-class AffordanceReward:
+class AffordanceReward(_Family):
     """r_aff of Eq. (4) (Hart 2009): |Sigma-dot(M(a))| (normalised) - rho; NOOP earns 0."""
 
     name: str = "r_aff"
@@ -162,12 +169,8 @@ class AffordanceReward:
     def interest(self, x: RewardInput) -> float:
         return abs(x.change) if x.success and math.isfinite(x.change) else 0.0
 
-    def __call__(self, x: RewardInput) -> float:
-        return reward_of(self, x)
-
-
 @dataclasses.dataclass(frozen=True)
-class EntropyChange:
+class EntropyChange(_Family):
     """|d (1/2) log det Sigma(M(a))|: the change in the model's differential entropy, nats.
 
     Scale-free: multiplying the features by any constant leaves it unchanged
@@ -185,12 +188,8 @@ class EntropyChange:
             return 0.0
         return abs(gaussian_entropy_change(x.before, x.after, self.regulariser))
 
-    def __call__(self, x: RewardInput) -> float:
-        return reward_of(self, x)
-
-
 @dataclasses.dataclass(frozen=True)
-class InformationGain:
+class InformationGain(_Family):
     """KL(M_after(a) || M_before(a)), nats: Bayesian surprise (Itti & Baldi, NIPS 2005)."""
 
     regulariser: float = 1.0
@@ -203,12 +202,8 @@ class InformationGain:
             return 0.0
         return gaussian_kl(x.after, x.before, self.regulariser)
 
-    def __call__(self, x: RewardInput) -> float:
-        return reward_of(self, x)
-
-
 @dataclasses.dataclass(frozen=True)
-class LearningProgress:
+class LearningProgress(_Family):
     """The decrease of a's prediction error over a sliding window of its updates.
 
     LP = mean(e older half) - mean(e newer half) over the last `window` errors
@@ -227,12 +222,8 @@ class LearningProgress:
             return 0.0
         return windowed_progress(tuple(x.errors) + (x.error,), self.window)
 
-    def __call__(self, x: RewardInput) -> float:
-        return reward_of(self, x)
-
-
 @dataclasses.dataclass(frozen=True)
-class PredictionError:
+class PredictionError(_Family):
     """|f - mean(M_before(a))|^2 in resolution units^2: a forward model's error (ICM style).
 
     Pathak et al. 2017 reward the error of a learned forward model; here the
@@ -250,12 +241,8 @@ class PredictionError:
             return 0.0
         return float(x.error)
 
-    def __call__(self, x: RewardInput) -> float:
-        return reward_of(self, x)
-
-
 @dataclasses.dataclass(frozen=True)
-class CountBonus:
+class CountBonus(_Family):
     """beta / sqrt(n(a)): a count-based exploration bonus (Strehl & Littman 2008, MBIE-EB)."""
 
     beta: float = 1.0
@@ -265,10 +252,6 @@ class CountBonus:
 
     def interest(self, x: RewardInput) -> float:
         return self.beta / math.sqrt(x.executions) if x.executions > 0 else 0.0
-
-    def __call__(self, x: RewardInput) -> float:
-        return reward_of(self, x)
-
 
 _REGISTRY: dict[str, Callable[[Mapping], IntrinsicReward]] = {}
 
