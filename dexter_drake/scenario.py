@@ -148,6 +148,8 @@ class Exploration:
             reward is non-stationary and the paper wants greedy information
             gathering, Sec. III-A).
         reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
+        reward_options: the reward family's options, e.g. {beta: 2.0} for
+            "count" (docs/rewards.md).
         normalisation: what |Sigma-dot| is divided by: "running_max",
             "running_max_data" or "none" (dexter_drake.exploration).
         surprise: how a perceived context turns a quiescent model's predicate
@@ -175,6 +177,7 @@ class Exploration:
     learning_rate: float = 0.5
     discount: float = 0.0
     reward: str = "r_aff"
+    reward_options: dict[str, float] = dataclasses.field(default_factory=dict)
     normalisation: str = "running_max"
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dexter_drake import director as D
+from dexter_drake.app.run_config import explorer_config
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import SampledWorld, object_position, paper_calibration
 from dexter_drake.scenario import TRAPS, loads_scenario, resolve_scenario
@@ -143,3 +144,14 @@ def test_every_ball_colour_segments_in_the_rendered_images(scenario_name):
             for other in COLOURS.values():
                 if other.name != ball.colour:
                     assert not P.segment_hsv(hsv, other)[int(round(v)), int(round(u))], (ball.name, other.name)
+
+
+def test_a_scenario_sets_the_reward_family_and_its_options():
+    text = ("objects: [{name: a, colour: red}]\nbehaviours: ['REACHTOUCH(red)']\n"
+            "exploration: {reward: count, reward_options: {beta: 2.0}}")
+    config, _ = explorer_config(loads_scenario(text, "s.yaml"), "s.yaml")
+    assert config.make_reward().beta == 2.0
+    bad = text.replace("beta: 2.0", "beta: -1.0")
+    with pytest.raises(ConfigError) as info:
+        explorer_config(loads_scenario(bad, "s.yaml"), "s.yaml")
+    assert info.value.field == "exploration.reward_options" and "beta" in info.value.reason

@@ -9,7 +9,7 @@ from typing import Any, Mapping
 from dexter_drake.affordance import MAGNITUDES, PRIORS, ModelConfig
 from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import NORMALISATIONS, SURPRISES, ExplorerConfig
-from dexter_drake.intrinsic_reward import reward_names
+from dexter_drake.intrinsic_reward import make_reward, reward_names
 from dexter_drake.sampled_world import Calibration, SampledWorld, paper_calibration
 from dexter_drake.scenario import Scenario
 
@@ -38,6 +38,10 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
     ex = scenario.exploration
     if ex.reward not in reward_names():
         raise ConfigError(file, "exploration.reward", f"unknown reward {ex.reward!r}; known: {', '.join(reward_names())}")
+    try:
+        make_reward(ex.reward, ex.reward_options)
+    except ValueError as e:
+        raise ConfigError(file, "exploration.reward_options", str(e)) from None
     if ex.normalisation not in NORMALISATIONS:
         raise ConfigError(file, "exploration.normalisation", f"must be one of {', '.join(NORMALISATIONS)}")
     if ex.prior not in PRIORS:
@@ -62,6 +66,7 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
                             epsilon=ex.epsilon, rho=ex.rho, epsilon_m=ex.epsilon_m,
                             learning_rate=ex.learning_rate, discount=ex.discount,
                             normalisation=ex.normalisation, hold=ex.hold, reward=ex.reward,
+                            reward_options=tuple(sorted(ex.reward_options.items())),
                             surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
                             filter_time_constant=ex.filter_time_constant,
                             quiescence_on=ex.quiescence_on, q_initial=ex.q_initial)
