@@ -51,8 +51,8 @@ class MemoryState:
     context_p: float = float("nan")
 
     def __deepcopy__(self, memo) -> "MemoryState":
-        return MemoryState(self.model.copy(), self.outcome_id, self.updated, self.defined,
-                           self.predicted_change, self.context_p)
+        # Never modified once in a Context (`_learn` builds a new one), so a clone shares it.
+        return self
 
 
 class AffordanceMemory(LeafSystem):

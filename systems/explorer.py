@@ -62,7 +62,8 @@ class _ProgramState:
         self.models = models
 
     def __deepcopy__(self, memo) -> "_ProgramState":
-        return _ProgramState(self.program.copy(), self.record, self.models)  # both immutable
+        # Never modified once in a Context (`_decide` builds a new one), so a clone shares it.
+        return self
 
 
 class ModelExplorer(LeafSystem):
