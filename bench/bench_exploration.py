@@ -49,7 +49,9 @@ def run(quick: bool) -> list[dict]:
     run_trial(scenario, cal, config, model_config, 0, 0, 10)  # warm-up (imports, caches)
     diagram = _per_action(lambda t: run_trial(scenario, cal, config, model_config, 1, t, actions), n, actions)
     plain = _per_action(lambda t: run_trial_plain(scenario, cal, config, model_config, 1, t, actions), n, actions)
-    rows.append({"name": "plain numpy loop, per action", "value": plain * 1e3, "unit": "ms"})
+    rows.append({"name": "plain numpy loop, per action", "value": plain * 1e3, "unit": "ms",
+                 "target": "<= 0.2 (issue 15)"})
     rows.append({"name": "Drake Diagram explorer, per action", "value": diagram * 1e3, "unit": "ms",
-                 "baseline": plain * 1e3, "ratio": diagram / plain, "target": "ratio <= 3"})
+                 "baseline": plain * 1e3, "ratio": diagram / plain,
+                 "target": "ratio <= 3; <= 0.5 (issue 15)"})
     return rows
