@@ -61,7 +61,7 @@ def _corrupt(tmp_path, learned, change):
      "greedy.XX"),
     (lambda d: d["learning"].update(discount=1.5), "learning.discount"),
     (lambda d: d["learning"].update(gamma=0.9), "learning.gamma"),
-    (lambda d: d.update(colour="purple"), "colour"),
+    (lambda d: d.update(colour="mauve"), "colour"),
     (lambda d: d.update(mode="dreamt"), "mode"),
     (lambda d: d.pop("seed"), "seed"),
 ], ids=lambda x: x if isinstance(x, str) else "")
