@@ -17,7 +17,7 @@ objects:
   - {name: red_ball, colour: red, shape: ball, position: [0.50, 0.22, 0.79], size: [0.04]}
 """
 BAD = {
-    "unknown_colour": (GOOD.replace("colour: red", "colour: purple"), "objects[1].colour"),
+    "unknown_colour": (GOOD.replace("colour: red", "colour: mauve"), "objects[1].colour"),
     "nan_position": (GOOD.replace("[0.50, 0.22, 0.79]", "[.nan, 0.22, 0.79]"), "objects[1].position"),
     "misspelt_key": (GOOD.replace("position: [0.50", "postion: [0.50"), "objects[1].postion"),
     "broken_yaml": (GOOD.replace("size: [0.04]}", "size: [0.04]"), None),
