@@ -343,8 +343,8 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             new.first_quiescence_step[a] = state.step
         if now_quiet and predicate_of(state.detectors[a]) != Predicate.QUIESCENT:
             new.last_quiescence_execution[a] = new.executions[a]
-    error = math.nan
-    if updated and features is not None and before is not None:
+    error = math.nan  # a prediction from data: the model before had at least one sample
+    if updated and features is not None and before is not None and before.count >= 1:
         error = prediction_error(features, before)
     past = state.errors[a] if a < len(state.errors) else ()
     x = RewardInput(a, is_noop, updated, change, raw, config.rho,
@@ -358,8 +358,15 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     else:
         v = float(interest(x))
         if getattr(reward_fn, "normalise", False):
-            new.reward_scale = max(new.reward_scale, abs(v))
-            v = v / new.reward_scale if new.reward_scale > 0.0 else 0.0
+            if updated and getattr(reward_fn, "needs_models", False) and model_count <= config.min_samples:
+                # The step from the prior to the first data estimates says nothing about the
+                # data's variability: it does not set the scale and earns at most 1 (as
+                # normalisation "running_max_data" treats r_aff's change).
+                scale = new.reward_scale
+                v = float(np.clip(v / scale, -1.0, 1.0)) if scale > 0.0 else float(np.sign(v))
+            else:
+                new.reward_scale = max(new.reward_scale, abs(v))
+                v = v / new.reward_scale if new.reward_scale > 0.0 else 0.0
         reward = v - config.rho
     if math.isfinite(error):
         new.errors = new.errors[:a] + (past + (error,),) + new.errors[a + 1:]

@@ -157,20 +157,21 @@ def _step(state, config, action, *, before=None, after=None, features=None):
 
 
 def test_explore_step_normalises_a_family_by_its_running_max_and_keeps_the_errors():
-    config = ExplorerConfig(("A",), epsilon=0.0, reward="prediction_error")
+    config = ExplorerConfig(("A",), epsilon=0.0, reward="prediction_error")  # min_samples 2
     dut = initial_explorer_state(config)
     models = [_model([])]
     for x in ([2.0], [0.0], [4.0]):
         models.append(models[-1].copy())
         models[-1].update(x)
-    # errors against the mean before: (2 - 0)^2 = 4, (0 - 2)^2 = 4, (4 - 1)^2 = 9
-    expected = [4.0 / 4.0, 4.0 / 4.0, 9.0 / 9.0]
+    # 1st update: the prior predicts nothing (no error, 0). 2nd: (0 - 2)^2 = 4, a prior-to-data
+    # step (2 samples): capped at 1, sets no scale. 3rd: (4 - 1)^2 = 9 sets the scale: 9 / 9.
+    expected = [0.0, 1.0, 1.0]
     for k, (x, want) in enumerate(zip(([2.0], [0.0], [4.0]), expected)):
         dut, rec = _step(dut, config, 0, before=models[k], after=models[k + 1], features=x)
-        assert rec.reward == pytest.approx(want - 0.05)
-    assert dut.errors[0] == pytest.approx((4.0, 4.0, 9.0)) and dut.reward_scale == 9.0
+        assert rec.reward == pytest.approx(want - 0.05), k
+    assert dut.errors[0] == pytest.approx((4.0, 9.0)) and dut.reward_scale == 9.0
     dut, rec = _step(dut, config, 1)  # NOOP: free, no error recorded
-    assert rec.reward == 0.0 and len(dut.errors[0]) == 3
+    assert rec.reward == 0.0 and len(dut.errors[0]) == 2
     # A smaller error after a larger one is divided by the larger.
     nxt = models[-1].copy()
     nxt.update([models[-1].mean()[0] + 1.0])

@@ -19,7 +19,8 @@ world's Drake Diagram (the trial pool of `app.trial_pool`), then measures, on th
 Each metric has a 95 % percentile bootstrap interval over the pooled trials
 (`scipy.stats.bootstrap`, 999 resamples, seeded) and, for every family but r_aff, a
 two-sided permutation test of its difference from r_aff (`scipy.stats.permutation_test`, 999
-permutations) with Holm's step-down correction over every test of the run.
+permutations) with Holm's step-down correction within each family of tests (the families
+against r_aff on one metric of one experiment).
 
 Writes DIR/compare.json (one record per (reward, experiment, metric)), DIR/compare.md (the
 table) and DIR/fig_<experiment>.png (the mean reward and, for a trap, the share of actions on
@@ -332,9 +333,14 @@ def compare(p: ComparePlan, jobs: int = 1, out: Path | None = None, show_progres
                                 "estimate": None, "ci_low": None, "ci_high": None, "seeds": list(p.seeds),
                                 "trials": p.trials, "p_vs_r_aff": None, "p_holm": None,
                                 "text": " < ".join(_ball(b) for b in ordered)})
-    adjusted = holm([math.nan if r["p_vs_r_aff"] is None else r["p_vs_r_aff"] for r in records])
-    for r, q in zip(records, adjusted):
-        r["p_holm"] = _r(q)
+    # Holm's family: the pairwise tests against r_aff of one metric in one experiment.
+    families: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        if r["p_vs_r_aff"] is not None:
+            families.setdefault((r["experiment"], r["metric"]), []).append(r)
+    for family in families.values():
+        for r, q in zip(family, holm([r["p_vs_r_aff"] for r in family])):
+            r["p_holm"] = _r(q)
     result = {"format": "dexter-drake compare", "version": 1, "command": command, "mode": "sampled",
               "rewards": list(p.rewards), "experiments": list(p.experiments), "seeds": list(p.seeds),
               "trials": p.trials, "actions": p.actions,
@@ -365,7 +371,7 @@ def table(result: dict) -> str:
              f"`{result['command']}`; seeds {result['seeds'][0]}-{result['seeds'][-1]}, "
              f"{result['trials']} trials x {result['actions']} actions per seed, sampled world. "
              "Estimate [95 % bootstrap interval]; * : differs from r_aff (permutation test, Holm-adjusted "
-             "p < 0.05). habituation_step = actions means never.", ""]
+             "over the families on that metric, p < 0.05). habituation_step = actions means never.", ""]
     for exp in result["experiments"]:
         recs = [r for r in result["records"] if r["experiment"] == exp]
         metrics = list(dict.fromkeys(r["metric"] for r in recs))
