@@ -5,36 +5,41 @@
     dexter-drake explore --scenario FILE [same options]
 
 Results go to DIR/<experiment>/ (summary.json, trials.npz, fig_*.png); see
-`dexter_drake.app.reproduce`. A bad scenario prints one line and exits 2 before
-anything is written.
+`dexter_drake.app.reproduce`. A run ends with a table of the headline metrics
+beside the paper's, the files written and the next command
+(`dexter_drake.app.run_summary`; `--json`: one JSON line per experiment). A bad
+scenario prints one line and exits 2 before anything is written.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
 MODE_CHOICES = ("sampled", "physics", "paper")
+SHIPPED_NAMES = ("table", "three-objects", "novel-surprise")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default="sampled", choices=MODE_CHOICES,
-                   help="world the explorer acts in: sampled (the paper's simulator), physics "
-                   "(every trial on the simulated robot) or paper (1 physics trial, the rest sampled "
-                   "with a calibration fitted from it)")
+                   help="world the explorer acts in: sampled (the paper's simulator; seconds), physics "
+                   "(every trial on the simulated robot; hours) or paper (1 physics trial, the rest sampled "
+                   "with a calibration fitted from it; minutes; what `make demo` runs) (default: sampled)")
     p.add_argument("--trials", type=int, default=25, help="trials per experiment (default 25)")
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: print only)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder: OUT/<experiment>/summary.json, trials.npz, fig_*.png "
+                        "(default: print the summary only)")
     p.add_argument("--calibration", default=None, help="sampled-world calibration YAML "
                    "(default: the shipped paper calibration)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an exploration field, e.g. --set normalisation=none (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true",
+                   help="end with one JSON line per experiment instead of the table beside the paper")
     p.add_argument("--record", default=None, metavar="FILE.html",
                    help="record the first physics trial in Meshcat as HTML (physics/paper modes)")
 
@@ -51,11 +56,11 @@ def _overrides(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _report(summaries: dict) -> None:
-    for name, s in summaries.items():
-        line = {"experiment": name, "habituation_step": s["habituation_step"],
-                "actions_before_quiescence": s["actions_before_quiescence"], "headline": s["headline"]}
-        print(json.dumps(line, sort_keys=True))
+def _report(summaries: dict, args) -> None:
+    """The end of a run: a table beside the paper, the files, the next command (or JSON lines)."""
+    from dexter_drake.app.run_summary import json_lines, run_summary
+
+    print(json_lines(summaries) if args.json else run_summary(summaries, args.out, args.command), flush=True)
 
 
 def _check_record(args) -> None:
@@ -78,7 +83,7 @@ def _reproduce(args) -> int:
     summaries = reproduce(names, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
                           args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
                           record=args.record)
-    _report(summaries)
+    _report(summaries, args)
     return 0
 
 
@@ -89,19 +94,21 @@ def _explore(args) -> int:
     s = explore(args.scenario, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
                 args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
                 record=args.record)
-    _report({s["experiment"]: s})
+    _report({s["experiment"]: s}, args)
     return 0
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="run the paper's three experiments",
                               description="Reproduce Hart (2009) Sec. IV: table, three-objects, novel-surprise.")
-    p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES)
+    p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES,
+                   help="which of the paper's experiments (Sec. IV) to run (default: all)")
     _common(p)
     p.set_defaults(func=_reproduce)
     p = subparsers.add_parser("explore", help="run a model exploration program on a scenario file",
                               description="Explore a user scenario (YAML) like the paper's experiments.")
-    p.add_argument("--scenario", required=True, help="scenario YAML file")
+    p.add_argument("--scenario", required=True,
+                   help="scenario YAML file, or a shipped name (" + ", ".join(SHIPPED_NAMES) + ")")
     _common(p)
     p.set_defaults(func=_explore)
 
