@@ -169,6 +169,9 @@ class Exploration:
         prior: how the unit-variance prior enters: "replace" or "pseudo".
         magnitude: Sigma(M) of a covariance: "trace", "geometric",
             "frobenius" or "std_sum" (dexter_drake.affordance).
+        q_form: the program's action values: "joint" (one Q table over the
+            predicate state, the paper's) or "factored" (one per model's
+            predicate, summed; dexter_drake.exploration).
     """
 
     epsilon: float = 0.05
@@ -187,6 +190,7 @@ class Exploration:
     hold: int = 1
     prior: str = "replace"
     magnitude: str = "trace"
+    q_form: str = "joint"
 
 
 @dataclasses.dataclass

@@ -155,3 +155,12 @@ def test_a_scenario_sets_the_reward_family_and_its_options():
     with pytest.raises(ConfigError) as info:
         explorer_config(loads_scenario(bad, "s.yaml"), "s.yaml")
     assert info.value.field == "exploration.reward_options" and "beta" in info.value.reason
+
+
+def test_a_scenario_chooses_the_factored_program():
+    text = "objects: [{name: a, colour: red}]\nbehaviours: ['REACHTOUCH(red)']\nexploration: {q_form: factored}"
+    config, _ = explorer_config(loads_scenario(text, "s.yaml"), "s.yaml")
+    assert config.q_form == "factored"
+    with pytest.raises(ConfigError) as info:
+        explorer_config(loads_scenario(text.replace("factored", "deep"), "s.yaml"), "s.yaml")
+    assert info.value.field == "exploration.q_form"

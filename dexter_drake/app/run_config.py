@@ -8,7 +8,7 @@ from typing import Any, Mapping
 
 from dexter_drake.affordance import MAGNITUDES, PRIORS, ModelConfig
 from dexter_drake.errors import ConfigError
-from dexter_drake.exploration import NORMALISATIONS, SURPRISES, ExplorerConfig
+from dexter_drake.exploration import NORMALISATIONS, Q_FORMS, SURPRISES, ExplorerConfig
 from dexter_drake.intrinsic_reward import make_reward, reward_names
 from dexter_drake.sampled_world import Calibration, SampledWorld, paper_calibration
 from dexter_drake.scenario import Scenario
@@ -58,6 +58,8 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
         raise ConfigError(file, "exploration.quiescence_on", "must be 'normalised' or 'raw'")
     if not 0.0 <= ex.q_initial <= 1.0:
         raise ConfigError(file, "exploration.q_initial", f"must be in [0, 1], got {ex.q_initial}")
+    if ex.q_form not in Q_FORMS:
+        raise ConfigError(file, "exploration.q_form", f"must be one of {', '.join(Q_FORMS)}, got {ex.q_form!r}")
     if ex.hold < 1:
         raise ConfigError(file, "exploration.hold", f"must be >= 1, got {ex.hold}")
     if not scenario.behaviours:
@@ -66,7 +68,7 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
                             epsilon=ex.epsilon, rho=ex.rho, epsilon_m=ex.epsilon_m,
                             learning_rate=ex.learning_rate, discount=ex.discount,
                             normalisation=ex.normalisation, hold=ex.hold, reward=ex.reward,
-                            reward_options=tuple(sorted(ex.reward_options.items())),
+                            reward_options=tuple(sorted(ex.reward_options.items())), q_form=ex.q_form,
                             surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
                             filter_time_constant=ex.filter_time_constant,
                             quiescence_on=ex.quiescence_on, q_initial=ex.q_initial)
