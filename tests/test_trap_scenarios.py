@@ -164,3 +164,23 @@ def test_a_scenario_chooses_the_factored_program():
     with pytest.raises(ConfigError) as info:
         explorer_config(loads_scenario(text.replace("factored", "deep"), "s.yaml"), "s.yaml")
     assert info.value.field == "exploration.q_form"
+
+
+@pytest.mark.physics
+def test_the_noisy_tv_on_the_robot_with_a_family_that_reads_models():
+    """The trap scene runs on the simulated robot (director, perception of the new colour) and
+    a model-reading family gets its models through the physics diagram's ports."""
+    import dataclasses
+
+    from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
+
+    scenario = resolve_scenario("noisy-tv")
+    config, model_config = explorer_config(scenario)
+    config = dataclasses.replace(config, reward="entropy_change")
+    built = build_exploration(scenario, CAL, config, model_config, 0, 0)
+    assert all(built.explorer.model_port(i) is not None for i in range(len(config.actions)))
+    dut = run_physics_trial(scenario, CAL, config, model_config, seed=0, trial=0, actions=3)
+    r = dut.result
+    assert r.action.shape == (3,) and np.all(np.isfinite(r.reward))
+    assert [o.request_id for o in dut.outcomes] == [0, 1, 2]
+    assert all(len(o.defined) == 4 for o in dut.outcomes)
