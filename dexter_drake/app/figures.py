@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import warnings
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -65,6 +66,24 @@ def behaviour_colour(name: str) -> str:
 
 def _line_style(name: str) -> str:
     return "--" if name.startswith("SEARCHTRACK") else "-"
+
+
+#: Most points a curve is drawn with: longer runs are drawn as block means (Agg cannot draw
+#: a million-point fill, and a figure of 10^6 actions is no more readable at 10^6 points).
+MAX_POINTS = 2000
+
+
+def _thin(values, limit: int = MAX_POINTS) -> np.ndarray:
+    """Block means of a per-step curve (None/NaN ignored), at most `limit` points."""
+    v = np.array([np.nan if x is None else x for x in values], float) if isinstance(values, list) \
+        else np.asarray(values, float)
+    k = -(-len(v) // limit)
+    if k <= 1:
+        return v
+    blocks = np.concatenate([v, np.full((-len(v)) % k, np.nan)]).reshape(-1, k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN block stays NaN
+        return np.nanmean(blocks, axis=1)
 
 
 def _png(fig) -> bytes:
@@ -124,11 +143,11 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
         arrays = {"reward": arrays}
     paper = summary.get("paper") or {}
     names = list(summary["action_names"][:-1])
-    steps = np.arange(1, len(summary["mean_reward"]) + 1)
+    steps = _thin(np.arange(1, len(summary["mean_reward"]) + 1))
     out = {}
 
     rewards = np.asarray(arrays["reward"], float)
-    mean, std = rewards.mean(axis=0), rewards.std(axis=0)
+    mean, std = _thin(rewards.mean(axis=0)), _thin(rewards.std(axis=0))
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     ax.fill_between(steps, mean - std, mean + std, color=NEUTRAL, alpha=0.2, lw=0, label="±1 std over trials")
     ax.plot(steps, mean, color=NEUTRAL, lw=1.5, label="mean r_aff")
@@ -148,10 +167,10 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
     change = arrays.get("change")
     for i, name in enumerate(names):
         colour = behaviour_colour(name)
-        values = np.array([np.nan if v is None else v for v in summary["mean_variance_change"][name]], float)
+        values = _thin(summary["mean_variance_change"][name])
         ax.plot(steps, values, color=colour, ls=_line_style(name), lw=1.4, label=name)
         if change is not None:
-            spread = np.nanstd(np.asarray(change, float)[:, :, i], axis=0)
+            spread = _thin(np.nanstd(np.asarray(change, float)[:, :, i], axis=0))
             ax.fill_between(steps, values - spread, values + spread, color=colour, alpha=0.15, lw=0)
     if "reachtouch_overtakes_searchtrack_after_actions" in paper:
         _paper_span(ax, paper["reachtouch_overtakes_searchtrack_after_actions"],

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dexter_drake.app.figures import figures, scenario_events
-from dexter_drake.atomic_io import write_bytes
+from dexter_drake.app.figures import FIGURE_NAMES, figures, scenario_events
+from dexter_drake.app.result_folder import SUMMARY, verify_run, write_run
 from dexter_drake.errors import ConfigError
 from dexter_drake.scenario import SHIPPED, resolve_scenario
 
@@ -64,9 +64,15 @@ def redraw(root: str | Path, scenario: str | None = None) -> list[Path]:
         summary, arrays = load_run(folder)
         name = scenario or (summary["experiment"] if summary["experiment"] in SHIPPED else None)
         events = scenario_events(resolve_scenario(name)) if name else ()
-        for file, data in figures(summary, arrays, events).items():
-            write_bytes(folder / file, data)
-            written.append(folder / file)
+        # The figures are redrawn whatever they hold; the data must be the summary's own.
+        problems = [p for p in verify_run(folder) if p.split(":")[0] not in FIGURE_NAMES]
+        if problems and "lists no files" not in problems[0]:  # older folders list none
+            raise ConfigError(str(folder), "files", f"not one run's whole output ({problems[0]})")
+        drawn = figures(summary, arrays, events)
+        files = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file() and p.name != SUMMARY}
+        files.update(drawn)
+        write_run(folder, files, {k: v for k, v in summary.items() if k not in ("files", "result_format_version")})
+        written += [folder / file for file in drawn]
     return written
 
 
