@@ -64,7 +64,7 @@ SCENARIO_BAD = [
     ("objects[1].size", [[0], [-1], [1e200], [1, 2]]),
     ("objects[1].mass", [0, -1, 1e300]),
     ("objects[1].relocation_variance", [-1, 1e304, NAN]),
-    ("objects[1].colour", ["purple", 3]),
+    ("objects[1].colour", ["mauve", 3]),
     ("objects[1].shape", ["cube"]),
     ("objects[1].appears_after", [-1, 10 ** 30, 2.5]),
     ("objects[1].displacements", [[{"after": -1}], [{"offset": [1]}], [{"offset": [1e300, 0, 0]}], "x"]),
