@@ -91,6 +91,13 @@ class SceneObject:
         appears_after: number of actions before the object is placed (0: from
             the start).
         displacements: moves of the nominal position during a trial.
+        relocation_law: how the relocation is drawn: "gaussian" (variance
+            `relocation_variance` per axis) or "uniform" (uniform over
+            +-`relocation_extent` about the nominal position, whatever the
+            variance: the noisy-TV object, redrawn over the whole table).
+        relocation_extent: the uniform law's half-widths [x, y], m.
+        drift: added to the nominal position per action taken, [x, y, z] m
+            per action (a non-stationary object; empty: none).
     """
 
     name: str = ""
@@ -103,6 +110,13 @@ class SceneObject:
     relocation_units: str = "m2"
     appears_after: int = 0
     displacements: list[Displacement] = dataclasses.field(default_factory=list)
+    relocation_law: str = "gaussian"
+    relocation_extent: list[float] = dataclasses.field(default_factory=list)
+    drift: list[float] = dataclasses.field(default_factory=list)
+
+
+#: The relocation laws of `SceneObject.relocation_law`.
+RELOCATION_LAWS = ("gaussian", "uniform")
 
 
 @dataclasses.dataclass
@@ -164,6 +178,8 @@ class Exploration:
             reward is non-stationary and the paper wants greedy information
             gathering, Sec. III-A).
         reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
+        reward_options: the reward family's options, e.g. {beta: 2.0} for
+            "count" (docs/rewards.md).
         normalisation: what |Sigma-dot| is divided by: "running_max",
             "running_max_data" or "none" (dexter_drake.exploration).
         surprise: how a perceived context turns a quiescent model's predicate
@@ -183,6 +199,9 @@ class Exploration:
         prior: how the unit-variance prior enters: "replace" or "pseudo".
         magnitude: Sigma(M) of a covariance: "trace", "geometric",
             "frobenius" or "std_sum" (dexter_drake.affordance).
+        q_form: the program's action values: "joint" (one Q table over the
+            predicate state, the paper's) or "factored" (one per model's
+            predicate, summed; dexter_drake.exploration).
     """
 
     epsilon: float = 0.05
@@ -191,6 +210,7 @@ class Exploration:
     learning_rate: float = 0.5
     discount: float = 0.0
     reward: str = "r_aff"
+    reward_options: dict[str, float] = dataclasses.field(default_factory=dict)
     normalisation: str = "running_max"
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
@@ -200,6 +220,7 @@ class Exploration:
     hold: int = 1
     prior: str = "replace"
     magnitude: str = "trace"
+    q_form: str = "joint"
 
 
 @dataclasses.dataclass
@@ -300,6 +321,19 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
         spread_bound = math.sqrt(MAX_RELOCATION_M2) if obj.relocation_units == "m" else MAX_RELOCATION_M2
         within(f"{at}.relocation_variance", obj.relocation_variance, 0.0, spread_bound)
         within(f"{at}.appears_after", obj.appears_after, 0, MAX_COUNT)
+        if obj.relocation_law not in RELOCATION_LAWS:
+            fail(f"{at}.relocation_law", f"must be one of {', '.join(RELOCATION_LAWS)}, got {obj.relocation_law[:40]!r}")
+        if obj.relocation_law == "uniform" and (
+                len(obj.relocation_extent) != 2
+                or not all(math.isfinite(e) and 0.0 < e <= MAX_SIZE_M for e in obj.relocation_extent)):
+            fail(f"{at}.relocation_extent", "the uniform law needs 2 half-widths [x, y] > 0 (m)")
+        if obj.relocation_law != "uniform" and obj.relocation_extent:
+            fail(f"{at}.relocation_extent", "only the 'uniform' relocation_law takes an extent")
+        if obj.drift and (len(obj.drift) != 3 or not all(math.isfinite(v) and abs(v) <= MAX_SIZE_M
+                                                          for v in obj.drift)):
+            fail(f"{at}.drift", "must have 3 finite entries [x, y, z] (m per action)")
+        if obj.drift and obj.shape != "ball":
+            fail(f"{at}.drift", "only a ball can drift")
         for j, d in enumerate(obj.displacements):
             within(f"{at}.displacements[{j}].after", d.after, 0, MAX_COUNT)
             point(f"{at}.displacements[{j}].offset", d.offset)
@@ -350,7 +384,15 @@ SHIPPED = {
     "table": "table.yaml",
     "three-objects": "three_objects.yaml",
     "novel-surprise": "novel_surprise.yaml",
+    "noisy-tv": "noisy_tv.yaml",
+    "unreachable": "unreachable.yaml",
+    "drifting": "drifting.yaml",
+    "many-objects": "many_objects.yaml",
 }
+
+#: The shipped scenarios that test a curiosity (docs/rewards.md): the trap object of each.
+TRAPS = {"noisy-tv": "tv_ball", "unreachable": "far_ball", "drifting": "drifting_ball",
+         "many-objects": None}
 
 
 def shipped_scenario_path(name: str) -> Path:

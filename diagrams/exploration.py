@@ -187,9 +187,11 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
             model_config, feature_scale=tuple(calibration.behaviour(parse_behaviour(name)[0]).model_scale)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period))
+            i, model, config.epsilon_m, config.min_samples, period, config.surprise))
         builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
+        if explorer.model_port(i) is not None:  # a reward family that reads models
+            builder.Connect(memory.GetOutputPort("model"), explorer.model_port(i))
         builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
         memories.append(memory)
     builder.Connect(world.GetOutputPort("action_outcome"), explorer.GetInputPort("action_outcome"))

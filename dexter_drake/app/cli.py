@@ -36,6 +36,7 @@ COMMAND_MODULES = (
     "dexter_drake.app.cli_report",  # report; graph exploration
     "dexter_drake.app.plot",  # plot
     "dexter_drake.app.cli_stability",  # stability
+    "dexter_drake.app.cli_compare",  # compare
 )
 
 
