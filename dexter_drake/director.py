@@ -42,7 +42,7 @@ import numpy as np
 
 from dexter_drake.sampled_world import (DEFAULT_BALL_RADIUS, MAX_ATTEMPTS, RNG_REDRAW,  # noqa: F401
                                         TableTop, ball_radius, nominal_position, object_present,
-                                        relocated_position, relocation_variance_m2, table_top)
+                                        relocated_position, relocates, relocation_variance_m2, table_top)
 from dexter_drake.scenario import Scenario
 
 #: Clearance between a resting ball and the table top, m: zero, the sphere
@@ -102,7 +102,7 @@ def scene_at(scenario: Scenario, step: int, seed: int, trial: int,
             if clamped or all(np.linalg.norm(p[:2] - q[:2]) >= r + rq for q, rq in placed):
                 break
             attempt += 1  # overlaps a ball already placed: the director's own redraw
-            if attempt >= max_attempts or relocation_variance_m2(obj) <= 0.0:
+            if attempt >= max_attempts or not relocates(obj):
                 clamped = True
                 break
         if top is not None:

@@ -58,6 +58,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                                                   model_config.magnitude, world.model_scale(i)))
               for i in range(n)]
     state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
+    reward_fn = config.make_reward()
     act = np.zeros(actions, np.int64)
     suc = np.zeros(actions, bool)
     rew = np.zeros(actions)
@@ -70,11 +71,14 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
     for k in range(actions):
         a = state.action
         out = world.outcome(k, a, seed, trial)
-        raw, count, before = math.nan, 0, math.nan
+        raw, count, sigma_before, kw = math.nan, 0, math.nan, {}
         if out.success:
-            before = models[a].magnitude
+            sigma_before = models[a].magnitude
+            before = models[a].copy() if reward_fn.needs_models else None
             raw = models[a].update(out.features)
             count = models[a].count
+            if before is not None:  # a reward family that reads the models (docs/rewards.md)
+                kw = {"before": before, "after": models[a].copy(), "features": models[a].scale(out.features)}
         # explore_step reads only the surprise test's own input; the other is not computed.
         predicted = ([m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
                      if config.surprise == "change" else None)
@@ -84,7 +88,8 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
         normaliser = state.normaliser
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
-                                  model_count=count, predicted=predicted, context_p=context_p)
+                                  model_count=count, predicted=predicted, context_p=context_p,
+                                  reward_fn=reward_fn, **kw)
         act[k], suc[k], rew[k], chg[k], pred[k] = rec.action, rec.success, rec.reward, rec.change, rec.predicates
         if rec.success:
             r = abs(raw)
@@ -93,7 +98,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             own_max[a] = max(own_max[a], r)
             if state.detectors[a][4] == Predicate.QUIESCENT and not was_quiet:
                 own = r / own_max[a] if own_max[a] > 0 else 0.0
-                rel = r / before if before > 0 else math.inf
+                rel = r / abs(sigma_before) if sigma_before != 0 else math.inf
                 events.append((a, k, state.executions[a], count, r, rel, own,
                                float(0 <= owner != a and own > config.epsilon_m)))
     return {"action": act, "success": suc, "reward": rew, "change": chg, "predicates": pred,

@@ -45,14 +45,10 @@ import numpy as np
 
 from dexter_drake.errors import ConfigError
 from dexter_drake.qlearning import rng_stream
-from dexter_drake.scenario import Scenario, SceneObject, parse_behaviour
+from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
 FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
-FEATURE_NAMES = {
-    "SEARCHTRACK": ("u", "v", "u_dot", "v_dot", "area"),
-    "REACHTOUCH": ("x", "y", "z", "x_dot", "y_dot", "z_dot", "volume"),
-}
 
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
@@ -64,6 +60,14 @@ _MAX_DIM = 7
 @functools.lru_cache(maxsize=64)
 def _relocation(seed: int, trial: int, step: int, index: int, variance: float) -> np.ndarray:
     out = rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0.0, math.sqrt(variance), 2)
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _uniform_relocation(seed: int, trial: int, step: int, index: int,
+                        extent: tuple[float, float]) -> np.ndarray:
+    out = rng_stream(seed, trial, step, RNG_RELOCATE, index).uniform(-1.0, 1.0, 2) * np.asarray(extent)
     out.flags.writeable = False
     return out
 
@@ -147,19 +151,44 @@ class Calibration:
         return self.searchtrack if schema == "SEARCHTRACK" else self.reachtouch
 
 
+#: Bounds of a calibration's numbers (feature units: px, px/s, m, m/s; the last entry
+#: relative), wide enough for any real camera and arm and narrow enough that no scaled
+#: feature, square or scatter sum can overflow a float.
+MAX_NOISE = 1e3
+MODEL_SCALE_RANGE = (1e-9, 1e6)
+MAX_FOCAL_LENGTH_PX = 1e5
+
+
 def validate_calibration(cal: Calibration, file: str = "<calibration>") -> Calibration:
-    """Checks meaning; ConfigError naming the field."""
+    """Checks meaning and physical ranges; ConfigError naming the field."""
+    def finite_in(field: str, values, low: float, high: float, what: str):
+        for x in values:
+            if not (math.isfinite(x) and low <= x <= high):
+                raise ConfigError(file, field, f"{what}, got {x:g}")
+
     if not cal.reach_origins or any(len(o) != 3 for o in cal.reach_origins):
         raise ConfigError(file, "reach_origins", "need at least one [x, y, z] (m)")
-    if not cal.reach_radius > 0.0:
-        raise ConfigError(file, "reach_radius", f"must be > 0 m, got {cal.reach_radius}")
+    for i, o in enumerate(cal.reach_origins):
+        finite_in(f"reach_origins[{i}]", o, -MAX_DISTANCE_M, MAX_DISTANCE_M,
+                  f"must be within {MAX_DISTANCE_M:g} m")
+    if not (math.isfinite(cal.reach_radius) and 0.0 < cal.reach_radius <= MAX_SIZE_M):
+        raise ConfigError(file, "reach_radius", f"must be in (0, {MAX_SIZE_M:g}] m, got {cal.reach_radius}")
     cam = cal.camera
     if len(cam.position) != 3 or len(cam.target) != 3:
         raise ConfigError(file, "camera.position", "position and target need 3 entries (m)")
-    if not cam.focal_length > 0.0:
-        raise ConfigError(file, "camera.focal_length", "must be > 0 px")
-    if len(cam.image_size) != 2 or any(s <= 0 for s in cam.image_size):
-        raise ConfigError(file, "camera.image_size", "need [width, height] > 0 px")
+    finite_in("camera.position", cam.position, -MAX_DISTANCE_M, MAX_DISTANCE_M, f"must be within {MAX_DISTANCE_M:g} m")
+    finite_in("camera.target", cam.target, -MAX_DISTANCE_M, MAX_DISTANCE_M, f"must be within {MAX_DISTANCE_M:g} m")
+    axis = np.asarray(cam.target, float) - np.asarray(cam.position, float)
+    if np.linalg.norm(axis) < 1e-3:
+        raise ConfigError(file, "camera.target", "must be at least 1 mm from camera.position (it sets the optical axis)")
+    if np.linalg.norm(np.cross(axis / np.linalg.norm(axis), [0.0, 0.0, 1.0])) < 1e-6:
+        raise ConfigError(file, "camera.target", "the optical axis must not be vertical (the image's "
+                                                 "horizontal is the axis crossed with z)")
+    if not (math.isfinite(cam.focal_length) and 0.0 < cam.focal_length <= MAX_FOCAL_LENGTH_PX):
+        raise ConfigError(file, "camera.focal_length", f"must be in (0, {MAX_FOCAL_LENGTH_PX:g}] px, "
+                                                       f"got {cam.focal_length}")
+    if len(cam.image_size) != 2 or any(not (math.isfinite(s) and 0 < s <= MAX_IMAGE_PX) for s in cam.image_size):
+        raise ConfigError(file, "camera.image_size", f"need [width, height] in (0, {MAX_IMAGE_PX}] px")
     for schema in FEATURE_DIMS:
         key = schema.lower()
         b = cal.behaviour(schema)
@@ -171,8 +200,9 @@ def validate_calibration(cal: Calibration, file: str = "<calibration>") -> Calib
             v = getattr(b, name)
             if len(v) != FEATURE_DIMS[schema]:
                 raise ConfigError(file, f"{key}.{name}", f"need {FEATURE_DIMS[schema]} entries, got {len(v)}")
-            if any(x < 0.0 for x in v) or (name == "model_scale" and any(x <= 0.0 for x in v)):
-                raise ConfigError(file, f"{key}.{name}", "entries must be >= 0 (model_scale > 0)")
+        finite_in(f"{key}.noise", b.noise, 0.0, MAX_NOISE, f"entries must be in [0, {MAX_NOISE:g}] (feature units)")
+        low, high = MODEL_SCALE_RANGE
+        finite_in(f"{key}.model_scale", b.model_scale, low, high, f"entries must be in [{low:g}, {high:g}]")
     return cal
 
 
@@ -211,9 +241,16 @@ def object_present(obj: SceneObject, step: int) -> bool:
     return step >= obj.appears_after
 
 
+def relocates(obj: SceneObject) -> bool:
+    """Whether the object is moved afresh before every action."""
+    return obj.relocation_law == "uniform" or relocation_variance_m2(obj) > 0.0
+
+
 def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
-    """The object's nominal position at step k: position plus the displacements due by then."""
+    """The object's nominal position at step k: position plus k drifts plus the displacements due by then."""
     p = np.array(obj.position, dtype=float)
+    if obj.drift:
+        p += step * np.asarray(obj.drift, dtype=float)
     for d in obj.displacements:
         if step >= d.after:
             p += np.asarray(d.offset, dtype=float)
@@ -270,15 +307,25 @@ def table_top(scenario: Scenario) -> TableTop | None:
 
 def relocation_draw(obj: SceneObject, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
     """Draw number `attempt` of the object's position before action `step`: nominal plus
-    N(0, variance) in x and y, from rng_stream(seed, trial, step, RNG_RELOCATE, index)
-    (attempt 0) or rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)."""
+    N(0, variance) in x and y (or, with the "uniform" law, U(-1, 1) times the extent), from
+    rng_stream(seed, trial, step, RNG_RELOCATE, index) (attempt 0) or
+    rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)."""
     p = nominal_position(obj, step)
-    variance = relocation_variance_m2(obj)
-    if variance > 0.0:
-        if attempt == 0:
-            p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)
+    if not relocates(obj):
+        return p
+    uniform = obj.relocation_law == "uniform"
+    if attempt == 0:
+        if uniform:
+            p[:2] += _uniform_relocation(int(seed), int(trial), int(step), int(index),
+                                         tuple(float(e) for e in obj.relocation_extent))
         else:
-            p[:2] += rng_stream(seed, trial, step, RNG_REDRAW, index, attempt).normal(0.0, math.sqrt(variance), 2)
+            p[:2] += _relocation(int(seed), int(trial), int(step), int(index), relocation_variance_m2(obj))
+        return p
+    rng = rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)
+    if uniform:
+        p[:2] += rng.uniform(-1.0, 1.0, 2) * np.asarray(obj.relocation_extent, float)
+    else:
+        p[:2] += rng.normal(0.0, math.sqrt(relocation_variance_m2(obj)), 2)
     return p
 
 
@@ -305,7 +352,7 @@ def relocated_position(obj: SceneObject, index: int, step: int, seed: int, trial
         if top.contains(p, r):
             return p, attempt, False
         attempt += 1
-        if attempt >= max_attempts or relocation_variance_m2(obj) <= 0.0:
+        if attempt >= max_attempts or not relocates(obj):
             lo, hi = top.usable(r)
             p[:2] = np.clip(p[:2], lo, hi)
             return p, attempt, True
@@ -407,6 +454,12 @@ class SampledWorld:
             if idx is None:
                 raise ConfigError(scenario.name, "behaviours", f"no object of colour {colour!r}")
             self._objects.append(idx)
+        # Per behaviour, what `features` needs, computed once (same arithmetic as before).
+        self._noise = [np.asarray(calibration.behaviour(sc).noise, float) for sc, _ in self._parsed]
+        self._volume = [object_volume(scenario.objects[i]) for i in self._objects]
+        self._camera = _camera_frame(calibration.camera)
+        self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
+        self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -439,13 +492,14 @@ class SampledWorld:
         if not object_present(obj, step):
             return np.full(dim, np.nan)
         p = self._position(oi, step, seed, trial)
-        noise = np.asarray(self.calibration.behaviour(schema).noise, float)
-        e = self._draws(seed, trial, step)[0][action, :dim] * noise
+        e = self._draws(seed, trial, step)[0][action, :dim] * self._noise[action]
         if schema == "REACHTOUCH":
-            vol = object_volume(obj)
-            return np.concatenate([p + e[:3], e[3:6], [vol * (1.0 + e[6])]])
+            return np.concatenate([p + e[:3], e[3:6], [self._volume[action] * (1.0 + e[6])]])
         cam = self.calibration.camera
-        uv, depth = project(cam, p)
+        c, r = self._camera
+        pc = r @ (p - c)
+        depth = float(pc[2])
+        uv = cam.focal_length * pc[:2] / max(depth, 1e-6) + self._half_image  # = project(cam, p)
         area = visible_area(obj, cam, p, depth)
         return np.concatenate([uv + e[:2], e[2:4], [area * (1.0 + e[4])]])
 
@@ -467,11 +521,23 @@ class SampledWorld:
         return b.success_in_range if reach else b.success_out_of_range
 
     def context(self, step: int, seed: int, trial: int) -> np.ndarray:
-        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded)."""
+        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded).
+
+        Read-only and cached for the last few steps: an outcome asks for the
+        context after its action, and the next outcome runs in that context.
+        """
+        key = (int(seed), int(trial), int(step))
+        out = self._contexts.get(key)
+        if out is not None:
+            return out
         out = np.full((len(self.behaviours), 7), np.nan)
         for i in range(len(self.behaviours)):
             f = self.features(i, step, seed, trial)
             out[i, :f.shape[0]] = f
+        out.flags.writeable = False
+        if len(self._contexts) >= 8:
+            self._contexts.clear()
+        self._contexts[key] = out
         return out
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
@@ -480,7 +546,7 @@ class SampledWorld:
         after = (self.defined(step + 1), self.context(step + 1, seed, trial))
         if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
             return Outcome(step, action, False, (), *after)
-        f = self.features(action, step, seed, trial)
+        f = self.context(step, seed, trial)[action, :self.feature_dim(action)]
         if not np.all(np.isfinite(f)):
             return Outcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)

@@ -19,6 +19,7 @@ from pathlib import Path
 import pydot
 
 from dexter_drake.mmi import mmi_reward
+from dexter_drake.policy_io import SchemaPolicy, load_policy, shipped_policy_path
 from dexter_drake.schema import Outcome, SchemaSpec, get_schema
 
 _OUTCOME_STYLE = {
@@ -87,8 +88,6 @@ def reference_graph(spec: SchemaSpec) -> pydot.Dot:
 
 def policy_graph(policy) -> pydot.Dot:
     """The learned policy's graph: observed transitions under its greedy actions."""
-    from dexter_drake.policy_io import SchemaPolicy
-
     assert isinstance(policy, SchemaPolicy)
     spec = policy.spec
     greedy = policy.greedy
@@ -115,8 +114,6 @@ def schema_graph_dot(name_or_policy_file: str | Path) -> pydot.Dot:
         ConfigError: on a corrupt policy file.
         KeyError: on an unknown schema name.
     """
-    from dexter_drake.policy_io import load_policy, shipped_policy_path
-
     path = Path(name_or_policy_file)
     if path.suffix == ".json" or path.exists():
         return policy_graph(load_policy(path))
@@ -125,18 +122,3 @@ def schema_graph_dot(name_or_policy_file: str | Path) -> pydot.Dot:
     if shipped.exists():
         return policy_graph(load_policy(shipped, expect_schema=spec.name))
     return reference_graph(spec)
-
-
-def write_graph(graph: pydot.Dot, out: str | Path) -> None:
-    """Writes a graph as .dot, .svg or .png (atomically; svg/png need graphviz `dot`)."""
-    from dexter_drake.atomic_io import atomic_path, write_text
-
-    out = Path(out)
-    fmt = out.suffix.lstrip(".").lower()
-    if fmt == "dot":
-        write_text(out, graph.to_string())
-        return
-    if fmt not in ("svg", "png", "pdf"):
-        raise ValueError(f"unsupported graph format {fmt!r}: use .dot, .svg, .png or .pdf")
-    with atomic_path(out) as tmp:
-        graph.write(str(tmp), format=fmt, encoding="utf-8")

@@ -51,8 +51,8 @@ class MemoryState:
     context_p: float = float("nan")
 
     def __deepcopy__(self, memo) -> "MemoryState":
-        return MemoryState(self.model.copy(), self.outcome_id, self.updated, self.defined,
-                           self.predicted_change, self.context_p)
+        # Never modified once in a Context (`_learn` builds a new one), so a clone shares it.
+        return self
 
 
 class AffordanceMemory(LeafSystem):
@@ -65,6 +65,9 @@ class AffordanceMemory(LeafSystem):
         epsilon_m: quiescence threshold for the `predicate` output.
         min_samples: samples needed before the predicate can be 1.
         period: the poll period, s (one action period).
+        surprise: which surprise check the explorer reads ("likelihood",
+            "change" or "none", `exploration.SURPRISES`): only that one is
+            evaluated on the perceived context (the others report undefined).
 
     Ports:
         action_outcome (input, abstract Outcome).
@@ -76,12 +79,15 @@ class AffordanceMemory(LeafSystem):
         report (output, 8: [outcome_id, count, updated (0/1), change,
         predicted_defined (0/1), predicted_change, context_p_defined (0/1),
         context_p]; no NaN leaves the system: an undefined value is 0 with
-        its flag 0).
+        its flag 0), model (output, abstract GaussianAffordanceModel: the
+        current model, a snapshot never modified afterwards; read by reward
+        families that compare the model before and after an update).
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, epsilon_m: float = 0.1,
-                 min_samples: int = 2, period: float = 1.0):
+                 min_samples: int = 2, period: float = 1.0, surprise: str | None = None):
         super().__init__()
+        self._surprise = surprise
         self._action = int(action)
         self._epsilon_m = float(epsilon_m)
         self._min_samples = int(min_samples)
@@ -97,6 +103,9 @@ class AffordanceMemory(LeafSystem):
         self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate)
         self.DeclareVectorOutputPort("report", REPORT_SIZE, self._calc_report,
                                      prerequisites_of_calc={self.abstract_state_ticket(self._state)})
+        self.DeclareAbstractOutputPort("model", lambda: AbstractValue.Make(model.copy()),
+                                       self._calc_model,
+                                       prerequisites_of_calc={self.abstract_state_ticket(self._state)})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
                                                     update=self._learn)
 
@@ -118,10 +127,15 @@ class AffordanceMemory(LeafSystem):
                 new.updated = True
         if len(outcome.context) > self._action:
             context = outcome.context[self._action, :new.model.dim]
-            new.predicted_change = new.model.predicted_change(context)
-            new.context_p = new.model.context_p_value(context)
+            if self._surprise in (None, "change"):
+                new.predicted_change = new.model.predicted_change(context)
+            if self._surprise in (None, "likelihood"):
+                new.context_p = new.model.context_p_value(context)
         state.get_mutable_abstract_state(self._state).set_value(new)
         return EventStatus.Succeeded()
+
+    def _calc_model(self, context, output):
+        output.set_value(self.memory(context).model)  # the state's model is replaced, never mutated
 
     def _calc_mean(self, context, output):
         output.SetFromVector(self.memory(context).model.mean())

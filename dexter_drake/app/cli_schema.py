@@ -35,6 +35,20 @@ from dexter_drake.errors import ConfigError
 
 SCHEMA_NAMES = ("searchtrack", "reachtouch")
 
+LEARN_DESCRIPTION = """\
+Learns a schema from scratch with Q-learning and the MMI reward; writes the
+policy JSON (states, actions, Q values, seed, versions) and the learning curve.
+
+modes:
+  robot     every episode on the simulated station with the real controllers
+            and predicates (the default; minutes)
+  recorded  Q-learning on the predicate transitions recorded on the robot
+            (a policy file's recorded_transitions, by default the shipped
+            policy's; seconds)
+
+example:
+  dexter-drake learn-schema reachtouch --colour red --mode recorded --out rt.json"""
+
 
 class _DotDiagram:
     """Presents a pydot graph where `dexter-drake graph` expects a Diagram."""
@@ -61,9 +75,10 @@ def _register_graph_targets() -> None:
 def register(subparsers) -> None:
     from dexter_drake.colours import COLOURS
 
-    learn = subparsers.add_parser("learn-schema", help="learn SEARCHTRACK or REACHTOUCH with the MMI",
-                                  description=__doc__.split("\n\n")[1])
-    learn.add_argument("schema", choices=SCHEMA_NAMES)
+    learn = subparsers.add_parser(
+        "learn-schema", help="learn SEARCHTRACK or REACHTOUCH with the MMI",
+        formatter_class=argparse.RawDescriptionHelpFormatter, description=LEARN_DESCRIPTION)
+    learn.add_argument("schema", choices=SCHEMA_NAMES, help="the schema to learn (Fig. 2)")
     learn.add_argument("--colour", required=True, choices=sorted(COLOURS), help="the schema's colour class")
     learn.add_argument("--episodes", type=int, default=None,
                        help="learning episodes (default: 150 recorded, 60 robot)")
@@ -80,7 +95,9 @@ def register(subparsers) -> None:
                        help="learning-curve plot (default: next to --out)")
     learn.set_defaults(func=_cmd_learn)
 
-    run = subparsers.add_parser("run-schema", help="run one schema on the simulated robot until it ends")
+    run = subparsers.add_parser("run-schema", help="run one schema on the simulated robot until it ends",
+                                description="Runs one schema execution on the simulated station until "
+                                            "it ends and prints its outcome, MMI reward and duration.")
     run.add_argument("behaviour", help='e.g. "REACHTOUCH(red)" or "SEARCHTRACK(green)"')
     run.add_argument("--scenario", default=None, help="a shipped scenario name or a YAML file")
     run.add_argument("--seed", type=int, default=0, help="seed of the start pose (default 0)")
@@ -97,6 +114,7 @@ def register(subparsers) -> None:
 
 
 def _cmd_learn(args: argparse.Namespace) -> int:
+    from dexter_drake.app.result_folder import check_output_folder
     from dexter_drake.policy_io import SchemaPolicy, load_policy, save_policy, shipped_policy_path, versions
     from dexter_drake.schema import get_schema
     from dexter_drake.schema_learning import (LearningParams, TransitionModel, greedy_transition_counts,
@@ -109,6 +127,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".json":
         raise ConfigError("<command line>", "--out", "must be a .json file")
+    check_output_folder(out.parent)
     params = LearningParams()
     recorded_rows: list[dict] = []
     if args.mode == "recorded":
@@ -126,7 +145,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
         recorded_rows = source_policy.recorded
         scenario_name = source_policy.scenario
     else:
-        from dexter_drake.diagrams.schema import learn_on_robot
+        from dexter_drake.diagrams.schema_runs import learn_on_robot
 
         robot = learn_on_robot(spec, args.colour, args.scenario, episodes, args.seed, params,
                                progress=sys.stderr.isatty())
@@ -178,7 +197,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             placement = []
         if len(placement) != 3 or not all(map(math.isfinite, placement)):
             raise ConfigError("<command line>", "--placement", "must be three finite numbers x,y,z (m)")
-    from dexter_drake.diagrams.schema import run_on_robot
+    from dexter_drake.diagrams.schema_runs import run_on_robot
 
     result = run_on_robot(policy, colour, args.scenario, seed=args.seed, record=args.record,
                           placement=placement)
