@@ -180,7 +180,10 @@ def test_one_set_of_exploration_defaults():
     shared = [f.name for f in dataclasses.fields(Exploration) if hasattr(config, f.name)]
     assert len(shared) >= 12
     for name in shared:
-        assert getattr(config, name) == getattr(Exploration(), name), name
+        mine, theirs = getattr(config, name), getattr(Exploration(), name)
+        if isinstance(theirs, dict):  # reward_options: the scenario's mapping, as sorted pairs
+            theirs = tuple(sorted(theirs.items()))
+        assert mine == theirs, name
     scenario = resolve_scenario("table")
     from_scenario, model = explorer_config(scenario)
     assert from_scenario == dataclasses.replace(config, actions=from_scenario.actions)

@@ -84,7 +84,7 @@ def test_no_model_change_earns_only_the_cost_and_noop_is_free():
 def _stream(sigma, n, seed, dim=1):
     """The interests of updates 3..n of one model on N(0, sigma^2 I) samples (same draws per seed)."""
     z = np.random.default_rng(seed).standard_normal((n, dim))
-    m = GaussianAffordanceModel(dim, ModelConfig(prior="replace"))
+    m = GaussianAffordanceModel(dim, ModelConfig(prior="replace", magnitude="trace"))  # r_aff on the trace
     out = {k: [] for k in ("r_aff", "entropy", "kl", "error")}
     for k in range(n):
         before = m.copy()
