@@ -90,7 +90,8 @@ def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
 def build_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                       model_config: ModelConfig, seed: int, trial: int, *, meshcat=None,
                       period: float = EXPLORATION_PERIOD, world_params: WorldParams | None = None,
-                      learners: dict | None = None, settings=None) -> PhysicsExploration:
+                      learners: dict | None = None, settings=None,
+                      agent_action: bool = False) -> PhysicsExploration:
     """Builds the one Diagram of a physics trial.
 
     Args:
@@ -106,6 +107,8 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
             the policies' LearningParams).
         learners: {schema: Learner}; default `schema_learners()`.
         settings: the controllers' quiescence detectors (diagrams.schema.PredicateSettings).
+        agent_action: the actions come from the diagram's `agent_action` input
+            (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Multiplexer
@@ -208,7 +211,10 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
 
     # The affordance memories and the model exploration program.
     scales = SampledWorld(scenario, calibration, config.actions)
-    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
+                                                                agent_action=agent_action))
+    if agent_action:
+        builder.ExportInput(explorer.GetInputPort("agent_action"), "agent_action")
     memories = []
     for i, name in enumerate(config.actions):
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(

@@ -41,7 +41,8 @@ class ExplorationDiagram:
 def build_sampled_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                               model_config: ModelConfig, seed: int, trial: int,
                               period: float = 1.0,
-                              models: list[GaussianAffordanceModel] | None = None) -> ExplorationDiagram:
+                              models: list[GaussianAffordanceModel] | None = None,
+                              agent_action: bool = False) -> ExplorationDiagram:
     """Builds world + one memory per behaviour + explorer.
 
     Args:
@@ -53,11 +54,16 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         seed, trial: random-stream keys.
         period: seconds per action.
         models: initial models (e.g. a loaded memory); default: fresh priors.
+        agent_action: the actions come from the diagram's `agent_action` input
+            (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
     builder = DiagramBuilder()
     world_model = SampledWorld(scenario, calibration, config.actions)
     world = builder.AddNamedSystem("sampled_world", SampledWorldSystem(world_model, seed, trial, period))
-    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
+                                                               agent_action=agent_action))
+    if agent_action:
+        builder.ExportInput(explorer.GetInputPort("agent_action"), "agent_action")
     memories = []
     for i, name in enumerate(config.actions):
         if models is not None:

@@ -34,6 +34,8 @@ state, so a Context is the whole truth and a trial reproduces bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
@@ -71,10 +73,16 @@ class ModelExplorer(LeafSystem):
         config: the program's parameters (actions, epsilon, rho, epsilon_m, ...).
         seed, trial: keys of the random streams (rng_stream(seed, trial, step, RNG_CHOICE)).
         period: poll period, s.
+        agent_action: the actions come from the `agent_action` input instead
+            of the program's epsilon-greedy choice (an outside agent, e.g. the
+            Gymnasium environment, decides; the program still evaluates each
+            action: reward, predicates, normaliser).
 
     Ports:
         action_outcome (input, abstract Outcome).
         model_report_<i> (inputs, 8 each): one per behaviour's memory.
+        agent_action (input, 1; only with `agent_action`): the action to request
+            next (an index of `action_names`; NaN or out of range: none).
         action_request (output, 2): [request_id, action].
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
@@ -82,7 +90,8 @@ class ModelExplorer(LeafSystem):
         step_record (output, abstract StepRecord or None): the last step.
     """
 
-    def __init__(self, config: ExplorerConfig, seed: int, trial: int, period: float = 1.0):
+    def __init__(self, config: ExplorerConfig, seed: int, trial: int, period: float = 1.0,
+                 agent_action: bool = False):
         super().__init__()
         self._config = config
         self._seed, self._trial = int(seed), int(trial)
@@ -95,8 +104,11 @@ class ModelExplorer(LeafSystem):
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self._state = self.DeclareAbstractState(AbstractValue.Make(_ProgramState(initial, None)))
         ticket = {self.abstract_state_ticket(self._state)}
+        self._agent = (self.DeclareVectorInputPort("agent_action", BasicVector(1))
+                       if agent_action else None)
+        request_ticket = ticket | ({self._agent.ticket()} if self._agent else set())
         self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
-                                     prerequisites_of_calc=ticket)
+                                     prerequisites_of_calc=request_ticket)
         self.DeclareVectorOutputPort("predicates", n, self._calc_predicates,
                                      prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=ticket)
@@ -129,6 +141,8 @@ class ModelExplorer(LeafSystem):
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != program.step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
+        if self._agent is not None:  # evaluate the action the world ran (the agent's)
+            program = dataclasses.replace(program, action=int(outcome.action))
         a = program.action
         success, raw, count = False, float("nan"), 0
         if a < len(reports):
@@ -150,7 +164,12 @@ class ModelExplorer(LeafSystem):
 
     def _calc_action_request(self, context, output):
         p = self.program(context)
-        output.SetFromVector([p.step, p.action])
+        output.SetFromVector([p.step, p.action if self._agent is None else self._agent_choice(context)])
+
+    def _agent_choice(self, context) -> int:
+        """The agent's action (-1: none given, which no world runs)."""
+        v = float(self._agent.Eval(context)[0]) if self._agent.HasValue(context) else float("nan")
+        return int(v) if np.isfinite(v) and 0 <= v <= self._config.noop else -1
 
     def _calc_predicates(self, context, output):
         rec = self.record(context)
