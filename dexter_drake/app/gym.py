@@ -176,7 +176,8 @@ class _PhysicsWorld(_World):
 
     def reset(self, seed: int, trial: int) -> None:
         super().reset(seed, trial)
-        self.simulator.set_target_realtime_rate(0.0)
+        # In Meshcat a person watches: real time; otherwise as fast as it goes.
+        self.simulator.set_target_realtime_rate(1.0 if self.meshcat is not None else 0.0)
         self._world_context = self.built.world.GetMyContextFromRoot(self.context)
         self._director_context = self.built.director.GetMyContextFromRoot(self.context)
         self.built.director.apply(self.context, 0)
