@@ -45,7 +45,7 @@ def run(quick: bool) -> list[dict]:
     episodes = 3 if quick else 10
     env = gymnasium.make(ENV_ID, scenario="three-objects", actions_per_episode=100)
     rate, _ = _steps_per_second(env, episodes)
-    s = env.unwrapped.spec_run
+    s = env.unwrapped.run_spec
     start = time.perf_counter()
     for t in range(episodes):
         run_trial(s.scenario, s.calibration, s.config, s.model_config, 0, t, 100)

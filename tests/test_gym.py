@@ -16,7 +16,7 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from dexter_drake.app import gym as G  # noqa: E402
-from dexter_drake.diagrams.sampled_exploration import run_trial  # noqa: E402
+from dexter_drake.app.reproduce import reproduce  # noqa: E402
 from dexter_drake.errors import ConfigError  # noqa: E402
 from dexter_drake.intrinsic_reward import register_reward  # noqa: E402
 
@@ -84,31 +84,30 @@ def test_seeded_reset_gives_bit_identical_episodes_and_seeds_matter():
 
 
 @pytest.mark.parametrize("scenario", ["three-objects", "novel-surprise", "table"])
-def test_the_programs_own_agent_reproduces_reproduces_records(scenario):
+def test_the_programs_own_agent_reproduces_reproduces_records(scenario, tmp_path):
     """The project's Q-learning program, run as an outside agent through the environment,
-    takes the actions and earns the rewards `reproduce`'s trials do (same seed, trial)."""
+    takes the actions and earns the rewards of `reproduce`'s trials (same seed, trial)."""
+    seed, trials = 11, (0, 2)
+    reproduce([scenario], trials=max(trials) + 1, actions=100, seed=seed, out=tmp_path, show_progress=False)
+    ref = np.load(tmp_path / scenario / "trials.npz")
     env = _make(scenario=scenario, actions_per_episode=100)
-    u = env.unwrapped
-    s = u.spec_run
-    seed = 11
-    for trial in (0, 3):
+    for trial in trials:
         env.reset(seed=seed, options={"trial": trial})
-        agent = G.ProgramAgent(u.config, seed, trial)
+        agent = G.ProgramAgent(env.unwrapped.config, seed, trial)
         rewards = []
         for _ in range(100):
             _, r, _, truncated, info = env.step(agent.act())
             agent.observe(info)
             rewards.append(r)
         assert truncated
-        ref = run_trial(s.scenario, s.calibration, s.config, s.model_config, seed, trial, 100)
         recs = agent.records
-        assert np.array_equal(ref.action, [r.action for r in recs])
-        assert np.array_equal(ref.success, [r.success for r in recs])
-        assert np.array_equal(ref.reward, [r.reward for r in recs])
-        assert np.array_equal(ref.reward, rewards)  # the environment's reward is the program's
-        assert np.array_equal(ref.change, [r.change for r in recs])
-        assert np.array_equal(ref.predicates, [r.predicates for r in recs])
-        assert len(set(ref.action)) > 1  # the program explored, not one action throughout
+        assert np.array_equal(ref["action"][trial], [r.action for r in recs])
+        assert np.array_equal(ref["success"][trial], [r.success for r in recs])
+        assert np.array_equal(ref["reward"][trial], [r.reward for r in recs])
+        assert np.array_equal(ref["reward"][trial], rewards)  # the environment's reward is the program's
+        assert np.array_equal(ref["change"][trial], [r.change for r in recs])
+        assert np.array_equal(ref["predicates"][trial], [r.predicates for r in recs])
+        assert len(set(ref["action"][trial])) > 1  # the program explored, not one action throughout
 
 
 def test_features_observation_is_nan_free_with_a_mask_for_undefined_models():
@@ -211,7 +210,7 @@ def test_check_env_passes_on_the_robot_world(tmp_path):
     assert _checked(env) == []
     env.reset(seed=4)
     image = env.render()
-    cam = env.unwrapped.spec_run.scenario.cameras
+    cam = env.unwrapped.run_spec.scenario.cameras
     assert image.shape == (cam.height, cam.width, 3) and image.dtype == np.uint8 and image.std() > 0
     obs, r, _, _, info = env.step(0)
     assert info["behaviour"] == "SEARCHTRACK(green)" and info["simulated_seconds"] > 0.5

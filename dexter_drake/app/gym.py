@@ -279,9 +279,9 @@ class ExplorationEnv(gymnasium.Env):
         file = str(shipped_scenario_path(scenario)) if str(scenario) in SHIPPED else str(scenario)
         overrides = {"reward": reward} if reward is not None else None
         cal = load_calibration(calibration) if calibration else None
-        self.spec_run: RunSpec = prepare(loaded.name, loaded, file, 0, self.actions_per_episode, cal,
+        self.run_spec: RunSpec = prepare(loaded.name, loaded, file, 0, self.actions_per_episode, cal,
                                          overrides).spec
-        self.config: ExplorerConfig = self.spec_run.config
+        self.config: ExplorerConfig = self.run_spec.config
         self.action_names = self.config.action_names
         n = len(self.config.actions)
         self.action_space = spaces.Discrete(n + 1)
@@ -299,7 +299,7 @@ class ExplorationEnv(gymnasium.Env):
 
             meshcat = StartMeshcat()
         self.meshcat = meshcat
-        self._world: _World = _PhysicsWorld(self.spec_run, meshcat) if world == "physics" else _SampledWorld(self.spec_run)
+        self._world: _World = _PhysicsWorld(self.run_spec, meshcat) if world == "physics" else _SampledWorld(self.run_spec)
         self.run_seed: int | None = None
         self.trial = 0
         self._last: _Step | None = None
