@@ -153,7 +153,7 @@ def test_any_registered_intrinsic_reward_can_be_chosen():
     env = G.ExplorationEnv(scenario="table", reward="test_gym_constant", actions_per_episode=4)
     env.reset(seed=0)
     assert [env.step(a)[1] for a in (0, 1, 2)] == [0.25, 0.25, 0.25]
-    with pytest.raises(ConfigError, match="exploration.reward"):
+    with pytest.raises(ConfigError, match="reward: unknown intrinsic reward 'no_such_reward'"):
         G.ExplorationEnv(reward="no_such_reward")
 
 

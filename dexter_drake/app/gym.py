@@ -39,6 +39,7 @@ from dexter_drake.app.run_config import RunSpec, prepare
 from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, StepRecord, explore_step,
                                       first_action)
+from dexter_drake.intrinsic_reward import reward_names
 from dexter_drake.predicate import Predicate
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Outcome, load_calibration
@@ -266,6 +267,8 @@ class ExplorationEnv(gymnasium.Env):
         if isinstance(actions_per_episode, bool) or not isinstance(actions_per_episode, (int, np.integer)) \
                 or actions_per_episode < 1:
             raise ConfigError(ENV_ID, "actions_per_episode", f"must be an integer >= 1, got {actions_per_episode!r}")
+        if reward is not None and reward not in reward_names():
+            raise ConfigError(ENV_ID, "reward", f"unknown intrinsic reward {reward!r}; known: {', '.join(reward_names())}")
         modes = ["ansi"] + (["rgb_array", "human"] if world == "physics" else [])
         if render_mode is not None and render_mode not in modes:
             raise ConfigError(ENV_ID, "render_mode",
