@@ -216,3 +216,21 @@ def test_check_env_passes_on_the_robot_world(tmp_path):
     assert info["behaviour"] == "SEARCHTRACK(green)" and info["simulated_seconds"] > 0.5
     assert info["outcome"]["request_id"] == 0 and info["mmi_success"] == info["outcome"]["success"]
     assert obs["mask"].sum() > 0  # the table is perceived after the action
+
+
+def test_the_explorer_requests_the_agents_action_and_none_without_one():
+    """ModelExplorer(agent_action=True): `action_request` carries the agent's action; no
+    input, NaN or an index outside the actions requests -1, which no world runs."""
+    from dexter_drake.exploration import ExplorerConfig
+    from dexter_drake.systems.explorer import ModelExplorer
+
+    config = ExplorerConfig(actions=("SEARCHTRACK(green)", "REACHTOUCH(green)"))
+    dut = ModelExplorer(config, seed=0, trial=0, agent_action=True)
+    context = dut.CreateDefaultContext()
+    request = dut.GetOutputPort("action_request")
+    assert request.Eval(context)[1] == -1  # unconnected
+    for given, wanted in ((2.0, 2), (0.0, 0), (np.nan, -1), (3.0, -1), (-1.0, -1)):
+        dut.GetInputPort("agent_action").FixValue(context, [given])
+        assert list(request.Eval(context)) == [0, wanted]
+    own = ModelExplorer(config, seed=0, trial=0)
+    assert not own.HasInputPort("agent_action")
