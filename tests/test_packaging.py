@@ -1,5 +1,6 @@
 """pyproject.toml declares what setuptools would otherwise warn about."""
 
+import re
 import tomllib
 from pathlib import Path
 
@@ -30,4 +31,17 @@ def test_every_data_folder_of_models_is_a_declared_package_with_its_files():
 def test_notebook_extra_is_pinned_and_installed_by_make_test():
     extra = _project()["project"]["optional-dependencies"]["notebook"]
     assert extra and all("==" in r for r in extra)
-    assert '".[test,notebook]"' in (ROOT / "Makefile").read_text()
+    assert "notebook" in _make_test_extras()
+
+
+def _make_test_extras() -> set[str]:
+    """The extras the Makefile's `pip install -e ".[...]"` line installs."""
+    found = re.findall(r'pip install[^\n]*-e "\.\[([a-z,]+)\]"', (ROOT / "Makefile").read_text())
+    assert len(found) == 1, found
+    return set(found[0].split(","))
+
+
+def test_every_extra_is_pinned_and_installed_by_make_test():
+    extras = _project()["project"]["optional-dependencies"]
+    assert set(extras) <= _make_test_extras()
+    assert all("==" in r for reqs in extras.values() for r in reqs)
