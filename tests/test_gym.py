@@ -234,3 +234,35 @@ def test_the_explorer_requests_the_agents_action_and_none_without_one():
         assert list(request.Eval(context)) == [0, wanted]
     own = ModelExplorer(config, seed=0, trial=0)
     assert not own.HasInputPort("agent_action")
+
+
+def _example():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gym_agents", ROOT / "examples" / "gym_agents.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_ucb1_tries_every_arm_once_then_follows_mean_plus_bonus():
+    ucb = _example().UCB1Agent(3, np.random.default_rng(0))
+    for arm, reward in zip((0, 1, 2), (0.1, 0.9, 0.1)):
+        assert ucb.act() == arm
+        ucb.observe(arm, reward)
+    assert ucb.act() == 1  # equal bonuses, best mean
+    for _ in range(50):
+        ucb.observe(1, 0.0)  # arm 1 turns out poor: its mean falls, the others' bonus grows
+    assert ucb.act() in (0, 2)
+
+
+def test_the_agents_example_writes_engagement_shares(tmp_path):
+    import json
+
+    assert _example().main(["--episodes", "1", "--actions", "12", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "engagement.png").stat().st_size > 0
+    shares = json.loads((tmp_path / "engagement.json").read_text())["share_of_actions"]["three-objects"]
+    assert set(shares) == {"uniform random", "UCB1", "program (reference)"}
+    for per_object in shares.values():
+        assert set(per_object) == {"red", "yellow", "blue", "NOOP"}
+        assert abs(sum(per_object.values()) - 1.0) < 1e-3
