@@ -108,7 +108,7 @@ def test_same_seed_same_bytes_with_one_or_two_jobs(tmp_path, capsys):
     for jobs in (1, 2):
         out = tmp_path / f"j{jobs}"
         code, io = _main(["reproduce", "--experiment", "novel-surprise", "--trials", "6", "--actions", "40",
-                          "--seed", "11", "--jobs", str(jobs), "--out", str(out)], capsys)
+                          "--seed", "11", "--jobs", str(jobs), "--force", "--out", str(out)], capsys)
         assert code == 0
         assert "novel-surprise [" in io.err and "6/6" in io.err  # the progress bar
         outs.append((out / "novel-surprise" / "summary.json").read_bytes())
@@ -154,6 +154,5 @@ def test_unknown_mode_is_a_clear_error(capsys):
 
     with pytest.raises(ConfigError, match="mode"):
         check_mode("warp")
-    with pytest.raises(SystemExit) as e:
-        _main(["reproduce", "--mode", "warp"], capsys)
-    assert e.value.code == 2 and "--mode" in capsys.readouterr().err
+    code, io = _main(["reproduce", "--mode", "warp"], capsys)
+    assert code == 2 and "--mode" in io.err and len(io.err.strip().splitlines()) == 1

@@ -114,6 +114,7 @@ def register(subparsers) -> None:
 
 
 def _cmd_learn(args: argparse.Namespace) -> int:
+    from dexter_drake.app.result_folder import check_output_folder
     from dexter_drake.policy_io import SchemaPolicy, load_policy, save_policy, shipped_policy_path, versions
     from dexter_drake.schema import get_schema
     from dexter_drake.schema_learning import (LearningParams, TransitionModel, greedy_transition_counts,
@@ -126,6 +127,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix != ".json":
         raise ConfigError("<command line>", "--out", "must be a .json file")
+    check_output_folder(out.parent)
     params = LearningParams()
     recorded_rows: list[dict] = []
     if args.mode == "recorded":
@@ -143,7 +145,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
         recorded_rows = source_policy.recorded
         scenario_name = source_policy.scenario
     else:
-        from dexter_drake.diagrams.schema import learn_on_robot
+        from dexter_drake.diagrams.schema_runs import learn_on_robot
 
         robot = learn_on_robot(spec, args.colour, args.scenario, episodes, args.seed, params,
                                progress=sys.stderr.isatty())
@@ -195,7 +197,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             placement = []
         if len(placement) != 3 or not all(map(math.isfinite, placement)):
             raise ConfigError("<command line>", "--placement", "must be three finite numbers x,y,z (m)")
-    from dexter_drake.diagrams.schema import run_on_robot
+    from dexter_drake.diagrams.schema_runs import run_on_robot
 
     result = run_on_robot(policy, colour, args.scenario, seed=args.seed, record=args.record,
                           placement=placement)

@@ -30,8 +30,10 @@ import numpy as np
 
 from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
+from dexter_drake.app.result_folder import result_folder, write_run
+from dexter_drake.app.run_config import check_models_finite
 from dexter_drake.app.trial_pool import ProgressBar, sampled_trial
-from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
+from dexter_drake.atomic_io import json_bytes, npz_bytes
 
 def _array_fields() -> tuple[str, ...]:
     """The per-trial arrays (the fields of the sampled world's TrialResult but the models)."""
@@ -50,6 +52,7 @@ def _physics_one(args, on_action: Callable[[], None] | None = None) -> dict:
                           on_action=(lambda k, rec: on_action()) if on_action else None)
     r = t.result
     out = {k: getattr(r, k) for k in _array_fields()}
+    out["rejected_updates"] = np.array([m.rejected_updates for m in r.models], np.int64)
     out["physics"] = {
         "trial": int(trial), "wall_s": float(t.wall_s), "sim_s": float(t.sim_s),
         "policy_source": t.policy_source,
@@ -204,18 +207,17 @@ def execute(prepared, mode: str, trials: int, jobs: int, out: Path | None, show_
     if bar:
         bar.close()
     arrays = [{k: r[k] for k in r if k != "physics"} for r in results]
+    check_models_finite(prepared, arrays)
     summary = summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
     summary["physics"] = _physics_summary([r["physics"] for r in physics], prepared.names)
     summary.update(extra)
     if out is not None:
-        folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
-        write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack, scenario_events(prepared.spec.scenario)).items():
-            write_bytes(folder / name, data)
-        write_json(folder / "physics_outcomes.json",
-                   [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])
+        files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
+                 **figures(summary, stack, scenario_events(prepared.spec.scenario)),
+                 "physics_outcomes.json": json_bytes(
+                     [{k: v for k, v in r["physics"].items() if k != "records"} for r in physics])}
         if fitted is not None:
-            write_text(folder / "calibration_fitted.yaml", calibration_yaml(fitted))
-        write_json(folder / "summary.json", summary)
+            files["calibration_fitted.yaml"] = calibration_yaml(fitted).encode("utf-8")
+        summary = write_run(result_folder(out, prepared.experiment), files, summary)
     return summary

@@ -24,7 +24,8 @@ def sampled_trial(args: tuple[RunSpec, int]) -> dict[str, np.ndarray]:
     return {"action": r.action, "success": r.success, "reward": r.reward, "change": r.change,
             "predicates": r.predicates, "first_quiescence_execution": r.first_quiescence_execution,
             "first_quiescence_step": r.first_quiescence_step,
-            "settled_quiescence_execution": r.settled_quiescence_execution, "executions": r.executions}
+            "settled_quiescence_execution": r.settled_quiescence_execution, "executions": r.executions,
+            "rejected_updates": np.array([m.rejected_updates for m in r.models], np.int64)}
 
 
 class ProgressBar:
@@ -80,10 +81,10 @@ def run_trials(spec: RunSpec, trials: int, jobs: int = 1, progress: Callable[[],
     Args:
         pool: a `worker_pool` to use (else one is made when `jobs` > 1).
     """
-    if pool is None and jobs > 1:
+    if pool is None and jobs > 1 and trials > 1:
         with worker_pool(min(jobs, trials)) as own:
             return run_trials(spec, trials, jobs, progress, own)
-    tasks = [(spec, t) for t in range(trials)]
+    tasks = ((spec, t) for t in range(trials))  # lazily: nothing is built per trial before it runs
     results = []
     if pool is None:
         for task in tasks:
