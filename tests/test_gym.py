@@ -16,7 +16,8 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from dexter_drake.app import gym as G  # noqa: E402
-from dexter_drake.app.reproduce import reproduce  # noqa: E402
+from dexter_drake.app.reproduce import explore, reproduce  # noqa: E402
+from dexter_drake.app.run_config import EXPERIMENTS  # noqa: E402
 from dexter_drake.errors import ConfigError  # noqa: E402
 from dexter_drake.intrinsic_reward import register_reward  # noqa: E402
 
@@ -83,14 +84,17 @@ def test_seeded_reset_gives_bit_identical_episodes_and_seeds_matter():
     assert not _same([s[0]["features"] for s in first], [s[0]["features"] for s in nxt])
 
 
-@pytest.mark.parametrize("scenario", ["three-objects", "novel-surprise", "table"])
-def test_the_programs_own_agent_reproduces_reproduces_records(scenario, tmp_path):
+@pytest.mark.parametrize("scenario, reward", [("three-objects", None), ("novel-surprise", None),
+                                              ("table", None), ("noisy-tv", "count")])
+def test_the_programs_own_agent_reproduces_reproduces_records(scenario, reward, tmp_path):
     """The project's Q-learning program, run as an outside agent through the environment,
     takes the actions and earns the rewards of `reproduce`'s trials (same seed, trial)."""
     seed, trials = 11, (0, 2)
-    reproduce([scenario], trials=max(trials) + 1, actions=100, seed=seed, out=tmp_path, show_progress=False)
+    run = reproduce if scenario in EXPERIMENTS else explore  # explore: any other shipped scenario
+    run([scenario] if scenario in EXPERIMENTS else scenario, trials=max(trials) + 1, actions=100, seed=seed,
+        out=tmp_path, show_progress=False, overrides={"reward": reward} if reward else None)
     ref = np.load(tmp_path / scenario / "trials.npz")
-    env = _make(scenario=scenario, actions_per_episode=100)
+    env = _make(scenario=scenario, actions_per_episode=100, reward=reward)
     for trial in trials:
         env.reset(seed=seed, options={"trial": trial})
         agent = G.ProgramAgent(env.unwrapped.config, seed, trial)
@@ -155,6 +159,13 @@ def test_any_registered_intrinsic_reward_can_be_chosen():
     assert [env.step(a)[1] for a in (0, 1, 2)] == [0.25, 0.25, 0.25]
     with pytest.raises(ConfigError, match="reward: unknown intrinsic reward 'no_such_reward'"):
         G.ExplorationEnv(reward="no_such_reward")
+    # A family that reads the models runs in the environment (its explorer reads them) ...
+    env = G.ExplorationEnv(scenario="three-objects", reward="information_gain", actions_per_episode=4)
+    env.reset(seed=0)
+    assert all(np.isfinite(env.step(a)[1]) for a in (0, 1, 2))
+    # ... but the program as an outside agent cannot rebuild it from `info`.
+    with pytest.raises(ValueError, match="reads the affordance models"):
+        G.ProgramAgent(env.config, 0, 0)
 
 
 class _Constant:

@@ -407,6 +407,8 @@ class ProgramAgent:
     """The project's own model exploration program (epsilon-greedy Q-learning,
     `exploration.explore_step`) as an agent outside the environment.
 
+    Rewards that read the affordance models themselves (`needs_models`) are
+    refused: `info` carries the memories' reports, not their models.
     It draws its choices from the streams the ModelExplorer draws from
     (rng_stream(seed, trial, step, RNG_CHOICE)), so run through the
     environment it takes the actions `reproduce` takes and its records equal
@@ -415,6 +417,10 @@ class ProgramAgent:
 
     def __init__(self, config: ExplorerConfig, seed: int, trial: int):
         self.config, self.seed, self.trial = config, int(seed), int(trial)
+        self._reward = config.make_reward()
+        if getattr(self._reward, "needs_models", False):
+            raise ValueError(f"ProgramAgent cannot evaluate the reward {config.reward!r}: it reads the "
+                             "affordance models, which the environment's info does not carry")
         self.state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.records: list[StepRecord] = []
 
@@ -431,7 +437,7 @@ class ProgramAgent:
             defined=list(info["defined"]), rng=rng_stream(self.seed, self.trial, self.state.step + 1, RNG_CHOICE),
             model_count=info["model_count"],
             predicted=np.where(info["predicted_defined"], info["predicted_change"], nan),
-            context_p=np.where(info["context_p_defined"], info["context_p"], nan))
+            context_p=np.where(info["context_p_defined"], info["context_p"], nan), reward_fn=self._reward)
         self.records.append(record)
         return record
 
