@@ -124,7 +124,7 @@ def plot(results: dict) -> bytes:
             if j == 0:
                 ax.set_ylabel("share of actions")
             ax.set_ylim(0, 1)
-    axes[0][-1].legend(fontsize=7)
+        axes[i][-1].legend(fontsize=7)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
