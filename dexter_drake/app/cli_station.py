@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import io
 import logging
+import signal
 import time
 from pathlib import Path
 from typing import Callable
@@ -173,8 +174,15 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def listen_for_ctrl_c() -> None:
+    """Ctrl+C raises KeyboardInterrupt even where the process started with SIGINT ignored
+    (as a shell's background job does), since these commands promise that Ctrl+C ends them."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def serve_until_interrupted(meshcat, what: str) -> None:
     """Keeps the Meshcat server (and its URL) up until Ctrl+C, saying so first."""
+    listen_for_ctrl_c()
     try:
         print(f"{what}; Meshcat keeps serving {meshcat.web_url()} until you press Ctrl+C", flush=True)
         while True:
@@ -206,6 +214,7 @@ def _pose_with_sliders(station, meshcat) -> int:
     # slice that ends before its time is the Stop button.
     drake_log = logging.getLogger("drake")
     level = drake_log.level
+    listen_for_ctrl_c()
     try:
         while True:
             started = time.monotonic()
