@@ -102,7 +102,8 @@ def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
 def build_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                       model_config: ModelConfig, seed: int, trial: int, *, meshcat=None,
                       period: float = EXPLORATION_PERIOD, world_params: WorldParams | None = None,
-                      learners: dict | None = None) -> PhysicsExploration:
+                      learners: dict | None = None,
+                      agent_action: bool = False) -> PhysicsExploration:
     """Builds the one Diagram of a physics trial.
 
     Args:
@@ -117,6 +118,8 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         world_params: the robot world's timing (default: schema limits from
             the policies' LearningParams).
         learners: {schema: Learner}; default `schema_learners()`.
+        agent_action: the actions come from the diagram's `agent_action` input
+            (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
     behaviours = Behaviours(config.actions)
     learners, source = schema_learners(learners)
@@ -181,7 +184,10 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     builder.Connect(director.GetOutputPort("scene_applied"), world.GetInputPort("scene_applied"))
 
     # The affordance memories and the model exploration program.
-    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
+                                                                agent_action=agent_action))
+    if agent_action:
+        builder.ExportInput(explorer.GetInputPort("agent_action"), "agent_action")
     memories = []
     for i, name in enumerate(config.actions):
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
