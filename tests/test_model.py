@@ -7,6 +7,7 @@ import pytest
 
 from dexter_drake import dexter_model, resources
 from dexter_drake.errors import ConfigError
+from dexter_drake.sampled_world import in_reach, paper_calibration
 from dexter_drake.scenario import SHIPPED, resolve_scenario
 
 # dexter_parameters.md, "Barrett WAM 7-DOF": standard DH (a, alpha, d).
@@ -163,7 +164,7 @@ def _camera_pixel(plant, context, res, camera, p_W, width=320, height=240, fov_y
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))
-def test_shipped_scenarios_visible_at_home_and_reachable(name):
+def test_shipped_scenarios_visible_at_home_and_reachable_as_placed(name):
     from pydrake.multibody.inverse_kinematics import InverseKinematics
     from pydrake.solvers import Solve
     from pydrake.systems.framework import DiagramBuilder
@@ -197,7 +198,12 @@ def test_shipped_scenarios_visible_at_home_and_reachable(name):
             ik.AddPositionConstraint(palm, np.zeros(3), plant.world_frame(), above - 0.005, above + 0.005)
             ik.AddAngleBetweenVectorsConstraint(palm, [0, 0, 1], plant.world_frame(), [0, 0, -1], 0, 0.6)
             reached.append(Solve(ik.prog(), q_home).is_success())
-        assert any(reached), f"{name}: {obj_name} is out of reach of both arms"
+        # Within the sampled world's reach radius both worlds must agree that a hand reaches
+        # it; an object placed beyond it (the `unreachable` scenario's) must be out of reach.
+        if in_reach(paper_calibration(), p):
+            assert any(reached), f"{name}: {obj_name} is out of reach of both arms"
+        else:
+            assert not any(reached), f"{name}: {obj_name} is beyond reach_radius but an arm reaches it"
 
 
 def test_layout_parameters_move_the_welds():
