@@ -84,3 +84,41 @@ def test_a_small_comparison_writes_records_table_and_figures(tmp_path):
     assert 0.0 <= share["count"]["estimate"] <= 1.0
     assert (tmp_path / "fig_unreachable.png").read_bytes()[:4] == b"\x89PNG"
     assert "| trap_share_1_50 |" in (tmp_path / "compare.md").read_text()
+
+
+def test_the_plain_path_measures_what_the_diagram_path_measures():
+    """The default plain loop and the Drake Diagram give the same records, claims included."""
+    kw = dict(rewards="r_aff,information_gain", experiments="table", seeds="0-2", trials=2, actions=60)
+    plain = C.compare(C.plan(**kw), show_progress=False)
+    diagram = C.compare(C.plan(**kw, path="diagram"), show_progress=False)
+    assert plain["path"] == "plain" and diagram["path"] == "diagram"
+    assert plain["records"] == diagram["records"]
+    claims = [r for r in plain["records"] if r["metric"].startswith("claim:")]
+    assert {r["metric"] for r in claims} == {"claim:table.habituation", "claim:table.switch"}
+    assert all(r["verdict"] in ("reproduced", "direction only", "not reproduced") for r in claims)
+    assert all(r["seeds"] == [0, 1, 2] for r in claims)
+    assert {r["reward"] for r in claims if r["p_vs_r_aff"] is not None} <= {"information_gain"}
+    # a different exploration reading (--set) changes what is measured
+    trace = C.compare(C.plan(**kw, overrides={"magnitude": "trace"}), show_progress=False)
+    assert trace["overrides"] == {"magnitude": "trace"} and trace["records"] != plain["records"]
+
+
+def test_claims_registry_verdicts_match_dexter_drake_claims():
+    """compare's claim records for r_aff are those of `dexter-drake claims` on the same seeds."""
+    from dexter_drake.app.claims import run_claims
+
+    result = C.compare(C.plan("r_aff", "three-objects", "0-2", 3, 60), show_progress=False)
+    mine = {r["metric"][len("claim:"):]: r for r in result["records"] if r["metric"].startswith("claim:")}
+    theirs = {r["id"]: r for r in run_claims(["three-objects"], [0, 1, 2], trials=3, actions=60,
+                                             show_progress=False)["claims"]}
+    assert set(mine) == set(theirs) and "three.order" in mine
+    for cid, r in theirs.items():
+        assert mine[cid]["verdict"] == r["verdict"], cid
+        assert mine[cid]["estimate"] == C._r(r["estimate"]), cid
+
+
+def test_bad_path_and_set_are_named():
+    with pytest.raises(ConfigError, match="--path"):
+        C.plan("r_aff", "table", "0", 2, 60, path="fast")
+    with pytest.raises(ConfigError, match="reward"):
+        C.plan("r_aff", "table", "0", 2, 60, overrides={"reward": "count"})

@@ -14,7 +14,15 @@ from dexter_drake.scenario import resolve_scenario
     ("three-objects", 0, 0, {}), ("three-objects", 7, 3, {}), ("novel-surprise", 2, 1, {}), ("table", 5, 2, {}),
     ("novel-surprise", 4, 0, {"surprise": "change"}),
     ("three-objects", 6, 2, {"surprise": "none", "normalisation": "running_max_data"}),
-    ("three-objects", 8, 1, {"normalisation": "per_model"}), ("novel-surprise", 9, 0, {"magnitude": "log_trace"})])
+    ("three-objects", 8, 1, {"normalisation": "per_model"}), ("novel-surprise", 9, 0, {"magnitude": "log_trace"}),
+    # every reward family (what `dexter-drake compare` runs in the plain loop), on a paper
+    # experiment and on a trap scenario, and r_aff under the paper's trace reading
+    *[(experiment, seed, 1, {"reward": family})
+      for family, seed in (("entropy_change", 3), ("information_gain", 4), ("learning_progress", 5),
+                           ("prediction_error", 6), ("count", 7))
+      for experiment in ("three-objects", "noisy-tv")],
+    ("unreachable", 1, 2, {"reward": "count"}), ("drifting", 2, 0, {"reward": "learning_progress"}),
+    ("many-objects", 3, 0, {"reward": "entropy_change"}), ("noisy-tv", 4, 1, {"magnitude": "trace"})])
 def test_plain_loop_equals_the_diagram_step_for_step(experiment, seed, trial, overrides):
     from dexter_drake.app.run_config import apply_overrides
     from dexter_drake.diagrams.sampled_exploration import run_trial

@@ -2,6 +2,7 @@
 
     dexter-drake compare [--rewards all|r_aff,entropy_change,...] [--experiment NAME|all]
                          [--seeds 0-9] [--trials 25] [--actions 100] [--out DIR] [--jobs N]
+                         [--path plain|diagram] [--set FIELD=VALUE]
 
 Writes DIR/compare.json, DIR/compare.md and DIR/fig_<experiment>.png (see
 `dexter_drake.app.compare`); prints the table. Bad options print one line and exit 2
@@ -32,14 +33,21 @@ def register(subparsers) -> None:
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: print only)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--path", default="plain", choices=("plain", "diagram"),
+                   help="plain: the plain loop, equal to the Diagram step for step (default, fast); "
+                   "diagram: the sampled world's Drake Diagram")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override an exploration field for every run, e.g. --set magnitude=trace (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_compare)
 
 
 def _compare(args) -> int:
+    from dexter_drake.app.cli_explore import _overrides
     from dexter_drake.app.compare import compare, plan, table
 
-    checked = plan(args.rewards, args.experiment, args.seeds, args.trials, args.actions)
+    checked = plan(args.rewards, args.experiment, args.seeds, args.trials, args.actions, args.path,
+                   _overrides(args.overrides))
     command = "dexter-drake compare " + " ".join(shlex.quote(a) for a in _argv_after("compare"))
     result = compare(checked, args.jobs, args.out, show_progress=not args.quiet, command=command)
     print(table(result))

@@ -2,17 +2,27 @@
 and on the trap scenarios (docs/rewards.md).
 
 For every (reward, experiment) it runs `trials` trials for each seed of `seeds` in the sampled
-world's Drake Diagram (the trial pool of `app.trial_pool`), then measures, on the pooled trials
-(trials x seeds, independent streams):
+world, by default in the plain loop (`dexter_drake.exploration_loop`, equal to the Drake Diagram
+step for step for every reward family: `tests/test_exploration_loop.py`), or with
+`path="diagram"` in the sampled world's Drake Diagram (the trial pool of `app.trial_pool`), then
+measures:
+
+* the paper's experiments: every claim of the claims registry (`dexter_drake.claims`, judged by
+  `dexter_drake.claims_stats` exactly as `dexter-drake claims` does: one seed's trials are one
+  run, the estimate is the mean over seeds with its BCa interval over seeds, the verdict from
+  Holm-corrected one-sided tests over the claims of the run) as `claim:<id>` records carrying the
+  verdict; the test against r_aff is a permutation test of the seeds' values;
+
+and on the pooled trials (trials x seeds, independent streams):
 
 * every experiment: `habituation_step` (the `summary.json` definition on the pooled mean reward
   curve; a program that never habituates scores `actions`, and `habituated` says whether it
   did), and per behaviour the share of actions (`share:<behaviour>`) and the executions
   before its model first quiesced (`quiescence_executions:<behaviour>`, trials that quiesced);
-* the paper's experiments: the `summary.json` headline figures (the claims registry of issue
-  12 is not on main yet): table `overtake_step`; three-objects `paper_order` (1 when the
-  quiescence counts order red < yellow < blue) and the order itself; novel-surprise
-  `novelty_selection_26_35` (blue) and `surprise_selection_51_60` (red);
+* the paper's experiments, beside the claims: the `summary.json` headline figures: table
+  `overtake_step`; three-objects `paper_order` (1 when the pooled quiescence counts order
+  red < yellow < blue) and the order itself; novel-surprise `novelty_selection_26_35` (blue)
+  and `surprise_selection_51_60` (red);
 * the trap scenarios (`scenario.TRAPS`): the share of actions on the trap object in actions
   1-50 and 51-100 and the mean reward on it in the last 20 actions.
 
@@ -32,6 +42,8 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+import multiprocessing
+import os
 import time
 import warnings
 from pathlib import Path
@@ -44,7 +56,11 @@ from dexter_drake.app.metrics import HABITUATION_LEVEL
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, prepare
 from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
 from dexter_drake.atomic_io import write_bytes, write_json, write_text
+from dexter_drake.claims import CLAIMS
+from dexter_drake.claims import Trials as ClaimTrials
+from dexter_drake.claims_stats import evaluate
 from dexter_drake.errors import ConfigError
+from dexter_drake.exploration_loop import run_trial_plain
 from dexter_drake.intrinsic_reward import FAMILIES, reward_names
 from dexter_drake.scenario import TRAPS, resolve_scenario, shipped_scenario_path
 
@@ -52,6 +68,8 @@ from dexter_drake.scenario import TRAPS, resolve_scenario, shipped_scenario_path
 COMPARE_EXPERIMENTS = tuple(EXPERIMENTS) + tuple(TRAPS)
 RESAMPLES = 999
 BASELINE = "r_aff"
+#: How the trials run: the plain loop (fast, equal to the Diagram) or the Drake Diagram itself.
+PATHS = ("plain", "diagram")
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -217,7 +235,7 @@ def permutation_p(a: Metric, b: Metric, seed: int = 0) -> float:
     """Two-sided permutation p-value of the metric's difference between two sets of trials."""
     x = np.concatenate([a.x, b.x])
     na, nb = a.x.shape[0], b.x.shape[0]
-    if not math.isfinite(a.value() - b.value()):
+    if na < 2 or nb < 2 or not math.isfinite(a.value() - b.value()):
         return math.nan
 
     pooled = Metric(x, a.g)
@@ -261,10 +279,24 @@ class ComparePlan:
     trials: int
     actions: int
     prepared: dict[tuple[str, str, int], Prepared]
+    path: str = "plain"
+    overrides: tuple[tuple[str, str], ...] = ()
 
 
-def plan(rewards: str, experiments: str, seeds: str, trials: int, actions: int) -> ComparePlan:
-    """Checks every input (ConfigError naming the option) before anything runs."""
+def plan(rewards: str, experiments: str, seeds: str, trials: int, actions: int, path: str = "plain",
+         overrides: dict[str, str] | None = None) -> ComparePlan:
+    """Checks every input (ConfigError naming the option) before anything runs.
+
+    Args:
+        path: "plain" (the plain loop) or "diagram" (the sampled world's Drake Diagram).
+        overrides: `exploration:` fields set for every run (`--set`, e.g. magnitude=trace);
+            the reward is compare's own option.
+    """
+    if path not in PATHS:
+        raise ConfigError("--path", "path", f"must be one of {', '.join(PATHS)}, got {path!r}")
+    overrides = dict(overrides or {})
+    if "reward" in overrides:
+        raise ConfigError("--set", "reward", "the reward families are chosen with --rewards")
     if trials < 2:
         raise ConfigError("--trials", "trials", f"must be >= 2 (for intervals), got {trials}")
     if actions < 60:
@@ -276,8 +308,8 @@ def plan(rewards: str, experiments: str, seeds: str, trials: int, actions: int) 
         for name in r:
             for seed in s:
                 prepared[(name, exp, seed)] = prepare(exp, scenario, str(shipped_scenario_path(exp)), seed,
-                                                      actions, overrides={"reward": name})
-    return ComparePlan(r, e, s, trials, actions, prepared)
+                                                      actions, overrides={**overrides, "reward": name})
+    return ComparePlan(r, e, s, trials, actions, prepared, path, tuple(sorted(overrides.items())))
 
 
 def _trap_action(experiment: str, names: Sequence[str]) -> int | None:
@@ -289,26 +321,100 @@ def _trap_action(experiment: str, names: Sequence[str]) -> int | None:
     return next(i for i, b in enumerate(names[:-1]) if _ball(b) == colour)
 
 
-def compare(p: ComparePlan, jobs: int = 1, out: Path | None = None, show_progress: bool = True,
-            command: str = "") -> dict:
-    """Runs a plan and measures it; writes OUT/compare.json, compare.md and figures if given."""
-    start = time.perf_counter()
-    total = len(p.prepared) * p.trials
-    bar = ProgressBar(total, f"{'compare':>15} (trials)") if show_progress else None
-    pooled: dict[tuple[str, str], Trials] = {}
+def plain_trial(task: tuple) -> dict[str, np.ndarray]:
+    """Worker: one trial (spec, trial) in the plain loop, with the spec's seed."""
+    spec, trial = task
+    return run_trial_plain(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, trial,
+                           spec.actions)
+
+
+def _run_plain(p: ComparePlan, jobs: int, bar) -> dict[tuple[str, str, int], list[dict]]:
+    """Every trial of the plan in the plain loop, in one stream of tasks (serial or `jobs` processes)."""
+    keys = [(name, exp, seed) for exp in p.experiments for name in p.rewards for seed in p.seeds]
+    tasks = [(p.prepared[k].spec, t) for k in keys for t in range(p.trials)]
+    if jobs > 1:
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            flat = []
+            for r in pool.imap(plain_trial, tasks, chunksize=max(1, min(10, len(tasks) // (8 * jobs)))):
+                flat.append(r)
+                if bar:
+                    bar.update()
+    else:
+        flat = []
+        for task in tasks:
+            flat.append(plain_trial(task))
+            if bar:
+                bar.update()
+    return {k: flat[i * p.trials:(i + 1) * p.trials] for i, k in enumerate(keys)}
+
+
+def _run_diagram(p: ComparePlan, jobs: int, bar) -> dict[tuple[str, str, int], list[dict]]:
+    """Every trial of the plan in the sampled world's Drake Diagram (the trial pool)."""
+    out = {}
     with worker_pool(jobs) as pool:
         for exp in p.experiments:
             for name in p.rewards:
-                results, names = [], None
                 for seed in p.seeds:
-                    prep = p.prepared[(name, exp, seed)]
-                    names = prep.names
-                    results += run_trials(prep.spec, p.trials, jobs, bar.update if bar else None, pool)
-                pooled[(name, exp)] = _stack(results, names)
+                    out[(name, exp, seed)] = run_trials(p.prepared[(name, exp, seed)].spec, p.trials, jobs,
+                                                        bar.update if bar else None, pool)
+    return out
+
+
+def _cpu_seconds() -> float:
+    """This process's and its reaped children's CPU time (user + system), s."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def claim_records(p: ComparePlan, runs: dict[tuple[str, str, int], list[dict]]) -> list[dict]:
+    """The claims registry's verdicts per reward on the paper's experiments of the plan.
+
+    Per reward, the claims of every paper experiment run are judged together (as
+    `dexter-drake claims` does); the p-value against r_aff is a permutation test of the
+    difference of the seeds' mean values.
+    """
+    paper = [e for e in p.experiments if any(c.experiment == e for c in CLAIMS)]
+    if not paper:
+        return []
+    rows = {}
+    for name in p.rewards:
+        seeds_runs = {e: [ClaimTrials.from_results(p.prepared[(name, e, s)].names, runs[(name, e, s)])
+                          for s in p.seeds] for e in paper}
+        rows[name] = evaluate(CLAIMS, seeds_runs)
+    records = []
+    for name in p.rewards:
+        for row in rows[name]:
+            rec = {"reward": name, "experiment": row["experiment"], "metric": f"claim:{row['id']}",
+                   "estimate": _r(row["estimate"]), "ci_low": _r(row["ci_low"]), "ci_high": _r(row["ci_high"]),
+                   "seeds": list(p.seeds), "trials": p.trials, "p_vs_r_aff": None, "p_holm": None,
+                   "verdict": row["verdict"], "claim_p": _r(row["p_value"]) if row["p_value"] is not None else None,
+                   "paper": row["paper"], "seeds_holding": row["seeds_holding"], "unit": row["unit"]}
+            if name != BASELINE and BASELINE in rows:
+                base = next(b for b in rows[BASELINE] if b["id"] == row["id"])
+                a, b = (Metric(np.asarray(v["seed_values"], float)[:, None], lambda m: m[:, 0])
+                        for v in (row, base))
+                if np.all(np.isfinite(a.x)) and np.all(np.isfinite(b.x)):
+                    rec["p_vs_r_aff"] = _r(permutation_p(a, b))
+            records.append(rec)
+    return records
+
+
+def compare(p: ComparePlan, jobs: int = 1, out: Path | None = None, show_progress: bool = True,
+            command: str = "") -> dict:
+    """Runs a plan and measures it; writes OUT/compare.json, compare.md and figures if given."""
+    start, cpu_start = time.perf_counter(), _cpu_seconds()
+    total = len(p.prepared) * p.trials
+    bar = ProgressBar(total, f"{'compare':>15} (trials)") if show_progress else None
+    runs = (_run_plain if p.path == "plain" else _run_diagram)(p, jobs, bar)
+    pooled: dict[tuple[str, str], Trials] = {}
+    for exp in p.experiments:
+        for name in p.rewards:
+            results = [r for seed in p.seeds for r in runs[(name, exp, seed)]]
+            pooled[(name, exp)] = _stack(results, p.prepared[(name, exp, p.seeds[0])].names)
     if bar:
         bar.close()
-    run_seconds = time.perf_counter() - start
-    records = []
+    run_seconds, run_cpu = time.perf_counter() - start, _cpu_seconds() - cpu_start
+    records = claim_records(p, runs)
     for exp in p.experiments:
         names = pooled[(p.rewards[0], exp)].names
         trap = _trap_action(exp, names)
@@ -344,8 +450,10 @@ def compare(p: ComparePlan, jobs: int = 1, out: Path | None = None, show_progres
     result = {"format": "dexter-drake compare", "version": 1, "command": command, "mode": "sampled",
               "rewards": list(p.rewards), "experiments": list(p.experiments), "seeds": list(p.seeds),
               "trials": p.trials, "actions": p.actions,
-              "metrics_source": "summary.json definitions (claims registry not on main)",
-              "run_seconds": round(run_seconds, 1), "records": records}
+              "path": p.path, "overrides": dict(p.overrides),
+              "metrics_source": "claims registry (dexter_drake.claims) for the paper's experiments as "
+              "claim:<id>; summary.json definitions and the trap metrics on the pooled trials",
+              "run_seconds": round(run_seconds, 1), "run_cpu_seconds": round(run_cpu, 1), "records": records}
     if out is not None:
         out = Path(out)
         for exp in p.experiments:
@@ -362,16 +470,21 @@ def _fmt(rec: dict) -> str:
         return "-"
     ci = "" if rec["ci_low"] is None else f" [{rec['ci_low']:.3g}, {rec['ci_high']:.3g}]"
     star = "" if rec["p_holm"] is None else (" *" if rec["p_holm"] < 0.05 else "")
-    return f"{rec['estimate']:.3g}{ci}{star}"
+    verdict = f" ({rec['verdict']})" if rec.get("verdict") else ""
+    return f"{rec['estimate']:.3g}{ci}{star}{verdict}"
 
 
 def table(result: dict) -> str:
     """A Markdown table per experiment: metrics x rewards, estimate [95 % CI], * = Holm p < 0.05 vs r_aff."""
     lines = [f"# compare: {', '.join(result['rewards'])}", "",
              f"`{result['command']}`; seeds {result['seeds'][0]}-{result['seeds'][-1]}, "
-             f"{result['trials']} trials x {result['actions']} actions per seed, sampled world. "
+             f"{result['trials']} trials x {result['actions']} actions per seed, sampled world "
+             f"({result.get('path', 'diagram')} path"
+             + "".join(f", {k}={v}" for k, v in result.get("overrides", {}).items()) + "). "
              "Estimate [95 % bootstrap interval]; * : differs from r_aff (permutation test, Holm-adjusted "
-             "over the families on that metric, p < 0.05). habituation_step = actions means never.", ""]
+             "over the families on that metric, p < 0.05). claim:<id> rows are the claims registry's "
+             "(mean over seeds [BCa interval over seeds] (verdict), as `dexter-drake claims`); the other "
+             "rows pool the trials of all seeds. habituation_step = actions means never.", ""]
     for exp in result["experiments"]:
         recs = [r for r in result["records"] if r["experiment"] == exp]
         metrics = list(dict.fromkeys(r["metric"] for r in recs))
