@@ -62,7 +62,7 @@ def _ablation(args: argparse.Namespace, seeds) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("claims", help="judge every claim of the paper over many seeds",
                               description="Runs the experiments on every seed and judges each of the paper's "
-                              "claims: estimate, 95 %% bootstrap interval, seeds holding, one-sided test "
+                              "claims: estimate, 95 % bootstrap interval, seeds holding, one-sided test "
                               "(Holm-corrected), verdict.")
     p.add_argument("--experiment", default="all", choices=EXPERIMENT_CHOICES, help="default: all")
     p.add_argument("--seeds", default="0-19", help="a range A-B or a list, e.g. 0-19 or 0,3,7 (default 0-19)")
