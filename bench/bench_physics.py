@@ -127,7 +127,12 @@ def _trial(actions: int, profile: bool):
 
 def run(quick: bool) -> list[dict]:
     """Measures physics-mode trials of three-objects; returns benchmark rows."""
-    from dexter_drake.app.physics_mode import run_physics_trials
+    from dexter_drake.app.runner import Runner, RunnerOptions
+    from dexter_drake.app.trial_task import Task
+
+    def run_physics_trials(spec, trials, jobs):
+        with Runner(RunnerOptions(jobs=jobs, quiet=True)) as runner:
+            return runner.run([Task("physics", spec, t) for t in trials])
 
     actions = 3 if quick else 12
     pin_one_core()

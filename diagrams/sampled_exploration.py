@@ -130,8 +130,12 @@ def trial_result(built, context, explorer_context, records) -> TrialResult:
 
 
 def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
-              model_config: ModelConfig, seed: int, trial: int, actions: int) -> TrialResult:
-    """Simulates one trial of `actions` actions with a Drake Simulator."""
+              model_config: ModelConfig, seed: int, trial: int, actions: int,
+              on_action=None) -> TrialResult:
+    """Simulates one trial of `actions` actions with a Drake Simulator.
+
+    `on_action`, if given, is called with (step, StepRecord) after each step (progress).
+    """
     built = build_sampled_exploration(scenario, calibration, config, model_config, seed, trial)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
@@ -142,6 +146,8 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
         rec = built.explorer.record(explorer_context)
         if rec is not None and (not records or rec.step != records[-1].step):
             records.append(rec)
+            if on_action is not None:
+                on_action(len(records), rec)
         return None
 
     simulator.set_monitor(monitor)

@@ -142,11 +142,15 @@ def test_short_physics_trial_three_objects():
 
 def test_parallel_physics_trials_equal_serial():
     """--jobs 2 gives the same physics results as --jobs 1 (2 trials of 1 action)."""
-    from dexter_drake.app.physics_mode import run_physics_trials
+    from dexter_drake.app.runner import Runner, RunnerOptions
+    from dexter_drake.app.trial_task import Task
 
     prepared = prepare("three-objects", THREE, str(shipped_scenario_path("three-objects")), 3, 1)
-    serial = run_physics_trials(prepared.spec, [0, 1], jobs=1)
-    parallel = run_physics_trials(prepared.spec, [0, 1], jobs=2)
+    tasks = [Task("physics", prepared.spec, t) for t in (0, 1)]
+    with Runner(RunnerOptions(jobs=1, quiet=True)) as runner:
+        serial = runner.run(tasks)
+    with Runner(RunnerOptions(jobs=2, quiet=True)) as runner:
+        parallel = runner.run(tasks)
     for a, b in zip(serial, parallel):
         for key in ("action", "success", "reward", "change", "predicates", "executions"):
             np.testing.assert_array_equal(a[key], b[key])

@@ -2,9 +2,11 @@
 
 A run is `trials` independent trials of `actions` actions, each a Drake
 Simulator advancing the exploration Diagram (`diagrams/sampled_exploration.py`).
-Trials run in a process pool (spawn; each worker builds its own Diagram) and
-are aggregated in trial order, so `--jobs 1` and `--jobs 2` give byte-identical
-`summary.json`. Outputs go to `OUT/<experiment>/`:
+Trials run in the trial runner (`dexter_drake.app.runner`: a local spawn pool or
+Dask; each worker builds its own Diagram) and are aggregated in trial order, so
+every executor and number of workers gives byte-identical `summary.json`. Every
+finished trial is kept in `OUT/trial_store/` first, so a rerun of a killed
+command runs only the trials it lacks. Outputs go to `OUT/<experiment>/`:
 
 * `summary.json`: the headline figures (fields listed in `summarise`) beside
   the paper's;
@@ -19,8 +21,9 @@ ConfigError and leaves OUT untouched); every file is written atomically.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -28,49 +31,110 @@ from dexter_drake.app import physics_mode
 from dexter_drake.app.figures import figures
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, prepare
-from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
-from dexter_drake.atomic_io import write_bytes, write_json, write_npz
+from dexter_drake.app.runner import Runner, RunnerOptions
+from dexter_drake.app.trial_task import Task
+from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
 from dexter_drake.scenario import load_scenario, resolve_scenario, shipped_scenario_path
 
 
-def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | None,
-            show_progress: bool = True, record: str | None = None, pool: Any = None,
-            physics: list[dict] | None = None) -> dict:
-    """Runs a prepared experiment; writes OUT/<experiment>/ if `out` is given.
+def run_prepared(prepared: Sequence[Prepared], mode: str, trials: int, runner: Runner,
+                 out: Path | None = None, record: str | None = None) -> dict[str, dict]:
+    """Runs prepared experiments' trials with `runner`; writes OUT/<experiment>/ if `out` is given.
 
-    `physics` and `paper` modes run in `dexter_drake.app.physics_mode` (`record`:
-    a Meshcat HTML replay of the first physics trial; `physics`: its physics
-    trials when already run). `pool`: a sampled-mode `worker_pool` shared by
-    several experiments.
+    All experiments' trials go to the runner at once (so `--jobs 2` keeps two workers
+    busy across experiments): in `physics` mode every trial on the robot; in `sampled`
+    mode every trial in the sampled world; in `paper` mode first trial 0 of each
+    experiment on the robot, then trials 1.. in the sampled world with the calibration
+    fitted from it. `record`: a Meshcat HTML replay of each experiment's first robot trial.
     """
+    check_mode(mode)
+    robot: dict[str, list[dict]] = {p.experiment: [] for p in prepared}
     if mode in ("physics", "paper"):
-        return physics_mode.execute(prepared, mode, trials, jobs, out, show_progress, record, physics)
-    bar = ProgressBar(trials, f"{prepared.experiment:>15}") if show_progress else None
-    results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None, pool)
-    if bar:
-        bar.close()
-    summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
-                        prepared.names, results)
+        tasks, owners = [], []
+        for p in prepared:
+            replay = _record_path(record, p.experiment, len(prepared))
+            mine = range(trials) if mode == "physics" else [0]
+            tasks += [Task("physics", p.spec, t, replay if t == 0 else None) for t in mine]
+            owners += [p.experiment] * len(mine)
+        for owner, result in zip(owners, runner.run(tasks, _label(prepared, mode, "robot"))):
+            robot[owner].append(result)
+    fitted = {p.experiment: None for p in prepared}
+    sampled: dict[str, list[dict]] = {p.experiment: [] for p in prepared}
+    if mode in ("sampled", "paper"):
+        tasks, owners = [], []
+        for p in prepared:
+            spec, first = p.spec, 0
+            if mode == "paper":
+                fitted[p.experiment] = physics_mode.fitted_calibration(spec, robot[p.experiment][0]["physics"])
+                spec, first = dataclasses.replace(spec, calibration=fitted[p.experiment]), 1
+            tasks += [Task("sampled", spec, t) for t in range(first, trials)]
+            owners += [p.experiment] * (trials - first)
+        for owner, result in zip(owners, runner.run(tasks, _label(prepared, mode, "sampled"))):
+            sampled[owner].append(result)
+    return {p.experiment: _finish(p, mode, robot[p.experiment], sampled[p.experiment], fitted[p.experiment], out)
+            for p in prepared}
+
+
+def _label(prepared: Sequence[Prepared], mode: str, world: str) -> str:
+    """The progress display's label: the experiment (or how many), and the world in paper mode."""
+    what = prepared[0].experiment if len(prepared) == 1 else f"{len(prepared)} experiments"
+    return f"{what} ({mode}, {world})" if mode != "sampled" else what
+
+
+def _finish(prepared: Prepared, mode: str, robot: list[dict], sampled: list[dict], fitted,
+            out: Path | None) -> dict:
+    """An experiment's summary from its trials' results (robot trials first); its files if `out`."""
+    spec = prepared.spec
+    arrays = [{k: v for k, v in r.items() if k != "physics"} for r in robot + sampled]
+    summary = summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
+    if robot:
+        summary["physics"] = physics_mode.physics_summary([r["physics"] for r in robot], prepared.names)
+    if fitted is not None:
+        summary["fitted_calibration"] = dataclasses.asdict(fitted)
     if out is not None:
         folder = Path(out) / prepared.experiment
-        stack = {k: np.stack([r[k] for r in results]) for k in results[0]}
+        stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
         write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
         for name, data in figures(summary, stack["reward"]).items():
             write_bytes(folder / name, data)
+        if robot:
+            write_json(folder / "physics_outcomes.json",
+                       [{k: v for k, v in r["physics"].items() if k != "records"} for r in robot])
+        if fitted is not None:
+            write_text(folder / "calibration_fitted.yaml", physics_mode.calibration_yaml(fitted))
         write_json(folder / "summary.json", summary)
     return summary
+
+
+def execute(prepared: Prepared, mode: str, trials: int, jobs: int = 1, out: Path | None = None,
+            show_progress: bool = True, record: str | None = None, runner: Runner | None = None) -> dict:
+    """Runs one prepared experiment (with `runner`, else a local one of `jobs` workers using
+    OUT's trial store); writes OUT/<experiment>/ if `out` is given."""
+    if runner is None:
+        with Runner(RunnerOptions(jobs=jobs, quiet=not show_progress), out) as own:
+            return execute(prepared, mode, trials, jobs, out, show_progress, record, own)
+    return run_prepared([prepared], mode, trials, runner, out, record)[prepared.experiment]
+
+
+def _check_trials(trials: int) -> None:
+    if trials < 1:
+        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
 
 
 def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 25, actions: int = 100,
               seed: int = 0, jobs: int = 1, out: Path | None = None, calibration: str | None = None,
               overrides: Mapping[str, str] | None = None, show_progress: bool = True,
-              record: str | None = None) -> dict[str, dict]:
-    """Runs shipped experiments (all checked before any runs or writes)."""
+              record: str | None = None, options: RunnerOptions | None = None) -> dict[str, dict]:
+    """Runs shipped experiments (all checked before any runs or writes).
+
+    `options` (executor, jobs, scheduler, fresh, quiet) replaces `jobs` and `show_progress`.
+    """
     check_mode(mode)
-    if trials < 1:
-        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
+    _check_trials(trials)
+    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
+    options.check()
     cal = load_calibration(calibration) if calibration else None
     prepared = []
     for name in experiments:
@@ -78,34 +142,8 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
             raise ConfigError("--experiment", "experiment", f"unknown {name!r}; known: {', '.join(EXPERIMENTS)}")
         prepared.append(prepare(name, resolve_scenario(name), str(shipped_scenario_path(name)), seed,
                                 actions, cal, overrides))
-    physics = {p.experiment: None for p in prepared}
-    if mode in ("physics", "paper") and jobs > 1 and len(prepared) > 1:
-        physics = _physics_of_all(prepared, mode, trials, jobs, show_progress, record)
-    with worker_pool(jobs if mode == "sampled" else 1) as pool:
-        return {p.experiment: execute(p, mode, trials, jobs, out, show_progress,
-                                      _record_path(record, p.experiment, len(prepared)), pool,
-                                      physics[p.experiment])
-                for p in prepared}
-
-
-def _physics_of_all(prepared: Sequence[Prepared], mode: str, trials: int, jobs: int, show_progress: bool,
-                    record: str | None) -> dict[str, list[dict]]:
-    """Every experiment's physics trials in one pool (in paper mode one trial each, so
-    `--jobs 2` runs two experiments' robot trials at once); by experiment, in trial order."""
-    tasks, owners = [], []
-    for p in prepared:
-        mine = physics_mode.physics_tasks(p, mode, trials, _record_path(record, p.experiment, len(prepared)))
-        tasks += mine
-        owners += [p.experiment] * len(mine)
-    total = sum(task[0].actions for task in tasks)
-    bar = ProgressBar(total, f"{'robot trials':>15} ({mode}, actions)") if show_progress else None
-    results = physics_mode.run_physics_tasks(tasks, jobs, bar.update if bar else None)
-    if bar:
-        bar.close()
-    out: dict[str, list[dict]] = {p.experiment: [] for p in prepared}
-    for owner, r in zip(owners, results):
-        out[owner].append(r)
-    return out
+    with Runner(options, out) as runner:
+        return run_prepared(prepared, mode, trials, runner, out, record)
 
 
 def _record_path(record: str | None, experiment: str, count: int) -> str | None:
@@ -118,12 +156,14 @@ def _record_path(record: str | None, experiment: str, count: int) -> str | None:
 def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions: int = 100, seed: int = 0,
             jobs: int = 1, out: Path | None = None, calibration: str | None = None,
             overrides: Mapping[str, str] | None = None, show_progress: bool = True,
-            record: str | None = None) -> dict:
+            record: str | None = None, options: RunnerOptions | None = None) -> dict:
     """Runs a user's scenario file; output folder named after the scenario."""
     check_mode(mode)
-    if trials < 1:
-        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
+    _check_trials(trials)
+    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
+    options.check()
     scenario = load_scenario(scenario_file)
     cal = load_calibration(calibration) if calibration else None
     p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
-    return execute(p, mode, trials, jobs, out, show_progress, record)
+    with Runner(options, out) as runner:
+        return run_prepared([p], mode, trials, runner, out, record)[p.experiment]
