@@ -39,6 +39,7 @@ import os
 import queue as queue_module
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any, Callable, Protocol, Sequence
 
@@ -122,7 +123,7 @@ class LocalExecutor:
         if self._pool is None:
             ctx = multiprocessing.get_context("spawn")
             self._steps = ctx.Queue()
-            self._pool = ctx.Pool(processes=self.jobs, initializer=_pool_init, initargs=(self._steps,))
+            self._pool = ctx.Pool(processes=self.jobs, initializer=_pool_init, initargs=(self._steps, os.getpid()))
         return self._pool
 
     def _relay_steps(self, run_id: str, on_step: OnStep, stop: threading.Event) -> None:
@@ -147,10 +148,20 @@ class LocalExecutor:
 _STEPS = None  # a pool worker's queue of per-action reports
 
 
-def _pool_init(steps) -> None:
+def _pool_init(steps, parent: int) -> None:
     global _STEPS
     _STEPS = steps
+    threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
     warm_up()
+
+
+def _exit_with(parent: int, period: float = 1.0) -> None:
+    """Ends this pool worker once its parent has gone (killed with SIGKILL, say), instead
+    of computing a trial nobody will store."""
+    while True:
+        time.sleep(period)
+        if os.getppid() != parent:
+            os._exit(1)
 
 
 def _pool_task(work: tuple[str, int, Task, str]) -> tuple[int, dict]:
