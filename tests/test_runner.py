@@ -194,6 +194,13 @@ def test_dask_local_cluster_of_two_workers_gives_the_local_bytes(tmp_path):
         summaries = _bytes(run_prepared(experiments, "sampled", 4, dut))
         workers = dut.executor().client.scheduler_info()["workers"].values()
         assert len(workers) == 2 and {w["host"] for w in workers} == {"127.0.0.1"}
+        steps, done = [], {}  # the workers' progress reports reach the client
+        tasks = [Task("sampled", experiments[0].spec, t) for t in (7, 8)]
+        dut.executor().run(tasks, code_version(), lambda j, k: steps.append((j, k)), done.__setitem__)
+        deadline = time.monotonic() + 10
+        while {(0, 12), (1, 12)} - set(steps) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sorted(done) == [0, 1] and {(0, 12), (1, 12)} <= set(steps)
     assert summaries == reference
     assert "8/8 trials" in err.getvalue().splitlines()[-1]
 
