@@ -228,6 +228,8 @@ class Runner:
 
     def run(self, tasks: Sequence[Task], label: str = "trials") -> list[dict[str, Any]]:
         """Runs `tasks` (or takes them from the store); their results in task order."""
+        if not tasks:
+            return []
         keys = [t.key(self.code) for t in tasks]
         results: list[dict | None] = [None] * len(tasks)
         if self.store is not None and not self.options.fresh:
