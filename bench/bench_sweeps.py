@@ -94,7 +94,7 @@ def store_rows(tasks: list[Task]) -> list[dict]:
         put = _wall(lambda: [store.put(k, r, t.description()) for k, r, t in zip(keys, results, tasks)])
         get = _wall(lambda: [store.get(k) for k in keys])
         size = np.mean([store.path(k).stat().st_size for k in keys])
-    return [{"name": "trial store: write one entry (fsynced)", "value": put / len(tasks), "unit": "s"},
+    return [{"name": "trial store: write one entry", "value": put / len(tasks), "unit": "s"},
             {"name": "trial store: read one entry", "value": get / len(tasks), "unit": "s"},
             {"name": f"trial store: entry size ({tasks[0].kind}, {tasks[0].actions} actions)", "value": float(size),
              "unit": "bytes"}]
@@ -185,6 +185,7 @@ def resume_rows(result: dict) -> list[dict]:
 
 def run(quick: bool) -> list[dict]:
     """Every figure of the module docstring (quick: fewer and shorter tasks)."""
+    load = os.getloadavg()[0]
     executors = [("local", 2)] + ([("dask", 1), ("dask", 2)] if _have_dask() else [])
     sampled = [Task("sampled", _spec(5), t) for t in range(40 if quick else 200)]
     rows = overhead_rows("sampled 5-action task", sampled, executors)
@@ -196,6 +197,8 @@ def run(quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         rows += resume_rows(resume_after_kill("sampled", "three-objects", 60, 30, 2, 10, Path(tmp),
                                               log=open(os.devnull, "w")))
+    rows.append({"name": "machine load average (1 min) at the start, at the end", "unit": "",
+                 "value": f"{load:.1f}, {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"})
     return rows
 
 

@@ -9,10 +9,13 @@ changed option or changed code never finds an old entry: it is recomputed.
 Entry format: `<key>.npz` (numpy's zip of arrays, read without pickle): the trial's
 arrays, plus `meta`, a JSON text holding the key, the task's description and the
 result's non-array values (the physics outcomes). An entry is written to
-`.<key>.<pid>.tmp` in the same folder, flushed, fsynced and renamed over its name, so
-it is whole or absent; an entry that cannot be read or holds another key counts as
-absent. Temporary files left by a killed process (whose pid is no longer running) are
-removed when the store is opened.
+`.<key>.<pid>.tmp` in the same folder and renamed over its name, so a killed process
+leaves it whole or absent. It is not fsynced (that cost 20-40 ms per entry on the shared
+machine, as much as a sampled trial): after a power cut an entry may be torn, and a torn
+entry fails numpy's zip CRC check or the key check, so it counts as absent and is
+recomputed, like any entry that cannot be read or holds another key. Temporary files
+left by a killed process (whose pid is no longer running) are removed when the store
+is opened.
 
 Separate from the run's result folder (summary.json, trials.npz, figures), which is
 written as a whole from what this store holds.
@@ -113,17 +116,10 @@ class TrialStore:
         try:
             with open(tmp, "wb") as f:
                 f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
             os.replace(tmp, self.path(key))
         finally:
             if tmp.exists():
                 tmp.unlink()
-        fd = os.open(self.folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)  # the rename itself survives a power cut
-        finally:
-            os.close(fd)
         return out
 
     def keys(self) -> set[str]:
