@@ -28,7 +28,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from dexter_drake.app import physics_mode
-from dexter_drake.app.figures import figures
+from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, prepare
 from dexter_drake.app.runner import Runner, RunnerOptions
@@ -36,7 +36,7 @@ from dexter_drake.app.trial_task import Task
 from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
-from dexter_drake.scenario import load_scenario, resolve_scenario, shipped_scenario_path
+from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
 
 
 def run_prepared(prepared: Sequence[Prepared], mode: str, trials: int, runner: Runner,
@@ -97,7 +97,7 @@ def _finish(prepared: Prepared, mode: str, robot: list[dict], sampled: list[dict
         folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
         write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack["reward"]).items():
+        for name, data in figures(summary, stack, scenario_events(prepared.spec.scenario)).items():
             write_bytes(folder / name, data)
         if robot:
             write_json(folder / "physics_outcomes.json",
@@ -157,13 +157,15 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
             jobs: int = 1, out: Path | None = None, calibration: str | None = None,
             overrides: Mapping[str, str] | None = None, show_progress: bool = True,
             record: str | None = None, options: RunnerOptions | None = None) -> dict:
-    """Runs a user's scenario file; output folder named after the scenario."""
+    """Runs a user's scenario file (or a shipped scenario by name); output folder named after
+    the scenario."""
     check_mode(mode)
     _check_trials(trials)
     options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
     options.check()
-    scenario = load_scenario(scenario_file)
+    scenario = resolve_scenario(scenario_file)  # a file, or a shipped name
+    file = str(shipped_scenario_path(scenario_file)) if scenario_file in SHIPPED else str(scenario_file)
     cal = load_calibration(calibration) if calibration else None
-    p = prepare(scenario.name, scenario, str(scenario_file), seed, actions, cal, overrides)
+    p = prepare(scenario.name, scenario, file, seed, actions, cal, overrides)
     with Runner(options, out) as runner:
         return run_prepared([p], mode, trials, runner, out, record)[p.experiment]
