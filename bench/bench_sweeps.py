@@ -141,7 +141,7 @@ def resume_after_kill(mode: str, experiment: str, trials: int, actions: int, job
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv + ["--out", str(killed)], cwd=ROOT, stderr=log)
     store = killed / FOLDER
-    while proc.poll() is None and len(list(store.glob("*.npz")) if store.is_dir() else []) < kill_after:
+    while proc.poll() is None and len(TrialStore(store).keys()) < kill_after:
         time.sleep(0.2)
     if proc.poll() is not None:
         raise RuntimeError("the run ended before it was killed")

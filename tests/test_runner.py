@@ -94,12 +94,13 @@ def test_store_put_get_leftovers(tmp_path):
     assert TrialStore.under(tmp_path).get("d" * 64) is None
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    (dut.folder / f".{key}.{dead.pid}.tmp").write_bytes(b"half")
-    (dut.folder / f".{key}.{os.getpid()}.tmp").write_bytes(b"mine, being written")
+    dead_tmp = dut.folder / f".{key}.npz.partial-{dead.pid}-0a1b2c3d_x.npz"  # atomic_io's temporary names
+    live_tmp = dut.folder / f".{key}.npz.partial-{os.getpid()}-0a1b2c3d_y.npz"
+    dead_tmp.write_bytes(b"half")
+    live_tmp.write_bytes(b"mine, being written")
     reopened = TrialStore.under(tmp_path)
     assert reopened.removed_leftovers == 1
-    assert (dut.folder / f".{key}.{os.getpid()}.tmp").exists()  # a live writer's file stays
-    assert not (dut.folder / f".{key}.{dead.pid}.tmp").exists()
+    assert live_tmp.exists() and not dead_tmp.exists()  # a live writer's file stays
 
 
 # -- resume ------------------------------------------------------------------
@@ -146,7 +147,7 @@ def test_sigkill_midway_loses_only_trials_in_flight_and_rerun_gives_the_same_byt
     proc = subprocess.Popen(argv + ["--out", str(out)], cwd=ROOT)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        if (out / FOLDER).is_dir() and len(list((out / FOLDER).glob("*.npz"))) >= 3:
+        if len(TrialStore.under(out).keys()) >= 3:
             break
         time.sleep(0.01)
     assert proc.poll() is None, "the run ended before it could be killed"
@@ -160,7 +161,7 @@ def test_sigkill_midway_loses_only_trials_in_flight_and_rerun_gives_the_same_byt
     code = subprocess.run(argv + ["--out", str(out)], cwd=ROOT, capture_output=True)
     assert code.returncode == 0, code.stderr.decode()
     assert len(TrialStore.under(out).keys()) == trials
-    assert not [p for p in (out / FOLDER).iterdir() if p.suffix != ".npz"]  # killed writers' temps gone
+    assert not [p for p in (out / FOLDER).iterdir() if p.name.startswith(".")]  # killed writers' temps gone
     reproduce(["novel-surprise"], trials=trials, actions=20, seed=4, out=whole, options=RunnerOptions(quiet=True))
     assert _summary(out) == _summary(whole)
     a, b = np.load(out / "novel-surprise" / "trials.npz"), np.load(whole / "novel-surprise" / "trials.npz")
@@ -300,4 +301,7 @@ def test_summary_json_is_unchanged_by_the_store(tmp_path):
     """Print-only runs (no store) and stored runs give the same summary."""
     printed = reproduce(["table"], trials=3, actions=8, seed=2, options=RunnerOptions(quiet=True))
     stored = reproduce(["table"], trials=3, actions=8, seed=2, out=tmp_path, options=RunnerOptions(quiet=True))
+    for written in stored.values():  # what writing the result folder adds (app/result_folder.py)
+        written.pop("files")
+        written.pop("result_format_version")
     assert json.dumps(printed, sort_keys=True) == json.dumps(stored, sort_keys=True)

@@ -54,7 +54,7 @@ def _overrides(items: list[str]) -> dict[str, str]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ConfigError("--set", item, "expected FIELD=VALUE")
+            raise ConfigError("--set", item[:40], "expected FIELD=VALUE")
         out[key.strip()] = value.strip()
     return out
 

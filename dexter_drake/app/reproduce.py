@@ -15,8 +15,10 @@ command runs only the trials it lacks. Outputs go to `OUT/<experiment>/`:
 * `fig_reward.png`, `fig_variance_change.png`, `fig_quiescence.png`: like the
   paper's Figs. 3-5 (a), (b) and 4(c).
 
-Everything is checked before anything is written (a bad scenario raises
-ConfigError and leaves OUT untouched); every file is written atomically.
+Everything is checked before anything runs or is written (a bad scenario or an
+unusable OUT raises ConfigError and leaves OUT untouched); each OUT/<experiment>/
+is written whole (`dexter_drake.app.result_folder`: a temporary sibling renamed
+into place, with the sha256 of every file in `summary.json`).
 """
 
 from __future__ import annotations
@@ -30,10 +32,12 @@ import numpy as np
 from dexter_drake.app import physics_mode
 from dexter_drake.app.figures import figures, scenario_events
 from dexter_drake.app.metrics import summarise
-from dexter_drake.app.run_config import EXPERIMENTS, Prepared, check_mode, prepare
+from dexter_drake.app.result_folder import check_output_folder, result_folder, write_run
+from dexter_drake.app.run_config import (EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size,
+                                         prepare)
 from dexter_drake.app.runner import Runner, RunnerOptions
 from dexter_drake.app.trial_task import Task
-from dexter_drake.atomic_io import write_bytes, write_json, write_npz, write_text
+from dexter_drake.atomic_io import json_bytes, npz_bytes
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
 from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
@@ -88,23 +92,22 @@ def _finish(prepared: Prepared, mode: str, robot: list[dict], sampled: list[dict
     """An experiment's summary from its trials' results (robot trials first); its files if `out`."""
     spec = prepared.spec
     arrays = [{k: v for k, v in r.items() if k != "physics"} for r in robot + sampled]
+    check_models_finite(prepared, arrays)
     summary = summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
     if robot:
         summary["physics"] = physics_mode.physics_summary([r["physics"] for r in robot], prepared.names)
     if fitted is not None:
         summary["fitted_calibration"] = dataclasses.asdict(fitted)
     if out is not None:
-        folder = Path(out) / prepared.experiment
         stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
-        write_npz(folder / "trials.npz", action_names=np.array(prepared.names), **stack)
-        for name, data in figures(summary, stack, scenario_events(prepared.spec.scenario)).items():
-            write_bytes(folder / name, data)
+        files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
+                 **figures(summary, stack, scenario_events(spec.scenario))}
         if robot:
-            write_json(folder / "physics_outcomes.json",
-                       [{k: v for k, v in r["physics"].items() if k != "records"} for r in robot])
+            files["physics_outcomes.json"] = json_bytes(
+                [{k: v for k, v in r["physics"].items() if k != "records"} for r in robot])
         if fitted is not None:
-            write_text(folder / "calibration_fitted.yaml", physics_mode.calibration_yaml(fitted))
-        write_json(folder / "summary.json", summary)
+            files["calibration_fitted.yaml"] = physics_mode.calibration_yaml(fitted).encode("utf-8")
+        summary = write_run(result_folder(out, prepared.experiment), files, summary)
     return summary
 
 
@@ -118,11 +121,6 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int = 1, out: Path
     return run_prepared([prepared], mode, trials, runner, out, record)[prepared.experiment]
 
 
-def _check_trials(trials: int) -> None:
-    if trials < 1:
-        raise ConfigError("--trials", "trials", f"must be >= 1, got {trials}")
-
-
 def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 25, actions: int = 100,
               seed: int = 0, jobs: int = 1, out: Path | None = None, calibration: str | None = None,
               overrides: Mapping[str, str] | None = None, show_progress: bool = True,
@@ -132,9 +130,11 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
     `options` (executor, jobs, scheduler, fresh, quiet) replaces `jobs` and `show_progress`.
     """
     check_mode(mode)
-    _check_trials(trials)
+    check_run_size(trials, actions)
     options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
     options.check()
+    if out is not None:
+        check_output_folder(out)
     cal = load_calibration(calibration) if calibration else None
     prepared = []
     for name in experiments:
@@ -160,12 +160,16 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
     """Runs a user's scenario file (or a shipped scenario by name); output folder named after
     the scenario."""
     check_mode(mode)
-    _check_trials(trials)
+    check_run_size(trials, actions)
     options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
     options.check()
+    if out is not None:
+        check_output_folder(out)
     scenario = resolve_scenario(scenario_file)  # a file, or a shipped name
     file = str(shipped_scenario_path(scenario_file)) if scenario_file in SHIPPED else str(scenario_file)
     cal = load_calibration(calibration) if calibration else None
+    if out is not None:
+        result_folder(out, scenario.name, file)
     p = prepare(scenario.name, scenario, file, seed, actions, cal, overrides)
     with Runner(options, out) as runner:
         return run_prepared([p], mode, trials, runner, out, record)[p.experiment]

@@ -266,10 +266,11 @@ class Runner:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Adds --jobs, --executor, --scheduler, --fresh and --quiet to a command's parser."""
+    """Adds --jobs, --force, --executor, --scheduler, --fresh and --quiet to a command's parser."""
     parser.add_argument("--jobs", type=int, default=1,
                         help="worker processes: the local pool's, or the LocalCluster's with --executor dask "
-                        "(default 1)")
+                        "(default 1; at most the usable cores unless --force)")
+    parser.add_argument("--force", action="store_true", help="allow --jobs above the usable cores")
     parser.add_argument("--executor", default="local", choices=EXECUTORS,
                         help="where trials run: local (this machine's process pool) or dask (Dask "
                         "distributed, the optional extra [cluster]; see docs/scaling.md) (default local)")

@@ -8,17 +8,17 @@ changed option or changed code never finds an old entry: it is recomputed.
 
 Entry format: `<key>.npz` (numpy's zip of arrays, read without pickle): the trial's
 arrays, plus `meta`, a JSON text holding the key, the task's description and the
-result's non-array values (the physics outcomes). An entry is written to
-`.<key>.<pid>.tmp` in the same folder and renamed over its name, so a killed process
-leaves it whole or absent. It is not fsynced (that cost 20-40 ms per entry on the shared
-machine, as much as a sampled trial): after a power cut an entry may be torn, and a torn
-entry fails numpy's zip CRC check or the key check, so it counts as absent and is
-recomputed, like any entry that cannot be read or holds another key. Temporary files
-left by a killed process (whose pid is no longer running) are removed when the store
-is opened.
+result's non-array values (the physics outcomes). An entry is written to a
+temporary file beside it and renamed over its name (`atomic_io.atomic_path`), so a
+killed process leaves it whole or absent. It is not fsynced (that cost 20-40 ms per
+entry on the shared machine, as much as a sampled trial): after a power cut an entry
+may be torn, and a torn entry fails numpy's zip CRC check or the key check, so it counts
+as absent and is recomputed, like any entry that cannot be read or holds another key.
+Temporary files of killed processes are removed when the store is opened
+(`atomic_io.clean_leftovers`, the same rule as for the result folders).
 
-Separate from the run's result folder (summary.json, trials.npz, figures), which is
-written as a whole from what this store holds.
+Separate from the run's result folders (summary.json, trials.npz, figures), which
+`app/result_folder.py` writes whole from what this store holds.
 """
 
 from __future__ import annotations
@@ -32,10 +32,11 @@ from typing import Any
 
 import numpy as np
 
+from dexter_drake.atomic_io import atomic_path, clean_leftovers
+
 #: The store's folder inside an output folder.
 FOLDER = "trial_store"
 META = "meta"
-_TEMP = re.compile(r"^\.(?P<key>[0-9a-f]+)\.(?P<pid>\d+)\.tmp$")
 
 
 def encode(key: str, result: dict[str, Any], description: dict[str, Any]) -> bytes:
@@ -71,16 +72,6 @@ def round_trip(key: str, result: dict[str, Any], description: dict[str, Any]) ->
     return out
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 class TrialStore:
     """Finished trials keyed by task key, in `folder` (created on the first write)."""
 
@@ -111,31 +102,16 @@ class TrialStore:
         data = encode(key, result, description)
         out = decode(data, key)
         assert out is not None
-        self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = self.folder / f".{key}.{os.getpid()}.tmp"
-        try:
-            with open(tmp, "wb") as f:
-                f.write(data)
-            os.replace(tmp, self.path(key))
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        with atomic_path(self.path(key)) as tmp:
+            tmp.write_bytes(data)
         return out
 
     def keys(self) -> set[str]:
         """The keys of the entries present (not checked)."""
         if not self.folder.is_dir():
             return set()
-        return {p.stem for p in self.folder.glob("*.npz")}
+        return {p.stem for p in self.folder.glob("*.npz") if not p.name.startswith(".")}
 
     def _remove_leftovers(self) -> int:
         """Removes temporary files of processes no longer running; returns how many."""
-        if not self.folder.is_dir():
-            return 0
-        removed = 0
-        for p in self.folder.iterdir():
-            m = _TEMP.match(p.name)
-            if m and not _alive(int(m["pid"])):
-                p.unlink(missing_ok=True)
-                removed += 1
-        return removed
+        return len(clean_leftovers(self.folder))

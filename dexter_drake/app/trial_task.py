@@ -137,8 +137,11 @@ def _sampled(task: Task, on_action) -> dict[str, np.ndarray]:
 
 
 def _arrays(r) -> dict[str, np.ndarray]:
-    """A TrialResult's per-trial arrays (all its fields but the models)."""
-    return {f.name: np.asarray(getattr(r, f.name)) for f in dataclasses.fields(r) if f.name != "models"}
+    """A TrialResult's per-trial arrays (all its fields but the models), and each final
+    model's count of rejected (non-finite) updates."""
+    out = {f.name: np.asarray(getattr(r, f.name)) for f in dataclasses.fields(r) if f.name != "models"}
+    out["rejected_updates"] = np.array([m.rejected_updates for m in r.models], np.int64)
+    return out
 
 
 def _physics(task: Task, on_action) -> dict:
