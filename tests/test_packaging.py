@@ -27,7 +27,12 @@ def test_every_data_folder_of_models_is_a_declared_package_with_its_files():
             assert f"*{suffix}" in patterns, (name, suffix)
 
 
-def test_notebook_extra_is_pinned_and_installed_by_make_test():
-    extra = _project()["project"]["optional-dependencies"]["notebook"]
-    assert extra and all("==" in r for r in extra)
-    assert '".[test,notebook]"' in (ROOT / "Makefile").read_text()
+def test_every_extra_is_pinned_and_installed_by_make_test():
+    import re
+
+    extras = _project()["project"]["optional-dependencies"]
+    assert {"notebook", "cluster"} <= set(extras)
+    for requirements in extras.values():
+        assert requirements and all("==" in r for r in requirements)
+    installed = re.search(r'pip install --quiet -e "\.\[([a-z,]+)\]"', (ROOT / "Makefile").read_text())
+    assert installed and set(installed.group(1).split(",")) == set(extras)
