@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward
+from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward, prediction_error
 from dexter_drake.predicate import (Predicate, QuiescenceConfig, initial_state, predicate_of,
                                     quiescence_step, state_symbol)
 from dexter_drake.qlearning import QTable, epsilon_greedy
@@ -52,6 +52,13 @@ NORMALISATIONS = ("running_max", "running_max_data", "none")
 #:   "none": only executions change predicates (the literal reading).
 SURPRISES = ("likelihood", "change", "none")
 
+#: The form of the program's action values:
+#:   "joint": one Q table over the whole predicate state (the paper's tabular program);
+#:   "factored": one Q table per model's predicate, Q(s, a) = sum_i Q_i(s_i, a), each
+#:       component moved by 1/n of the TD error (a linear Q over one-hot predicates), so
+#:       with n models it learns over 4n entries per action instead of 4^n.
+Q_FORMS = ("joint", "factored")
+
 # Purposes of the random streams drawn by the explorer (see qlearning.rng_stream).
 RNG_CHOICE = 1
 _P_INDEX = 4  # the predicate's slot in a quiescence-detector state (predicate.py layout)
@@ -73,6 +80,7 @@ class ExplorerConfig:
         hold: consecutive quiet executions needed for predicate 1 (1: the
             paper's single test between successive executions).
         reward: name of the intrinsic reward (`intrinsic_reward.make_reward`).
+        reward_options: the reward's options, as (name, value) pairs.
         q_initial: value of an unvisited (state, action).
         min_samples: samples a model needs before it can be quiescent.
         filter_time_constant: time constant of the low-pass filter on the
@@ -84,6 +92,7 @@ class ExplorerConfig:
         surprise_alpha: the "likelihood" test's significance level.
         quiescence_on: what epsilon_m is compared with: the "normalised"
             change (the one r_aff uses) or the "raw" change in model units.
+        q_form: one of `Q_FORMS`.
     """
 
     actions: tuple[str, ...]
@@ -95,12 +104,14 @@ class ExplorerConfig:
     normalisation: str = "running_max"
     hold: int = 1
     reward: str = "r_aff"
+    reward_options: tuple[tuple[str, float], ...] = ()
     q_initial: float = 0.0
     min_samples: int = 2
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
     filter_time_constant: float = 0.0
     quiescence_on: str = "normalised"
+    q_form: str = "joint"
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:
@@ -111,6 +122,12 @@ class ExplorerConfig:
             raise ValueError(f"surprise must be one of {SURPRISES}, got {self.surprise!r}")
         if self.hold < 1:
             raise ValueError(f"hold must be >= 1, got {self.hold}")
+        if self.q_form not in Q_FORMS:
+            raise ValueError(f"q_form must be one of {Q_FORMS}, got {self.q_form!r}")
+
+    def make_reward(self) -> IntrinsicReward:
+        """The configured intrinsic reward with its options."""
+        return make_reward(self.reward, dict(self.reward_options))
 
     @property
     def action_names(self) -> tuple[str, ...]:
@@ -145,6 +162,10 @@ class ExplorerState:
         last_quiescence_execution: per model, executions of its action at its
             latest transition to 1 (-1: none yet). If the model is quiescent
             at the end of a trial, this counts the executions it took to settle.
+        reward_scale: running max of the reward family's |interest| (0: none
+            yet), what a normalising family divides by.
+        errors: per action, the prediction errors of its updates so far
+            (model units^2, oldest first), for learning progress.
     """
 
     q: QTable
@@ -157,12 +178,14 @@ class ExplorerState:
     first_quiescence_execution: np.ndarray
     first_quiescence_step: np.ndarray
     last_quiescence_execution: np.ndarray
+    reward_scale: float = 0.0
+    errors: tuple[tuple[float, ...], ...] = ()
 
     def copy(self) -> "ExplorerState":
         return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
                              self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
-                             self.last_quiescence_execution.copy())
+                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors)
 
     def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
         return _predicates(self.detectors, defined)
@@ -206,17 +229,37 @@ def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
     n = len(config.actions)
     detectors = np.tile(initial_state(), (n, 1))
     key = state_symbol([Predicate.UNKNOWN] * n)
-    return ExplorerState(q=QTable(config.action_names, initial=config.q_initial), detectors=detectors,
+    initial = config.q_initial / n if config.q_form == "factored" else config.q_initial
+    return ExplorerState(q=QTable(config.action_names, initial=initial), detectors=detectors,
                          normaliser=0.0, step=0, state_key=key, action=-1,
                          executions=np.zeros(n + 1, dtype=np.int64),
                          first_quiescence_execution=np.full(n, -1, dtype=np.int64),
                          first_quiescence_step=np.full(n, -1, dtype=np.int64),
-                         last_quiescence_execution=np.full(n, -1, dtype=np.int64))
+                         last_quiescence_execution=np.full(n, -1, dtype=np.int64),
+                         errors=((),) * n)
+
+
+def action_values(q: QTable, state_key: str, config: ExplorerConfig) -> np.ndarray:
+    """Q(state, .): the joint table's row, or the factored components' sum."""
+    if config.q_form == "factored":
+        return sum(q.q(f"{i}:{c}") for i, c in enumerate(state_key))
+    return q.q(state_key)
+
+
+def _factored_update(q: QTable, key: str, action: int, reward: float, next_key: str,
+                     config: ExplorerConfig) -> None:
+    """One TD step of the summed Q: every component of `key` moves by lr * delta / n."""
+    target = reward + config.discount * float(np.max(action_values(q, next_key, config)))
+    delta = target - float(action_values(q, key, config)[action])
+    for i, c in enumerate(key):
+        row = q.q(f"{i}:{c}")
+        row[action] += config.learning_rate * delta / len(key)
+        q.values[f"{i}:{c}"] = row
 
 
 def choose_action(state: ExplorerState, config: ExplorerConfig, rng: np.random.Generator) -> int:
     """Epsilon-greedy over Q(state_key, .)."""
-    return epsilon_greedy(state.q.q(state.state_key), config.epsilon, rng)
+    return epsilon_greedy(action_values(state.q, state.state_key, config), config.epsilon, rng)
 
 
 def first_action(config: ExplorerConfig, rng: np.random.Generator) -> ExplorerState:
@@ -230,7 +273,8 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
                  defined: Sequence[bool], rng: np.random.Generator, model_count: int = 2,
                  predicted: Sequence[float] | None = None,
                  context_p: Sequence[float] | None = None,
-                 reward_fn: IntrinsicReward | None = None) -> tuple[ExplorerState, StepRecord]:
+                 reward_fn: IntrinsicReward | None = None, features: Sequence[float] | None = None,
+                 before=None, after=None) -> tuple[ExplorerState, StepRecord]:
     """Evaluates the action `state.action` and chooses the next one.
 
     Args:
@@ -252,12 +296,17 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         context_p: per model, the p-value of the perceived features under the
             model (NaN: undefined). With surprise "likelihood", a quiescent
             model whose p-value is below surprise_alpha shows 0.
-        reward_fn: the intrinsic reward (default: `config.reward`).
+        reward_fn: the intrinsic reward (default: `config.make_reward()`).
+        features: the features folded into the action's model, in model units
+            (`GaussianAffordanceModel.scale`); with `before`, they give the
+            update's prediction error.
+        before, after: the action's model before and after the update, for
+            the reward families that read models (`reward_fn.needs_models`).
 
     Returns:
         The new state and a record of the step.
     """
-    reward_fn = reward_fn or make_reward(config.reward)
+    reward_fn = reward_fn or config.make_reward()
     new = state.copy()
     n = len(config.actions)
     a = state.action
@@ -294,7 +343,33 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             new.first_quiescence_step[a] = state.step
         if now_quiet and predicate_of(state.detectors[a]) != Predicate.QUIESCENT:
             new.last_quiescence_execution[a] = new.executions[a]
-    reward = float(reward_fn(RewardInput(a, is_noop, updated, change, raw, config.rho)))
+    error = math.nan  # a prediction from data: the model before had at least one sample
+    if updated and features is not None and before is not None and before.count >= 1:
+        error = prediction_error(features, before)
+    past = state.errors[a] if a < len(state.errors) else ()
+    x = RewardInput(a, is_noop, updated, change, raw, config.rho,
+                    None if features is None else np.asarray(features, float), before, after,
+                    int(new.executions[a]), past, error)
+    interest = getattr(reward_fn, "interest", None)
+    if interest is None:  # a plain callable reward
+        reward = float(reward_fn(x))
+    elif is_noop:
+        reward = 0.0
+    else:
+        v = float(interest(x))
+        if getattr(reward_fn, "normalise", False):
+            if updated and getattr(reward_fn, "needs_models", False) and model_count <= config.min_samples:
+                # The step from the prior to the first data estimates says nothing about the
+                # data's variability: it does not set the scale and earns at most 1 (as
+                # normalisation "running_max_data" treats r_aff's change).
+                scale = new.reward_scale
+                v = float(np.clip(v / scale, -1.0, 1.0)) if scale > 0.0 else float(np.sign(v))
+            else:
+                new.reward_scale = max(new.reward_scale, abs(v))
+                v = v / new.reward_scale if new.reward_scale > 0.0 else 0.0
+        reward = v - config.rho
+    if math.isfinite(error):
+        new.errors = new.errors[:a] + (past + (error,),) + new.errors[a + 1:]
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
@@ -311,7 +386,10 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             if math.isfinite(q) and q < config.surprise_alpha:
                 preds[i] = Predicate.TRANSIENT
     new.state_key = state_symbol(preds)
-    new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)
+    if config.q_form == "factored":
+        _factored_update(new.q, state.state_key, a, reward, new.state_key, config)
+    else:
+        new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)
     new.step = state.step + 1
     new.action = choose_action(new, config, rng)
     record = StepRecord(step=state.step, action=a, success=updated, reward=reward, change=changes,

@@ -42,7 +42,8 @@ class ExplorationDiagram:
 def build_sampled_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                               model_config: ModelConfig, seed: int, trial: int,
                               period: float = 1.0,
-                              models: list[GaussianAffordanceModel] | None = None) -> ExplorationDiagram:
+                              models: list[GaussianAffordanceModel] | None = None,
+                              agent_action: bool = False) -> ExplorationDiagram:
     """Builds world + one memory per behaviour + explorer.
 
     Args:
@@ -54,11 +55,16 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         seed, trial: random-stream keys.
         period: seconds per action.
         models: initial models (e.g. a loaded memory); default: fresh priors.
+        agent_action: the actions come from the diagram's `agent_action` input
+            (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
     builder = DiagramBuilder()
     world_model = SampledWorld(scenario, calibration, config.actions)
     world = builder.AddNamedSystem("sampled_world", SampledWorldSystem(world_model, seed, trial, period))
-    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
+                                                               agent_action=agent_action))
+    if agent_action:
+        builder.ExportInput(explorer.GetInputPort("agent_action"), "agent_action")
     memories = []
     for i, name in enumerate(config.actions):
         if models is not None:
@@ -67,9 +73,11 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period))
+            i, model, config.epsilon_m, config.min_samples, period, config.surprise))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
+        if explorer.model_port(i) is not None:  # a reward family that reads models
+            builder.Connect(memory.GetOutputPort("model"), explorer.model_port(i))
         builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
         memories.append(memory)
     builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))

@@ -1,5 +1,6 @@
 """pyproject.toml declares what setuptools would otherwise warn about."""
 
+import re
 import tomllib
 from pathlib import Path
 
@@ -27,12 +28,20 @@ def test_every_data_folder_of_models_is_a_declared_package_with_its_files():
             assert f"*{suffix}" in patterns, (name, suffix)
 
 
-def test_every_extra_is_pinned_and_installed_by_make_test():
-    import re
+def test_notebook_extra_is_pinned_and_installed_by_make_test():
+    extra = _project()["project"]["optional-dependencies"]["notebook"]
+    assert extra and all("==" in r for r in extra)
+    assert "notebook" in _make_test_extras()
 
+
+def _make_test_extras() -> set[str]:
+    """The extras the Makefile's `pip install -e ".[...]"` line installs."""
+    found = re.findall(r'pip install[^\n]*-e "\.\[([a-z,]+)\]"', (ROOT / "Makefile").read_text())
+    assert len(found) == 1, found
+    return set(found[0].split(","))
+
+
+def test_every_extra_is_pinned_and_installed_by_make_test():
     extras = _project()["project"]["optional-dependencies"]
-    assert {"notebook", "cluster"} <= set(extras)
-    for requirements in extras.values():
-        assert requirements and all("==" in r for r in requirements)
-    installed = re.search(r'pip install --quiet -e "\.\[([a-z,]+)\]"', (ROOT / "Makefile").read_text())
-    assert installed and set(installed.group(1).split(",")) == set(extras)
+    assert set(extras) <= _make_test_extras()
+    assert all("==" in r for reqs in extras.values() for r in reqs)

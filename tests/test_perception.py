@@ -71,7 +71,7 @@ def test_hsv_matches_colorsys():
 
 @pytest.mark.parametrize("name", sorted(COLOURS))
 def test_each_colour_class_segments_itself_only(name):
-    img = np.zeros((4, 6, 4), dtype=np.uint8)
+    img = np.zeros((4, len(COLOURS) + 2, 4), dtype=np.uint8)
     for k, rgba in enumerate([c.rgba for c in COLOURS.values()] + [ROBOT_RGBA, FLOOR_RGBA]):
         img[:, k] = (np.asarray(rgba) * 255).astype(np.uint8)
     mask = P.segment(img, COLOURS[name])
@@ -218,7 +218,7 @@ def test_perception_system_blank_images_and_nan_poses_give_no_nan():
 def test_perception_system_finds_a_rendered_ball():
     from pydrake.systems.sensors import ImageRgba8U
 
-    from dexter_drake.systems.controllers import pose_vector
+    from dexter_drake.control_laws import pose_vector
     from dexter_drake.systems.perception import StereoPerception
     from pydrake.math import RigidTransform, RotationMatrix
 
