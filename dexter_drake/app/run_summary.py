@@ -17,6 +17,7 @@ from typing import Mapping
 
 from dexter_drake.app.report import _rows as report_rows
 from dexter_drake.app.run_config import PAPER
+from dexter_drake.app.trial_store import FOLDER, TrialStore
 
 #: What the report prints where the paper gives no value.
 NOT_REPORTED = "–"
@@ -42,6 +43,10 @@ def _files(out: Path, experiments) -> list[str]:
         folder = out / name
         files = sorted(p.name for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
         lines.append(f"  {folder}/: {', '.join(files) if files else '(nothing written)'}")
+    store = out / FOLDER
+    if store.is_dir():
+        lines.append(f"  {store}/: {len(TrialStore(store).keys())} finished trials (a rerun reuses them; "
+                     "--fresh recomputes)")
     return lines
 
 
