@@ -64,13 +64,13 @@ def _child(path: str, actions: int) -> dict:
     from dexter_drake.app.metrics import summarise
     from dexter_drake.app.result_folder import write_run
     from dexter_drake.app.run_config import prepare
-    from dexter_drake.app.trial_pool import sampled_trial
+    from dexter_drake.app.trial_task import Task, run_task
     from dexter_drake.atomic_io import npz_bytes
     from dexter_drake.scenario import resolve_scenario
 
     def trial(spec):
         if path == "diagram":
-            return sampled_trial((spec, 0))
+            return run_task(Task("sampled", spec, 0))
         if path == "records":
             return _synthetic_trial(spec.actions, len(spec.config.actions))
         from bench.plain_loop import run_trial_plain

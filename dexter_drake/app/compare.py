@@ -4,7 +4,7 @@ and on the trap scenarios (docs/rewards.md).
 For every (reward, experiment) it runs `trials` trials for each seed of `seeds` in the sampled
 world, by default in the plain loop (`dexter_drake.exploration_loop`, equal to the Drake Diagram
 step for step for every reward family: `tests/test_exploration_loop.py`), or with
-`path="diagram"` in the sampled world's Drake Diagram (the trial pool of `app.trial_pool`), then
+`path="diagram"` in the sampled world's Drake Diagram (tasks of the trial runner, `app.runner`: its executors, trial store and progress display), then
 measures:
 
 * the paper's experiments: every claim of the claims registry (`dexter_drake.claims`, judged by
@@ -42,7 +42,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
-import multiprocessing
 import os
 import time
 import warnings
@@ -54,13 +53,13 @@ from scipy import stats
 
 from dexter_drake.app.metrics import HABITUATION_LEVEL
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, prepare
-from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
+from dexter_drake.app.runner import Runner, RunnerOptions
+from dexter_drake.app.trial_task import Task
 from dexter_drake.atomic_io import write_bytes, write_json, write_text
 from dexter_drake.claims import CLAIMS
 from dexter_drake.claims import Trials as ClaimTrials
 from dexter_drake.claims_stats import evaluate
 from dexter_drake.errors import ConfigError
-from dexter_drake.exploration_loop import run_trial_plain
 from dexter_drake.intrinsic_reward import FAMILIES, reward_names
 from dexter_drake.scenario import TRAPS, resolve_scenario, shipped_scenario_path
 
@@ -321,45 +320,6 @@ def _trap_action(experiment: str, names: Sequence[str]) -> int | None:
     return next(i for i, b in enumerate(names[:-1]) if _ball(b) == colour)
 
 
-def plain_trial(task: tuple) -> dict[str, np.ndarray]:
-    """Worker: one trial (spec, trial) in the plain loop, with the spec's seed."""
-    spec, trial = task
-    return run_trial_plain(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, trial,
-                           spec.actions)
-
-
-def _run_plain(p: ComparePlan, jobs: int, bar) -> dict[tuple[str, str, int], list[dict]]:
-    """Every trial of the plan in the plain loop, in one stream of tasks (serial or `jobs` processes)."""
-    keys = [(name, exp, seed) for exp in p.experiments for name in p.rewards for seed in p.seeds]
-    tasks = [(p.prepared[k].spec, t) for k in keys for t in range(p.trials)]
-    if jobs > 1:
-        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-            flat = []
-            for r in pool.imap(plain_trial, tasks, chunksize=max(1, min(10, len(tasks) // (8 * jobs)))):
-                flat.append(r)
-                if bar:
-                    bar.update()
-    else:
-        flat = []
-        for task in tasks:
-            flat.append(plain_trial(task))
-            if bar:
-                bar.update()
-    return {k: flat[i * p.trials:(i + 1) * p.trials] for i, k in enumerate(keys)}
-
-
-def _run_diagram(p: ComparePlan, jobs: int, bar) -> dict[tuple[str, str, int], list[dict]]:
-    """Every trial of the plan in the sampled world's Drake Diagram (the trial pool)."""
-    out = {}
-    with worker_pool(jobs) as pool:
-        for exp in p.experiments:
-            for name in p.rewards:
-                for seed in p.seeds:
-                    out[(name, exp, seed)] = run_trials(p.prepared[(name, exp, seed)].spec, p.trials, jobs,
-                                                        bar.update if bar else None, pool)
-    return out
-
-
 def _cpu_seconds() -> float:
     """This process's and its reaped children's CPU time (user + system), s."""
     t = os.times()
@@ -399,20 +359,30 @@ def claim_records(p: ComparePlan, runs: dict[tuple[str, str, int], list[dict]]) 
     return records
 
 
+#: The trial runner's task kind of each path.
+_TASK_KIND = {"plain": "plain", "diagram": "sampled"}
+
+
 def compare(p: ComparePlan, jobs: int = 1, out: Path | None = None, show_progress: bool = True,
-            command: str = "") -> dict:
-    """Runs a plan and measures it; writes OUT/compare.json, compare.md and figures if given."""
+            command: str = "", options: RunnerOptions | None = None) -> dict:
+    """Runs a plan and measures it; writes OUT/compare.json, compare.md and figures if given.
+
+    The trials go to the trial runner (`options`: executor, jobs, scheduler, fresh,
+    quiet; default a local one of `jobs` workers), with OUT's trial store, as plain-loop
+    tasks (`p.path` "plain") or Diagram tasks ("diagram").
+    """
     start, cpu_start = time.perf_counter(), _cpu_seconds()
-    total = len(p.prepared) * p.trials
-    bar = ProgressBar(total, f"{'compare':>15} (trials)") if show_progress else None
-    runs = (_run_plain if p.path == "plain" else _run_diagram)(p, jobs, bar)
+    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
+    keys = [(name, exp, seed) for exp in p.experiments for name in p.rewards for seed in p.seeds]
+    tasks = [Task(_TASK_KIND[p.path], p.prepared[k].spec, t) for k in keys for t in range(p.trials)]
+    with Runner(options, out) as runner:
+        results = runner.run(tasks, "compare")
+    runs = {k: results[i * p.trials:(i + 1) * p.trials] for i, k in enumerate(keys)}
     pooled: dict[tuple[str, str], Trials] = {}
     for exp in p.experiments:
         for name in p.rewards:
-            results = [r for seed in p.seeds for r in runs[(name, exp, seed)]]
-            pooled[(name, exp)] = _stack(results, p.prepared[(name, exp, p.seeds[0])].names)
-    if bar:
-        bar.close()
+            mine = [r for seed in p.seeds for r in runs[(name, exp, seed)]]
+            pooled[(name, exp)] = _stack(mine, p.prepared[(name, exp, p.seeds[0])].names)
     run_seconds, run_cpu = time.perf_counter() - start, _cpu_seconds() - cpu_start
     records = claim_records(p, runs)
     for exp in p.experiments:
