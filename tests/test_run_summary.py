@@ -56,3 +56,30 @@ def test_an_undefined_metric_prints_a_dash_never_nan():
     assert rows["habituation step (mean r_aff stays < 0.05)"] == "-"
     assert rows["executions before quiescence, REACHTOUCH(red)"] == "-"
     assert not any("nan" in v.lower() for v in rows.values())
+
+
+def test_the_claims_registry_verdicts_are_printed_beside_the_headline(capsys):
+    from dexter_drake.claims import claims_of
+    from dexter_drake.claims_stats import VERDICTS
+
+    code = cli.main(["reproduce", "--experiment", "novel-surprise", "--trials", "3", "--actions", "60", "--quiet"])
+    assert code == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    start = next(i for i, line in enumerate(lines) if "claims (this run's 3 trials" in line)
+    ids = [c.id for c in claims_of("novel-surprise")]
+    rows = {line.split()[0]: line for line in lines[start + 3:start + 3 + len(ids)]}
+    assert set(rows) == set(ids)
+    for row in rows.values():
+        assert any(row.rstrip().endswith(v) for v in VERDICTS), row
+    assert "nan" not in out.lower()
+
+
+def test_no_claims_no_claims_table():
+    from dexter_drake.app.run_summary import claim_lines
+
+    assert claim_lines({"claims": []}) == [] and claim_lines({}) == []
+    row = {"id": "table.habituation", "paper": [20, 30], "estimate": 24.0, "ci_low": None, "ci_high": 31.5,
+           "verdict": "reproduced"}
+    text = "\n".join(claim_lines({"claims": [row], "trials": 2}))
+    assert "20-30" in text and "24 [-, 31.5]" in text and text.rstrip().endswith("reproduced")

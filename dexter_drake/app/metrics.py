@@ -8,7 +8,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from dexter_drake.app.run_config import PAPER
+from dexter_drake import claims as registry
 from dexter_drake.claims import HABITUATION_LEVEL, habituation_step, overtake_step  # noqa: F401 (re-exported)
+from dexter_drake.claims_stats import evaluate
 
 
 def _r(x: float) -> float | None:
@@ -53,7 +55,29 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
         summary["mean_executions"][names[i]] = _r(exe[:, i].mean())
     summary["headline"] = headline(experiment, summary)
     summary["paper"] = dict(paper if paper is not None else PAPER.get(experiment, {}))
+    summary["claims"] = claim_verdicts(experiment, names, results)
     return summary
+
+
+def claim_verdicts(experiment: str, names: Sequence[str], results: list[dict[str, np.ndarray]]) -> list[dict]:
+    """The claims registry's verdicts on this one run (its trials as the units,
+    `claims_stats.measure`): id, paper, estimate, ci_low, ci_high, p_value (Holm over the
+    experiment's claims), verdict. Empty for a scenario with no claims, fewer than 2 trials,
+    or without the paper's behaviours (a custom scene under a paper experiment's name)."""
+    claims = registry.claims_of(experiment)
+    if not claims or len(results) < 2 or not all(
+            n in names for n in _CLAIM_BEHAVIOURS.get(experiment, ())):
+        return []
+    rows = evaluate(claims, {experiment: [registry.Trials.from_results(names, results)]})
+    return [{"id": r["id"], "paper": r["paper"], "unit": r["unit"], "estimate": _r(r["estimate"]),
+             "ci_low": _r(r["ci_low"]), "ci_high": _r(r["ci_high"]),
+             "p_value": None if r["p_value"] is None else _r(r["p_value"]), "verdict": r["verdict"]}
+            for r in rows]
+
+
+#: The behaviours the claims of each experiment read (`dexter_drake.claims`).
+_CLAIM_BEHAVIOURS = {"table": (registry.ST, registry.RT), "three-objects": registry.BALLS,
+                     "novel-surprise": (registry.RED, registry.BLUE)}
 
 
 def _window(rates: Sequence[float | None], first_action: int, last_action: int) -> float:

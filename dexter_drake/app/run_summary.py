@@ -3,7 +3,9 @@
 `reproduce`, `explore` (and any command that runs experiments) end with
 `run_summary(summaries, out)`: per experiment, the metrics the paper reports
 (the rows of the results page, `app.report`, that carry a paper value) with
-the measured value beside Hart (2009)'s, then where every file went and the
+the measured value beside Hart (2009)'s, the claims registry's verdicts on the run
+(`summary["claims"]`, `app.metrics.claim_verdicts`: this run's trials as the units), then
+where every file went and the
 commands to run next (`dexter-drake report`, `dexter-drake plot`). A metric
 the run does not define (a model that never quiesced) prints "-".
 """
@@ -37,6 +39,29 @@ def _table(rows: list[tuple[str, str, str]]) -> list[str]:
     return [fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
 
 
+def claim_lines(summary: Mapping) -> list[str]:
+    """The claims registry's verdicts on the run (`summary["claims"]`), as a table; none: nothing."""
+    rows = summary.get("claims") or []
+    if not rows:
+        return []
+
+    def cell(v) -> str:
+        if v is None:
+            return "-"
+        if isinstance(v, (list, tuple)):
+            return "-".join(cell(x) for x in v)
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    body = [(r["id"], cell(r["paper"]), f"{cell(r['estimate'])} [{cell(r['ci_low'])}, {cell(r['ci_high'])}]",
+             r["verdict"]) for r in rows]
+    header = ("claim", "Hart (2009)", "measured [95 % CI]", "verdict")
+    widths = [max(len(r[i]) for r in [header, *body]) for i in range(4)]
+    fmt = "  " + "  ".join("{:<%d}" % w for w in widths[:3]) + "  {}"
+    return ([f"  claims (this run's {summary.get('trials')} trials as the units; over many seeds: "
+             "dexter-drake claims --seeds 0-19)", fmt.format(*header), fmt.format(*("-" * w for w in widths))]
+            + [fmt.format(*r) for r in body])
+
+
 def _files(out: Path, experiments) -> list[str]:
     lines = []
     for name in experiments:
@@ -66,6 +91,7 @@ def run_summary(summaries: Mapping[str, Mapping], out: Path | None, command: str
                      f"seed {s.get('seed')})")
         rows = headline_rows(name, s)
         lines += _table(rows) if rows else ["  (the paper reports no figure for this scenario)"]
+        lines += claim_lines(s)
         lines.append("")
     if out is None:
         lines.append(f"files: none written; add --out DIR to `dexter-drake {command}` to keep "
