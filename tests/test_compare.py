@@ -122,3 +122,5 @@ def test_bad_path_and_set_are_named():
         C.plan("r_aff", "table", "0", 2, 60, path="fast")
     with pytest.raises(ConfigError, match="reward"):
         C.plan("r_aff", "table", "0", 2, 60, overrides={"reward": "count"})
+    assert main(["compare", "--experiment", "table", "--set", "nosuch=1", "--quiet"]) == 2
+    assert main(["compare", "--experiment", "table", "--set", "magnitude", "--quiet"]) == 2
