@@ -21,6 +21,21 @@ from dexter_drake.sampled_world import Calibration, SampledWorld
 from dexter_drake.scenario import Scenario
 
 
+class _ContextP:
+    """Per model, the context's p-value, computed when `explore_step` reads it (it reads
+    only a quiescent model's, so the others are never computed)."""
+
+    def __init__(self, models, context: np.ndarray):
+        self._models, self._context = models, context
+
+    def __len__(self) -> int:
+        return len(self._models)
+
+    def __getitem__(self, i: int) -> float:
+        m = self._models[i]
+        return m.context_p_value(self._context[i, :m.dim])
+
+
 def run_trial_plain(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                     model_config: ModelConfig, seed: int, trial: int, actions: int) -> dict:
     """One trial; returns per-step arrays (action, reward, change per model)."""
@@ -50,7 +65,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
         if config.surprise == "change":
             predicted = [m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
         if config.surprise == "likelihood":
-            context_p = [m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
+            context_p = _ContextP(models, out.context)
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
                                   model_count=count, predicted=predicted,

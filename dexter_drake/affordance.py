@@ -18,12 +18,14 @@ Models save and load as JSON (the robot's memory), written atomically.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+from scipy.special import chdtrc  # the chi-square survival function, as a fast ufunc
 
 from dexter_drake.atomic_io import write_json
 from dexter_drake.bounded_parse import parse_json
@@ -111,15 +113,41 @@ def fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
     Returns None, changing nothing, when the result would not be finite (a sample
     so far out that its square overflows): NaN or inf never enters a model.
     """
-    n = count + 1
     with np.errstate(over="ignore", invalid="ignore"):
-        delta = x - mean
-        new_mean = mean + delta / n
-        new_scatter = scatter + np.outer(delta, x - new_mean)
-        new_scatter = 0.5 * (new_scatter + new_scatter.T)
-    if not (np.all(np.isfinite(new_mean)) and np.all(np.isfinite(new_scatter))):
+        return _fold_in(count, mean, scatter, x)
+
+
+def _fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
+             x: np.ndarray) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """`fold_in` without its floating-point error state (the caller sets it)."""
+    n = count + 1
+    delta = x - mean
+    new_mean = mean + delta / n
+    new_scatter = scatter + np.outer(delta, x - new_mean)
+    new_scatter = 0.5 * (new_scatter + new_scatter.T)
+    if not (np.isfinite(new_mean).all() and np.isfinite(new_scatter).all()):
         return None
     return n, new_mean, new_scatter
+
+
+def _covariance(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: np.ndarray) -> np.ndarray:
+    """The model's covariance from its count, data mean and scatter (see `covariance`)."""
+    if config.prior == "pseudo":
+        w = config.prior_weight
+        c = (w * np.eye(dim) + scatter + (w * n / (w + n)) * np.outer(m, m)) / (w + n)
+    elif n < 2:
+        c = np.eye(dim)
+    else:
+        c = scatter / (n - 1)
+    return 0.5 * (c + c.T)
+
+
+@functools.lru_cache(maxsize=64)
+def _scale_array(feature_scale: tuple[float, ...]) -> np.ndarray:
+    """`feature_scale` as a read-only array (made once: scaling runs for every feature vector)."""
+    out = np.asarray(feature_scale, dtype=float)
+    out.flags.writeable = False
+    return out
 
 
 @dataclasses.dataclass
@@ -148,6 +176,7 @@ class GaussianAffordanceModel:
     magnitude: float = float("nan")
     change: float = float("nan")
     rejected_updates: int = 0
+    _surprise: tuple | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.dim < 1:
@@ -177,23 +206,14 @@ class GaussianAffordanceModel:
         covariance of two sample sets (S the data scatter, m the data mean).
         "replace" is I until n >= 2, then the unbiased sample covariance S/(n-1).
         """
-        n = self.count
-        if self.config.prior == "pseudo":
-            w = self.config.prior_weight
-            m = self.data_mean
-            c = (w * np.eye(self.dim) + self.scatter + (w * n / (w + n)) * np.outer(m, m)) / (w + n)
-        elif n < 2:
-            c = np.eye(self.dim)
-        else:
-            c = self.scatter / (n - 1)
-        return 0.5 * (c + c.T)
+        return _covariance(self.config, self.dim, self.count, self.data_mean, self.scatter)
 
     def scale(self, features: Sequence[float]) -> np.ndarray:
         """Features in model units (divided by `config.feature_scale`)."""
         f = np.asarray(features, dtype=float).reshape(-1)
         if f.shape[0] != self.dim:
             raise ValueError(f"expected {self.dim} features, got {f.shape[0]}")
-        return f / np.asarray(self.config.feature_scale) if self.config.feature_scale else f
+        return f / _scale_array(self.config.feature_scale) if self.config.feature_scale else f
 
     # -- learning ---------------------------------------------------------
     def update(self, features: Sequence[float]) -> float:
@@ -207,17 +227,22 @@ class GaussianAffordanceModel:
             ValueError: on a wrong size or a non-finite feature (NaN never enters).
         """
         raw = np.asarray(features, dtype=float).reshape(-1)
-        if not np.all(np.isfinite(raw)):
+        if not np.isfinite(raw).all():
             raise ValueError(f"non-finite features {raw}")
-        with np.errstate(over="ignore"):
-            x = self.scale(raw)
-        folded = fold_in(self.count, self.data_mean, self.scatter, x) if np.all(np.isfinite(x)) else None
+        if raw.shape[0] != self.dim:
+            raise ValueError(f"expected {self.dim} features, got {raw.shape[0]}")
+        with np.errstate(over="ignore", invalid="ignore"):
+            # A scaled feature that overflows makes the folded mean non-finite, so `_fold_in`
+            # rejects it as it rejects any other non-finite result.
+            x = raw / _scale_array(self.config.feature_scale) if self.config.feature_scale else raw
+            folded = _fold_in(self.count, self.data_mean, self.scatter, x)
         if folded is not None:
-            trial = GaussianAffordanceModel(self.dim, self.config, *folded)
-            if math.isfinite(trial.magnitude) and math.isfinite(trial.magnitude - self.magnitude):
-                self.change = trial.magnitude - self.magnitude
+            magnitude = variance_magnitude(_covariance(self.config, self.dim, *folded), self.config.magnitude)
+            if math.isfinite(magnitude) and math.isfinite(magnitude - self.magnitude):
+                self.change = magnitude - self.magnitude
                 self.count, self.data_mean, self.scatter = folded
-                self.magnitude = trial.magnitude
+                self.magnitude = magnitude
+                self._surprise = None
                 return self.change
         self.rejected_updates += 1
         warnings.warn(NON_FINITE_WARNING, RuntimeWarning, stacklevel=2)
@@ -248,18 +273,29 @@ class GaussianAffordanceModel:
         than two samples (it has no estimate to be surprised by).
         """
         x = np.asarray(features, dtype=float).reshape(-1)
-        if x.shape[0] != self.dim or not np.all(np.isfinite(x)) or self.count < 2:
+        if x.shape[0] != self.dim or self.count < 2 or not np.isfinite(x).all():
             return float("nan")
-        from scipy.special import chdtrc  # the chi-square survival function, as a fast ufunc
+        inverse, scale, mean = self._surprise_factor(regulariser)
+        r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
+        return float(chdtrc(self.dim, float(r @ (inverse @ r))))
 
-        r = self.scale(x) - self.mean()
-        c = self.covariance() + regulariser * np.eye(self.dim)
-        d2 = float(r @ np.linalg.solve(c, r))
-        return float(chdtrc(self.dim, d2))
+    def _surprise_factor(self, regulariser: float) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """(C + regulariser I)^-1, the feature scale and the mean, cached until the next update
+        (the surprise check asks for them at every step)."""
+        key = (self.count, id(self.data_mean), id(self.scatter), regulariser)
+        if self._surprise is None or self._surprise[0] != key:
+            inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
+            scale = _scale_array(self.config.feature_scale) if self.config.feature_scale else None
+            self._surprise = (key, (inverse, scale, self.mean()))
+        return self._surprise[1]
 
     def copy(self) -> "GaussianAffordanceModel":
-        return GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
-                                       self.scatter.copy(), self.magnitude, self.change, self.rejected_updates)
+        out = GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
+                                      self.scatter.copy(), self.magnitude, self.change, self.rejected_updates)
+        if self._surprise is not None and self._surprise[0][:3] == (self.count, id(self.data_mean), id(self.scatter)):
+            out._surprise = ((out.count, id(out.data_mean), id(out.scatter), self._surprise[0][3]),
+                             self._surprise[1])  # the same model: its cached factor holds
+        return out
 
     # -- memory -----------------------------------------------------------
     def to_json(self) -> dict:

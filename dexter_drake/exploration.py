@@ -139,9 +139,14 @@ class ExplorerConfig:
         return len(self.actions)
 
     def quiescence(self) -> QuiescenceConfig:
-        # One sample per execution (dt = 1); `hold` quiet samples give 1.
-        return QuiescenceConfig(epsilon=self.epsilon_m, hold=float(self.hold),
-                                filter_time_constant=self.filter_time_constant)
+        # One sample per execution (dt = 1); `hold` quiet samples give 1. Made once per
+        # config (it is asked for at every update; the config is frozen).
+        made = self.__dict__.get("_quiescence")
+        if made is None:
+            made = QuiescenceConfig(epsilon=self.epsilon_m, hold=float(self.hold),
+                                    filter_time_constant=self.filter_time_constant)
+            object.__setattr__(self, "_quiescence", made)
+        return made
 
 
 @dataclasses.dataclass
@@ -183,6 +188,15 @@ class ExplorerState:
 
     def copy(self) -> "ExplorerState":
         return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
+                             self.state_key, self.action, self.executions.copy(),
+                             self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
+                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors)
+
+    def next_state(self) -> "ExplorerState":
+        """A copy for `explore_step` to change: the Q table's rows are shared until written
+        (`QTable.update` and `_factored_update` replace a row before changing it)."""
+        return ExplorerState(QTable(self.q.actions, dict(self.q.values), self.q.initial),
+                             self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
                              self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
                              self.last_quiescence_execution.copy(), self.reward_scale, self.errors)
@@ -307,7 +321,7 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         The new state and a record of the step.
     """
     reward_fn = reward_fn or config.make_reward()
-    new = state.copy()
+    new = state.next_state()
     n = len(config.actions)
     a = state.action
     if not 0 <= a <= n:
@@ -389,7 +403,8 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     if config.q_form == "factored":
         _factored_update(new.q, state.state_key, a, reward, new.state_key, config)
     else:
-        new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount)
+        new.q.update(state.state_key, a, reward, new.state_key, config.learning_rate, config.discount,
+                     copy_row=True)
     new.step = state.step + 1
     new.action = choose_action(new, config, rng)
     record = StepRecord(step=state.step, action=a, success=updated, reward=reward, change=changes,

@@ -60,9 +60,15 @@ _SYMBOLS = {
 }
 
 
+#: value -> predicate for the four exact values (the common case; anything else decodes slowly).
+_BY_VALUE = {float(p): p for p in Predicate}
+_SYMBOL_BY_VALUE = {v: _SYMBOLS[p] for v, p in _BY_VALUE.items()}
+
+
 def state_symbol(predicates: Sequence[Predicate | int | float]) -> str:
     """A predicate vector as the paper writes states, e.g. (0, -) -> "0-"."""
-    return "".join(Predicate.from_value(float(p)).symbol for p in predicates)
+    return "".join(_SYMBOL_BY_VALUE.get(float(p)) or Predicate.from_value(float(p)).symbol
+                   for p in predicates)
 
 
 def parse_state(symbols: str) -> tuple[Predicate, ...]:
@@ -117,7 +123,9 @@ def filtered_rate(state: np.ndarray) -> float:
 
 def predicate_of(state: np.ndarray) -> Predicate:
     """The predicate held in a detector state."""
-    return Predicate.from_value(float(state[_P]))
+    value = float(state[_P])
+    p = _BY_VALUE.get(value)
+    return Predicate.from_value(value) if p is None else p
 
 
 def quiescence_step(state: np.ndarray, value: float, dt: float, config: QuiescenceConfig,

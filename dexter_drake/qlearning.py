@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Sequence
 
 import numpy as np
@@ -29,12 +30,14 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     second key (the step) is computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
-    entropy = (int(seed), *map(int, keys))
-    if len(entropy) < 3 or not all(0 <= k <= _M32 for k in entropy):
-        return np.random.default_rng(np.random.SeedSequence(list(entropy)))
-    step = entropy[2]
-    block = _seed_block(entropy[:2], step - step % _BLOCK, entropy[3:])
-    return np.random.Generator(np.random.PCG64(_Words(block[step % _BLOCK])))
+    if len(keys) >= 2:
+        trial, step = int(keys[0]), int(keys[1])
+        tail = tuple(map(int, keys[2:]))
+        seed = int(seed)
+        if 0 <= seed <= _M32 and 0 <= trial <= _M32 and 0 <= step <= _M32 and all(0 <= k <= _M32 for k in tail):
+            block = _seed_block((seed, trial), step - step % _BLOCK, tail)
+            return np.random.Generator(np.random.PCG64(_Words(block[step % _BLOCK])))
+    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
 
 
 _M32 = 0xFFFFFFFF
@@ -132,12 +135,25 @@ class QTable:
         return self.actions.index(action)
 
     def update(self, state: str, action: int, reward: float, next_state: str | None,
-               learning_rate: float, discount: float) -> float:
-        """One Q-learning backup in place; `next_state=None` is terminal. Returns the TD error."""
-        if not np.isfinite(reward):
+               learning_rate: float, discount: float, copy_row: bool = False) -> float:
+        """One Q-learning backup in place; `next_state=None` is terminal. Returns the TD error.
+
+        `copy_row`: write a fresh copy of the row (it may be shared with another table's
+        copy, see `ExplorerState.next_state`).
+        """
+        if not math.isfinite(reward):
             raise ValueError(f"non-finite reward {reward} for {state!r}, action {action}")
-        row = self.values.setdefault(state, np.full(len(self.actions), self.initial))
-        bootstrap = 0.0 if next_state is None else discount * float(np.max(self.q(next_state)))
+        row = self.values.get(state)
+        if row is None:
+            row = self.values[state] = np.full(len(self.actions), self.initial)
+        elif copy_row:
+            row = self.values[state] = row.copy()
+        if next_state is None:
+            bootstrap = 0.0
+        else:
+            following = self.values.get(next_state)
+            best = float(self.initial) if following is None else float(following.max())
+            bootstrap = discount * best
         delta = reward + bootstrap - row[action]
         row[action] += learning_rate * delta
         return float(delta)
@@ -172,7 +188,12 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
     """Epsilon-greedy choice: with probability epsilon a uniformly random allowed
     action, otherwise a greedy one (ties broken uniformly at random)."""
     q = np.asarray(q_values, dtype=float)
-    mask = np.ones(q.shape, bool) if allowed is None else np.asarray(allowed, bool)
+    if allowed is None:  # every action allowed: the same draws, fewer array operations
+        if rng.random() < epsilon:
+            return int(rng.choice(np.arange(q.shape[0])))
+        ties = np.flatnonzero(q == q.max())
+        return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+    mask = np.asarray(allowed, bool)
     if not mask.any():
         raise ValueError("no allowed action")
     candidates = np.flatnonzero(mask)

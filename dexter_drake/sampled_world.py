@@ -366,12 +366,24 @@ class SampledWorld:
         self._camera = _camera_frame(calibration.camera)
         self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
         self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
+        self._positions: dict[tuple[int, int, int, int], np.ndarray] = {}  # read-only, last few steps
+        self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
 
     def _position(self, index: int, step: int, seed: int, trial: int) -> np.ndarray:
-        return object_position(self.scenario.objects[index], index, step, seed, trial)
+        """`object_position`, read-only and cached for the last few steps (a step's context
+        and its success draw ask for the same positions)."""
+        key = (int(seed), int(trial), int(step), index)
+        p = self._positions.get(key)
+        if p is None:
+            p = object_position(self.scenario.objects[index], index, step, seed, trial)
+            p.flags.writeable = False
+            if len(self._positions) >= 64:
+                self._positions.clear()
+            self._positions[key] = p
+        return p
 
     def feature_dim(self, action: int) -> int:
         return FEATURE_DIMS[self._parsed[action][0]]
@@ -385,23 +397,34 @@ class SampledWorld:
 
     def features(self, action: int, step: int, seed: int, trial: int) -> np.ndarray:
         """The features action `action` measures before it runs at `step` (NaN if absent)."""
+        out = np.full(self._dims[action], np.nan)
+        self._features_into(out, action, step, seed, trial)
+        return out
+
+    def _features_into(self, out: np.ndarray, action: int, step: int, seed: int, trial: int) -> None:
+        """Writes `features` into `out` (its first dim entries); leaves it alone if absent."""
         schema, _ = self._parsed[action]
         oi = self._objects[action]
         obj = self.scenario.objects[oi]
-        dim = FEATURE_DIMS[schema]
+        dim = self._dims[action]
         if not object_present(obj, step):
-            return np.full(dim, np.nan)
+            return
         p = self._position(oi, step, seed, trial)
         e = self._draws(seed, trial, step)[0][action, :dim] * self._noise[action]
         if schema == "REACHTOUCH":
-            return np.concatenate([p + e[:3], e[3:6], [self._volume[action] * (1.0 + e[6])]])
+            out[:3] = p + e[:3]
+            out[3:6] = e[3:6]
+            out[6] = self._volume[action] * (1.0 + e[6])
+            return
         cam = self.calibration.camera
         c, r = self._camera
         pc = r @ (p - c)
         depth = float(pc[2])
         uv = cam.focal_length * pc[:2] / max(depth, 1e-6) + self._half_image  # = project(cam, p)
         area = visible_area(obj, cam, p, depth)
-        return np.concatenate([uv + e[:2], e[2:4], [area * (1.0 + e[4])]])
+        out[:2] = uv + e[:2]
+        out[2:4] = e[2:4]
+        out[4] = area * (1.0 + e[4])
 
     def success_probability(self, action: int, step: int, seed: int, trial: int) -> float:
         schema, _ = self._parsed[action]
@@ -432,8 +455,7 @@ class SampledWorld:
             return out
         out = np.full((len(self.behaviours), 7), np.nan)
         for i in range(len(self.behaviours)):
-            f = self.features(i, step, seed, trial)
-            out[i, :f.shape[0]] = f
+            self._features_into(out[i], i, step, seed, trial)
         out.flags.writeable = False
         if len(self._contexts) >= 8:
             self._contexts.clear()
@@ -446,12 +468,12 @@ class SampledWorld:
         after = (self.defined(step + 1), self.context(step + 1, seed, trial))
         if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
             return Outcome(step, action, False, (), *after)
-        f = self.context(step, seed, trial)[action, :self.feature_dim(action)]
-        if not np.all(np.isfinite(f)):
+        f = self.context(step, seed, trial)[action, :self._dims[action]]
+        if not np.isfinite(f).all():
             return Outcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)
         success = bool(self._draws(seed, trial, step)[1][action] < p)
-        return Outcome(step, action, success, tuple(float(x) for x in f), *after)
+        return Outcome(step, action, success, tuple(f.tolist()), *after)
 
 
 # -- refitting from robot runs --------------------------------------------------
