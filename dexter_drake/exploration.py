@@ -273,7 +273,9 @@ def _factored_update(q: QTable, key: str, action: int, reward: float, next_key: 
 
 def choose_action(state: ExplorerState, config: ExplorerConfig, rng: np.random.Generator) -> int:
     """Epsilon-greedy over Q(state_key, .)."""
-    return epsilon_greedy(action_values(state.q, state.state_key, config), config.epsilon, rng)
+    row = state.q.values.get(state.state_key) if config.q_form == "joint" else None
+    values = row if row is not None else action_values(state.q, state.state_key, config)  # read, not written
+    return epsilon_greedy(values, config.epsilon, rng)
 
 
 def first_action(config: ExplorerConfig, rng: np.random.Generator) -> ExplorerState:

@@ -1,0 +1,87 @@
+"""The sampled world's cost per action (issue 15: at most 200 µs in the plain loop, 500 µs in
+the Diagram, three objects), against a baseline tree measured in the same run.
+
+Rows: CPU time per action of `bench.plain_loop.run_trial_plain` and of the Diagram
+(`diagrams.sampled_exploration.run_trial`) on `three-objects`, seed 1, 100 actions a trial.
+With `BENCH_BASELINE_TREE` set to a checkout of an earlier commit (e.g. `git worktree add
+/tmp/base 3d93ec7`), the same measurement runs there too, in a subprocess, alternating with
+this tree's in rounds so that both see the same load, and each row gets the baseline and
+the ratio. Process CPU time, not wall time: the shared machine's load inflates wall time by
+the number of processes per core; it also inflates CPU time (cache and frequency sharing),
+so compare rows of one run and quote the ratios.
+
+    BENCH_BASELINE_TREE=/tmp/base python -m bench.run --only sampled_step [--quick]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+SCENARIO = "three-objects"
+ACTIONS = 100
+
+_MEASURE = r"""
+import json, sys, time
+from bench.plain_loop import run_trial_plain
+from dexter_drake.app.run_config import explorer_config
+from dexter_drake.diagrams.sampled_exploration import run_trial
+from dexter_drake.sampled_world import paper_calibration
+from dexter_drake.scenario import resolve_scenario
+
+scenario, actions, trials = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+sc = resolve_scenario(scenario)
+config, model_config = explorer_config(sc)
+cal = paper_calibration()
+run_trial(sc, cal, config, model_config, 0, 0, 10)  # warm-up: imports, caches
+run_trial_plain(sc, cal, config, model_config, 0, 0, 10)
+out = {}
+for name, fn in (("plain", run_trial_plain), ("diagram", run_trial)):
+    start = time.process_time()
+    for t in range(trials):
+        fn(sc, cal, config, model_config, 1, t, actions)
+    out[name] = (time.process_time() - start) / (trials * actions)
+print(json.dumps(out))
+"""
+
+
+def _measure(tree: str, trials: int) -> dict[str, float]:
+    """Per-action CPU seconds of the plain loop and the Diagram, measured in `tree`."""
+    env = dict(os.environ, PYTHONPATH=tree)
+    done = subprocess.run([sys.executable, "-c", _MEASURE, SCENARIO, str(ACTIONS), str(trials)],
+                          cwd=tree, env=env, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def run(quick: bool) -> list[dict]:
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    base_tree = os.environ.get("BENCH_BASELINE_TREE")
+    rounds, trials = (1, 2) if quick else (3, 4)
+    now, base = {"plain": 0.0, "diagram": 0.0}, {"plain": 0.0, "diagram": 0.0}
+    start = time.perf_counter()
+    for _ in range(rounds):
+        for k, v in _measure(here, trials).items():
+            now[k] += v / rounds
+        if base_tree:
+            for k, v in _measure(base_tree, trials).items():
+                base[k] += v / rounds
+    rows = []
+    targets = {"plain": "<= 200 (issue 15)", "diagram": "<= 500 (issue 15)"}
+    labels = {"plain": "plain loop", "diagram": "Diagram"}
+    for k in ("plain", "diagram"):
+        row = {"name": f"{SCENARIO}: {labels[k]}, CPU per action", "value": now[k] * 1e6, "unit": "us",
+               "target": targets[k]}
+        if base_tree:
+            row.update(baseline=base[k] * 1e6, ratio=now[k] / base[k])
+        rows.append(row)
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    rows.append({"name": "load average (1 min) at the end", "value": load, "unit": "",
+                 "baseline": None, "ratio": None, "target": None})
+    rows.append({"name": "wall time of the measurement", "value": time.perf_counter() - start, "unit": "s"})
+    return rows
