@@ -52,6 +52,7 @@ FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
 _MAX_DIM = 7
+_CONTEXT_BLOCK = 8  # steps whose contexts `SampledWorld.context` computes together
 
 
 @functools.lru_cache(maxsize=64)
@@ -451,16 +452,63 @@ class SampledWorld:
         """
         key = (int(seed), int(trial), int(step))
         out = self._contexts.get(key)
-        if out is not None:
-            return out
-        out = np.full((len(self.behaviours), 7), np.nan)
-        for i in range(len(self.behaviours)):
-            self._features_into(out[i], i, step, seed, trial)
-        out.flags.writeable = False
-        if len(self._contexts) >= 8:
-            self._contexts.clear()
-        self._contexts[key] = out
+        if out is None:
+            self._context_block(key[0], key[1], key[2] - key[2] % _CONTEXT_BLOCK)
+            out = self._contexts[key]
         return out
+
+    def _context_block(self, seed: int, trial: int, first: int) -> None:
+        """Computes the contexts of steps first .. first + _CONTEXT_BLOCK - 1 at once.
+
+        Every draw still comes from its own step's stream, and every feature is the same
+        elementwise arithmetic as `features` (so the same bits), but the REACHTOUCH
+        features of a block are computed as arrays over its steps: a step costs a few
+        array operations instead of a few per behaviour. SEARCHTRACK's (a projection per
+        step) are computed step by step as in `features`.
+        """
+        steps = range(first, first + _CONTEXT_BLOCK)
+        nb = len(self.behaviours)
+        block = np.full((_CONTEXT_BLOCK, nb, 7), np.nan)
+        if len(self._contexts) >= 8 * _CONTEXT_BLOCK:
+            self._contexts.clear()
+        if len(self._positions) >= 8 * _CONTEXT_BLOCK * len(self.scenario.objects):
+            self._positions.clear()
+        present, positions = {}, {}
+        for oi in sorted(set(self._objects)):
+            obj = self.scenario.objects[oi]
+            present[oi] = [object_present(obj, k) for k in steps]
+            pos = np.zeros((_CONTEXT_BLOCK, 3))
+            for j, k in enumerate(steps):
+                if present[oi][j]:
+                    pos[j] = object_position(obj, oi, k, seed, trial)
+            pos.flags.writeable = False
+            positions[oi] = pos
+            for j, k in enumerate(steps):
+                if present[oi][j]:
+                    self._positions[(seed, trial, k, oi)] = pos[j]
+        noise = None
+        if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
+            noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
+            for j, k in enumerate(steps):
+                noise[j] = self._draws(seed, trial, k)[0]
+        for a, (schema, _) in enumerate(self._parsed):
+            oi = self._objects[a]
+            if not any(present[oi]):
+                continue
+            if schema == "REACHTOUCH":
+                e = noise[:, a, :7] * self._noise[a]
+                block[:, a, :3] = positions[oi] + e[:, :3]
+                block[:, a, 3:6] = e[:, 3:6]
+                block[:, a, 6] = self._volume[a] * (1.0 + e[:, 6])
+                for j in range(_CONTEXT_BLOCK):
+                    if not present[oi][j]:
+                        block[j, a] = np.nan
+            else:
+                for j, k in enumerate(steps):
+                    self._features_into(block[j, a], a, k, seed, trial)
+        block.flags.writeable = False
+        for j, k in enumerate(steps):
+            self._contexts[(seed, trial, k)] = block[j]
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
