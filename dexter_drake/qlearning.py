@@ -26,8 +26,8 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose).
 
     Exactly `np.random.default_rng(np.random.SeedSequence([seed, *keys]))`, bit for
-    bit, but faster: the SeedSequence hash of a run of 64 consecutive values of the
-    second key (the step) is computed at once in numpy (`seed_words`) and cached,
+    bit, but faster: the SeedSequence hashes of 8 consecutive trials (the first key) by
+    128 consecutive steps (the second) are computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
     if len(keys) >= 2:
@@ -35,13 +35,14 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
         tail = tuple(map(int, keys[2:]))
         seed = int(seed)
         if 0 <= seed <= _M32 and 0 <= trial <= _M32 and 0 <= step <= _M32 and all(0 <= k <= _M32 for k in tail):
-            block = _seed_block((seed, trial), step - step % _BLOCK, tail)
-            return np.random.Generator(np.random.PCG64(_Words(block[step % _BLOCK])))
+            block = _seed_block(seed, trial - trial % _TRIALS, step - step % _BLOCK, tail)
+            return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
     return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
 
 
 _M32 = 0xFFFFFFFF
-_BLOCK = 64
+_BLOCK = 128  # steps per cached block of seed words (a trial of 100 actions: one block)
+_TRIALS = 8  # trials per cached block (hashing 8 x 128 rows costs about what 64 rows do)
 # numpy's SeedSequence constants (numpy/random/bit_generator.pyx, after M. O'Neill's seed_seq_fe).
 _INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
 _MIX_L, _MIX_R, _POOL = 0xCA01F9DD, 0x4973F715, 4
@@ -101,13 +102,15 @@ def seed_words(entropy: np.ndarray) -> np.ndarray:
     return out.view("<u8").astype(np.uint64)
 
 
-@functools.lru_cache(maxsize=1024)
-def _seed_block(head: tuple[int, ...], first: int, tail: tuple[int, ...]) -> np.ndarray:
-    """seed_words of (*head, first + j, *tail) for j < _BLOCK (read-only)."""
-    steps = np.arange(first, first + _BLOCK, dtype=np.uint64)
-    rows = np.column_stack([np.full(_BLOCK, k, np.uint64) for k in head] + [steps]
-                           + [np.full(_BLOCK, k, np.uint64) for k in tail])
-    words = seed_words(rows)
+@functools.lru_cache(maxsize=256)
+def _seed_block(seed: int, first_trial: int, first_step: int, tail: tuple[int, ...]) -> np.ndarray:
+    """seed_words of (seed, first_trial + i, first_step + j, *tail), (_TRIALS, _BLOCK, 4), read-only."""
+    trials = np.repeat(np.arange(first_trial, first_trial + _TRIALS, dtype=np.uint64), _BLOCK)
+    steps = np.tile(np.arange(first_step, first_step + _BLOCK, dtype=np.uint64), _TRIALS)
+    m = _TRIALS * _BLOCK
+    rows = np.column_stack([np.full(m, seed, np.uint64), trials, steps]
+                           + [np.full(m, k, np.uint64) for k in tail])
+    words = seed_words(rows).reshape(_TRIALS, _BLOCK, 4)
     words.flags.writeable = False
     return words
 
