@@ -272,7 +272,9 @@ class GaussianAffordanceModel:
         of freedom. NaN when the features are undefined or the model has fewer
         than two samples (it has no estimate to be surprised by).
         """
-        x = np.asarray(features, dtype=float).reshape(-1)
+        x = features
+        if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64):
+            x = np.asarray(features, dtype=float).reshape(-1)
         if x.shape[0] != self.dim or self.count < 2 or not np.isfinite(x).all():
             return float("nan")
         inverse, scale, mean = self._surprise_factor(regulariser)

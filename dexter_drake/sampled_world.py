@@ -478,9 +478,19 @@ class SampledWorld:
             obj = self.scenario.objects[oi]
             present[oi] = [object_present(obj, k) for k in steps]
             pos = np.zeros((_CONTEXT_BLOCK, 3))
+            # = object_position(obj, oi, k, seed, trial) for each step (the same additions)
+            static = not obj.drift and not obj.displacements
+            nominal = nominal_position(obj, first) if static else None
+            variance = relocation_variance_m2(obj)
             for j, k in enumerate(steps):
-                if present[oi][j]:
-                    pos[j] = object_position(obj, oi, k, seed, trial)
+                if not present[oi][j]:
+                    continue
+                pos[j] = nominal if static else nominal_position(obj, k)
+                if obj.relocation_law == "uniform":
+                    pos[j, :2] += _uniform_relocation(seed, trial, k, oi,
+                                                      tuple(float(e) for e in obj.relocation_extent))
+                elif variance > 0.0:
+                    pos[j, :2] += rng_stream(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, math.sqrt(variance), 2)
             pos.flags.writeable = False
             positions[oi] = pos
             for j, k in enumerate(steps):
