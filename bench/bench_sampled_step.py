@@ -59,7 +59,7 @@ def _measure(tree: str, trials: int) -> dict[str, float]:
 def run(quick: bool) -> list[dict]:
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     base_tree = os.environ.get("BENCH_BASELINE_TREE")
-    rounds, trials = (1, 2) if quick else (3, 4)
+    rounds, trials = (1, 2) if quick else (3, 8)
     now, base = {"plain": 0.0, "diagram": 0.0}, {"plain": 0.0, "diagram": 0.0}
     start = time.perf_counter()
     for _ in range(rounds):

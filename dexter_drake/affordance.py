@@ -277,26 +277,28 @@ class GaussianAffordanceModel:
             x = np.asarray(features, dtype=float).reshape(-1)
         if x.shape[0] != self.dim or self.count < 2 or not np.isfinite(x).all():
             return float("nan")
-        inverse, scale, mean = self._surprise_factor(regulariser)
+        c = self._surprise
+        if (c is None or c[0] is not self.data_mean or c[1] is not self.scatter or c[2] != self.count
+                or c[3] != regulariser):
+            c = self._surprise_factor(regulariser)
+        inverse, scale, mean = c[4:]
         r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
         return float(chdtrc(self.dim, float(r @ (inverse @ r))))
 
-    def _surprise_factor(self, regulariser: float) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-        """(C + regulariser I)^-1, the feature scale and the mean, cached until the next update
-        (the surprise check asks for them at every step)."""
-        key = (self.count, id(self.data_mean), id(self.scatter), regulariser)
-        if self._surprise is None or self._surprise[0] != key:
-            inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
-            scale = _scale_array(self.config.feature_scale) if self.config.feature_scale else None
-            self._surprise = (key, (inverse, scale, self.mean()))
-        return self._surprise[1]
+    def _surprise_factor(self, regulariser: float) -> tuple:
+        """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update
+        (the surprise check asks for them at every step), keyed by the model's own arrays."""
+        inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
+        scale = _scale_array(self.config.feature_scale) if self.config.feature_scale else None
+        self._surprise = (self.data_mean, self.scatter, self.count, regulariser, inverse, scale, self.mean())
+        return self._surprise
 
     def copy(self) -> "GaussianAffordanceModel":
         out = GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
                                       self.scatter.copy(), self.magnitude, self.change, self.rejected_updates)
-        if self._surprise is not None and self._surprise[0][:3] == (self.count, id(self.data_mean), id(self.scatter)):
-            out._surprise = ((out.count, id(out.data_mean), id(out.scatter), self._surprise[0][3]),
-                             self._surprise[1])  # the same model: its cached factor holds
+        c = self._surprise
+        if c is not None and c[0] is self.data_mean and c[1] is self.scatter and c[2] == self.count:
+            out._surprise = (out.data_mean, out.scatter) + c[2:]  # the same model: its cache holds
         return out
 
     # -- memory -----------------------------------------------------------
