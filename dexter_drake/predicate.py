@@ -67,7 +67,8 @@ _SYMBOL_BY_VALUE = {v: _SYMBOLS[p] for v, p in _BY_VALUE.items()}
 
 def state_symbol(predicates: Sequence[Predicate | int | float]) -> str:
     """A predicate vector as the paper writes states, e.g. (0, -) -> "0-"."""
-    return "".join(_SYMBOL_BY_VALUE.get(float(p)) or Predicate.from_value(float(p)).symbol
+    # A Predicate, int or float hashes as its value, so the table needs no conversion.
+    return "".join(_SYMBOL_BY_VALUE.get(p) or Predicate.from_value(float(p)).symbol
                    for p in predicates)
 
 
