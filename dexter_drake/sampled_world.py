@@ -9,7 +9,8 @@ as plain functions of (scenario, calibration, seed, trial, step):
   k >= appears_after, at its nominal position plus the displacements whose
   `after` <= k, relocated in x and y by a Gaussian of variance
   `relocation_variance_m2(obj)` (m^2 per axis; the scenario may give it as a
-  spread in m) drawn afresh for every step;
+  spread in m) drawn afresh for every step, and drawn again while a ball would
+  lie off the table (`relocated_position`, the law the robot's director shares);
 * the features an action measures immediately before it runs (Sec. III:
   means, velocities, volumes of sigma), with perception noise:
   SEARCHTRACK f_s = [u (2) px, u-dot (2) px/s, gamma_u px^2] and
@@ -51,6 +52,8 @@ FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
 
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
+#: Purpose key of a relocation's redraws (rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)).
+RNG_REDRAW = 21
 _MAX_DIM = 7
 _CONTEXT_BLOCK = 8  # steps whose contexts `SampledWorld.context` computes together
 
@@ -255,22 +258,112 @@ def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
     return p
 
 
-def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int) -> np.ndarray:
-    """Where the object is before action `step`: nominal plus a fresh relocation in x, y.
+#: Draws allowed per ball before the law gives up (falls back to the nearest
+#: point on the usable top).
+MAX_ATTEMPTS = 200
 
-    The relocation is rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0,
-    sqrt(variance), 2), or with the "uniform" law (...).uniform(-1, 1, 2) times
-    the extent: the law the physics scenario director shares.
+DEFAULT_BALL_RADIUS = 0.04
+
+
+@dataclasses.dataclass(frozen=True)
+class TableTop:
+    """The region of the table where a ball's centre may be.
+
+    Attributes:
+        centre: [x, y] of the top face's centre, m.
+        half_size: [half length x, half width y] of the top face, m.
+        height: z of the top face, m.
     """
+
+    centre: tuple[float, float]
+    half_size: tuple[float, float]
+    height: float
+
+    def usable(self, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) corners in x, y where a ball of `radius` rests wholly on the top."""
+        c = np.asarray(self.centre, float)
+        h = np.maximum(np.asarray(self.half_size, float) - radius, 0.0)
+        return c - h, c + h
+
+    def contains(self, xy: Sequence[float], radius: float) -> bool:
+        lo, hi = self.usable(radius)
+        p = np.asarray(xy, float)[:2]
+        return bool(np.all(p >= lo) and np.all(p <= hi))
+
+
+def ball_radius(obj: SceneObject) -> float:
+    """A ball's radius, m."""
+    return float(obj.size[0]) if obj.size else DEFAULT_BALL_RADIUS
+
+
+def table_top(scenario: Scenario) -> TableTop | None:
+    """The first table of the scenario, or None (balls are then not bounded)."""
+    for obj in scenario.objects:
+        if obj.shape == "table":
+            size = obj.size or [0.70, 1.10, 0.04]
+            return TableTop((float(obj.position[0]), float(obj.position[1])),
+                            (0.5 * float(size[0]), 0.5 * float(size[1])), float(obj.position[2]))
+    return None
+
+
+def relocation_draw(obj: SceneObject, index: int, step: int, seed: int, trial: int, attempt: int) -> np.ndarray:
+    """Draw number `attempt` of the object's position before action `step`: nominal plus
+    N(0, variance) in x and y (or, with the "uniform" law, U(-1, 1) times the extent), from
+    rng_stream(seed, trial, step, RNG_RELOCATE, index) (attempt 0) or
+    rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)."""
     p = nominal_position(obj, step)
-    if obj.relocation_law == "uniform":
-        p[:2] += _uniform_relocation(int(seed), int(trial), int(step), int(index),
-                                     tuple(float(e) for e in obj.relocation_extent))
+    if not relocates(obj):
         return p
-    variance = relocation_variance_m2(obj)
-    if variance > 0.0:
-        p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)
+    uniform = obj.relocation_law == "uniform"
+    if attempt == 0:
+        if uniform:
+            p[:2] += _uniform_relocation(int(seed), int(trial), int(step), int(index),
+                                         tuple(float(e) for e in obj.relocation_extent))
+        else:
+            p[:2] += _relocation(int(seed), int(trial), int(step), int(index), relocation_variance_m2(obj))
+        return p
+    rng = rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)
+    if uniform:
+        p[:2] += rng.uniform(-1.0, 1.0, 2) * np.asarray(obj.relocation_extent, float)
+    else:
+        p[:2] += rng.normal(0.0, math.sqrt(relocation_variance_m2(obj)), 2)
     return p
+
+
+def relocated_position(obj: SceneObject, index: int, step: int, seed: int, trial: int, top: TableTop | None,
+                       start: int = 0, max_attempts: int = MAX_ATTEMPTS) -> tuple[np.ndarray, int, bool]:
+    """The relocation law of both worlds: the first draw from `start` on whose ball lies on the table.
+
+    The paper places the balls "in random locations on the table" (Sec. IV-A):
+    a ball's draw beyond the table's usable top is drawn again, so each axis's
+    relocation is a Gaussian truncated to the table. Objects other than balls,
+    and scenes without a table, keep the first draw.
+
+    Returns:
+        (position, the attempt used, clamped: no draw fitted within
+        `max_attempts`, or the object has no variance and is off the table, so
+        the last draw was moved to the nearest usable point).
+    """
+    attempt = start
+    while True:
+        p = relocation_draw(obj, index, step, seed, trial, attempt)
+        if top is None or obj.shape != "ball":
+            return p, attempt, False
+        r = ball_radius(obj)
+        if top.contains(p, r):
+            return p, attempt, False
+        attempt += 1
+        if attempt >= max_attempts or not relocates(obj):
+            lo, hi = top.usable(r)
+            p[:2] = np.clip(p[:2], lo, hi)
+            return p, attempt, True
+
+
+def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int,
+                    top: TableTop | None = None) -> np.ndarray:
+    """Where the object is before action `step` under the shared law (`relocated_position`);
+    `top`: the scenario's table (None: not bounded)."""
+    return relocated_position(obj, index, step, seed, trial, top)[0]
 
 
 def _camera_frame(cam: CameraCalibration) -> tuple[np.ndarray, np.ndarray]:
@@ -355,6 +448,7 @@ class SampledWorld:
         self.calibration = calibration
         self.behaviours = tuple(behaviours)
         self._parsed = [parse_behaviour(b) for b in self.behaviours]
+        self._top = table_top(scenario)
         self._objects = []
         for schema, colour in self._parsed:
             idx = next((i for i, o in enumerate(scenario.objects) if o.colour == colour), None)
@@ -367,23 +461,18 @@ class SampledWorld:
         self._camera = _camera_frame(calibration.camera)
         self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
         self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
-        self._positions: dict[tuple[int, int, int, int], np.ndarray] = {}  # read-only, last few steps
         self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
 
     def _position(self, index: int, step: int, seed: int, trial: int) -> np.ndarray:
-        """`object_position`, read-only and cached for the last few steps (a step's context
-        and its success draw ask for the same positions)."""
-        key = (int(seed), int(trial), int(step), index)
-        p = self._positions.get(key)
-        if p is None:
-            p = object_position(self.scenario.objects[index], index, step, seed, trial)
-            p.flags.writeable = False
-            if len(self._positions) >= 64:
-                self._positions.clear()
-            self._positions[key] = p
+        return self._positions(index, int(step), int(seed), int(trial))
+
+    @functools.lru_cache(maxsize=64)
+    def _positions(self, index: int, step: int, seed: int, trial: int) -> np.ndarray:
+        p = object_position(self.scenario.objects[index], index, step, seed, trial, self._top)
+        p.flags.writeable = False
         return p
 
     def feature_dim(self, action: int) -> int:
@@ -471,31 +560,15 @@ class SampledWorld:
         block = np.full((_CONTEXT_BLOCK, nb, 7), np.nan)
         if len(self._contexts) >= 8 * _CONTEXT_BLOCK:
             self._contexts.clear()
-        if len(self._positions) >= 8 * _CONTEXT_BLOCK * len(self.scenario.objects):
-            self._positions.clear()
         present, positions = {}, {}
         for oi in sorted(set(self._objects)):
             obj = self.scenario.objects[oi]
             present[oi] = [object_present(obj, k) for k in steps]
             pos = np.zeros((_CONTEXT_BLOCK, 3))
-            # = object_position(obj, oi, k, seed, trial) for each step (the same additions)
-            static = not obj.drift and not obj.displacements
-            nominal = nominal_position(obj, first) if static else None
-            variance = relocation_variance_m2(obj)
-            for j, k in enumerate(steps):
-                if not present[oi][j]:
-                    continue
-                pos[j] = nominal if static else nominal_position(obj, k)
-                if obj.relocation_law == "uniform":
-                    pos[j, :2] += _uniform_relocation(seed, trial, k, oi,
-                                                      tuple(float(e) for e in obj.relocation_extent))
-                elif variance > 0.0:
-                    pos[j, :2] += rng_stream(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, math.sqrt(variance), 2)
-            pos.flags.writeable = False
-            positions[oi] = pos
             for j, k in enumerate(steps):
                 if present[oi][j]:
-                    self._positions[(seed, trial, k, oi)] = pos[j]
+                    pos[j] = self._position(oi, k, seed, trial)
+            positions[oi] = pos
         noise = None
         if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
             noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))

@@ -143,10 +143,12 @@ def test_os_errors_during_a_command_are_exit_2(monkeypatch, capsys):
 
 
 def test_run_trials_with_more_jobs_than_trials_does_not_recurse():
-    from dexter_drake.app.trial_pool import run_trials
+    from dexter_drake.app.runner import Runner, RunnerOptions
+    from dexter_drake.app.trial_task import Task
 
     p = prepare("table", resolve_scenario("table"), "table.yaml", 0, 3)
-    (result,) = run_trials(p.spec, 1, jobs=2)
+    with Runner(RunnerOptions(jobs=2, quiet=True)) as runner:
+        (result,) = runner.run([Task("sampled", p.spec, 0)])
     assert result["action"].shape == (3,)
 
 
@@ -254,8 +256,9 @@ def test_sigkill_at_random_moments_never_leaves_a_mixed_folder(tmp_path):
         assert seed in seeds | {k}
         seeds.add(seed)
         check_output_folder(out)  # what the next start does
-        assert [p.name for p in out.iterdir()] == ["killed"]
+        assert sorted(p.name for p in out.iterdir()) == ["killed", "trial_store"]  # + finished trials
         assert not [p for p in folder.iterdir() if p.name.startswith(".")]
+        assert not [p for p in (out / "trial_store").iterdir() if p.name.startswith(".")]
 
 
 # -- 4. loaders that defend themselves ----------------------------------------------

@@ -1,20 +1,24 @@
 """`dexter-drake reproduce` and `dexter-drake explore`: the paper's experiments and user scenarios.
 
     dexter-drake reproduce [--experiment table|three-objects|novel-surprise|all] [--mode sampled]
-                           [--trials 25] [--actions 100] [--seed S] [--jobs N] [--out DIR]
+                           [--trials 25] [--actions 100] [--seed S] [--out DIR]
+                           [--jobs N] [--executor local|dask] [--scheduler ADDRESS] [--fresh] [--quiet]
     dexter-drake explore --scenario FILE [same options]
 
-Results go to DIR/<experiment>/ (summary.json, trials.npz, fig_*.png); see
-`dexter_drake.app.reproduce`. A run ends with a table of the headline metrics
-beside the paper's, the files written and the next command
-(`dexter_drake.app.run_summary`; `--json`: one JSON line per experiment). A bad
-scenario prints one line and exits 2 before anything is written.
+Results go to DIR/<experiment>/ (summary.json, trials.npz, fig_*.png), finished
+trials to DIR/trial_store/ (a rerun takes them from there); see
+`dexter_drake.app.reproduce` and `dexter_drake.app.runner`. A run ends with a
+table of the headline metrics beside the paper's, the files written and the next
+command (`dexter_drake.app.run_summary`; `--json`: one JSON line per experiment).
+A bad scenario prints one line and exits 2 before anything is written.
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from dexter_drake.app.runner import add_arguments, options_from_args
 
 EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
 MODE_CHOICES = ("sampled", "physics", "paper")
@@ -29,17 +33,14 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=25, help="trials per experiment (default 25)")
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default 0)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1; at most the usable "
-                   "cores unless --force)")
-    p.add_argument("--force", action="store_true", help="allow --jobs above the usable cores")
     p.add_argument("--out", type=Path, default=None,
-                   help="output folder: OUT/<experiment>/summary.json, trials.npz, fig_*.png "
-                        "(default: print the summary only)")
+                   help="output folder: OUT/<experiment>/summary.json, trials.npz, fig_*.png, and "
+                        "OUT/trial_store/ of finished trials (default: print the summary only)")
     p.add_argument("--calibration", default=None, help="sampled-world calibration YAML "
                    "(default: the shipped paper calibration)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an exploration field, e.g. --set normalisation=none (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_arguments(p)
     p.add_argument("--json", action="store_true",
                    help="end with one JSON line per experiment instead of the table beside the paper")
     p.add_argument("--record", default=None, metavar="FILE.html",
@@ -83,8 +84,8 @@ def _reproduce(args) -> int:
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     _check_record(args)
     summaries = reproduce(names, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
-                          args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
-                          record=args.record)
+                          args.calibration, _overrides(args.overrides), record=args.record,
+                          options=options_from_args(args))
     _report(summaries, args)
     return 0
 
@@ -94,8 +95,8 @@ def _explore(args) -> int:
 
     _check_record(args)
     s = explore(args.scenario, args.mode, args.trials, args.actions, args.seed, args.jobs, args.out,
-                args.calibration, _overrides(args.overrides), show_progress=not args.quiet,
-                record=args.record)
+                args.calibration, _overrides(args.overrides), record=args.record,
+                options=options_from_args(args))
     _report({s["experiment"]: s}, args)
     return 0
 

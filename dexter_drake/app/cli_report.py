@@ -1,6 +1,6 @@
 """`dexter-drake report`: a results page from result folders; the `exploration` graph target.
 
-    dexter-drake report [--sampled DIR] [--paper DIR] [--physics DIR] [--out FILE.md] [--force]
+    dexter-drake report [--sampled DIR] [--paper DIR] [--physics DIR] [--claims DIR ...] [--out FILE.md] [--force]
     dexter-drake graph exploration [--scenario three-objects] --out FILE.svg
 
 Each DIR is an `--out` folder of `dexter-drake reproduce` in that mode. See
@@ -41,13 +41,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from dexter_drake.app.report import write_report
 
     folders = {m: getattr(args, m) for m in ("sampled", "paper", "physics") if getattr(args, m)}
-    if not folders:
-        raise ConfigError("<command line>", "--sampled/--paper/--physics", "give at least one result folder")
-    out = args.out if args.out is not None else next(iter(folders.values())) / "results.md"
+    claims = {Path(c).name: c for c in args.claims}
+    given = list(folders.values()) + list(claims.values())
+    # No folder: rebuild docs/results.md from the runs committed beside it (docs/results/).
+    out = args.out if args.out is not None else (Path(given[0]) / "results.md" if given else Path("docs/results.md"))
     if not args.force and is_tracked(out):
         raise ConfigError(str(out), "--out", "is a file tracked by git (committed results); "
                                              "give --force to overwrite it, or another --out")
-    write_report(folders, out)
+    write_report(folders, out, claims)
     print(f"wrote {out} (figures in {out.parent / out.stem}/)")
     return 0
 
@@ -73,8 +74,11 @@ def register(subparsers) -> None:
     p.add_argument("--sampled", type=Path, default=None, help="a `reproduce --mode sampled --out` folder")
     p.add_argument("--paper", type=Path, default=None, help="a `reproduce --mode paper --out` folder")
     p.add_argument("--physics", type=Path, default=None, help="a `reproduce --mode physics --out` folder")
+    p.add_argument("--claims", type=Path, action="append", default=[],
+                   help="a `dexter-drake claims --out` folder (repeatable; named by its folder name)")
     p.add_argument("--out", type=Path, default=None,
-                   help="the Markdown file to write (default: results.md in the first folder given)")
+                   help="the Markdown file to write (default: results.md in the first folder given; with no "
+                   "folder, docs/results.md rebuilt from the runs committed under docs/results/)")
     p.add_argument("--force", action="store_true",
                    help="overwrite --out even when git tracks it (e.g. docs/results.md)")
     p.set_defaults(func=_cmd_report)

@@ -2,7 +2,7 @@
 and on the trap scenarios (docs/rewards.md).
 
 For every (reward, experiment) it runs `trials` trials for each seed of `seeds` in the sampled
-world's Drake Diagram (the trial pool of `app.trial_pool`), then measures, on the pooled trials
+world's Drake Diagram (tasks of the trial runner, `app.runner`), then measures, on the pooled trials
 (trials x seeds, independent streams):
 
 * every experiment: `habituation_step` (the `summary.json` definition on the pooled mean reward
@@ -42,7 +42,8 @@ from scipy import stats
 
 from dexter_drake.app.metrics import HABITUATION_LEVEL
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, prepare
-from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
+from dexter_drake.app.runner import Runner, RunnerOptions
+from dexter_drake.app.trial_task import Task
 from dexter_drake.atomic_io import write_bytes, write_json, write_text
 from dexter_drake.errors import ConfigError
 from dexter_drake.intrinsic_reward import FAMILIES, reward_names
@@ -290,23 +291,28 @@ def _trap_action(experiment: str, names: Sequence[str]) -> int | None:
 
 
 def compare(p: ComparePlan, jobs: int = 1, out: Path | None = None, show_progress: bool = True,
-            command: str = "") -> dict:
-    """Runs a plan and measures it; writes OUT/compare.json, compare.md and figures if given."""
+            command: str = "", options: RunnerOptions | None = None) -> dict:
+    """Runs a plan and measures it; writes OUT/compare.json, compare.md and figures if given.
+
+    The trials go to the trial runner (`options`: executor, jobs, scheduler, fresh,
+    quiet; default a local one of `jobs` workers), with OUT's trial store.
+    """
     start = time.perf_counter()
-    total = len(p.prepared) * p.trials
-    bar = ProgressBar(total, f"{'compare':>15} (trials)") if show_progress else None
+    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
+    tasks, owners = [], []
+    for exp in p.experiments:
+        for name in p.rewards:
+            for seed in p.seeds:
+                prep = p.prepared[(name, exp, seed)]
+                tasks += [Task("sampled", prep.spec, t) for t in range(p.trials)]
+                owners += [(name, exp)] * p.trials
+    with Runner(options, out) as runner:
+        results = runner.run(tasks, "compare")
     pooled: dict[tuple[str, str], Trials] = {}
-    with worker_pool(jobs) as pool:
-        for exp in p.experiments:
-            for name in p.rewards:
-                results, names = [], None
-                for seed in p.seeds:
-                    prep = p.prepared[(name, exp, seed)]
-                    names = prep.names
-                    results += run_trials(prep.spec, p.trials, jobs, bar.update if bar else None, pool)
-                pooled[(name, exp)] = _stack(results, names)
-    if bar:
-        bar.close()
+    for exp in p.experiments:
+        for name in p.rewards:
+            mine = [r for r, owner in zip(results, owners) if owner == (name, exp)]
+            pooled[(name, exp)] = _stack(mine, p.prepared[(name, exp, p.seeds[0])].names)
     run_seconds = time.perf_counter() - start
     records = []
     for exp in p.experiments:
