@@ -204,20 +204,20 @@ class ExplorerState:
             self.model_normaliser = np.zeros(self.detectors.shape[0])
 
     def copy(self) -> "ExplorerState":
-        return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
-                             self.state_key, self.action, self.executions.copy(),
-                             self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
-                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors,
-                             self.model_normaliser.copy())
+        return self._with_q(self.q.copy())
 
     def next_state(self) -> "ExplorerState":
         """A copy for `explore_step` to change: the Q table's rows are shared until written
         (`QTable.update` and `_factored_update` replace a row before changing it)."""
-        return ExplorerState(QTable(self.q.actions, dict(self.q.values), self.q.initial),
-                             self.detectors.copy(), self.normaliser, self.step,
+        return self._with_q(QTable(self.q.actions, dict(self.q.values), self.q.initial))
+
+    def _with_q(self, q: QTable) -> "ExplorerState":
+        """A copy of everything but the Q table, which is `q`."""
+        return ExplorerState(q, self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
                              self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
-                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors)
+                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors,
+                             self.model_normaliser.copy())
 
     def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
         return _predicates(self.detectors, defined)
