@@ -286,9 +286,20 @@ class TableTop:
         return c - h, c + h
 
     def contains(self, xy: Sequence[float], radius: float) -> bool:
-        lo, hi = self.usable(radius)
-        p = np.asarray(xy, float)[:2]
-        return bool(np.all(p >= lo) and np.all(p <= hi))
+        try:
+            (x0, y0), (x1, y1) = _usable_bounds(self, float(radius))
+        except TypeError:  # fields given as lists: not hashable, so not cached
+            lo, hi = self.usable(radius)
+            (x0, y0), (x1, y1) = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        x, y = float(xy[0]), float(xy[1])
+        return x0 <= x <= x1 and y0 <= y <= y1
+
+
+@functools.lru_cache(maxsize=64)
+def _usable_bounds(top: TableTop, radius: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """`top.usable(radius)` as floats, made once per ball (every relocation draw is tested)."""
+    lo, hi = top.usable(radius)
+    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
 
 
 def ball_radius(obj: SceneObject) -> float:
