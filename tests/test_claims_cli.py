@@ -76,9 +76,9 @@ def test_robot_modes_keep_each_seeds_folder_and_read_its_trials(tmp_path, monkey
     real = dut.reproduce_mod.execute
     modes = []
 
-    def stand_in(prepared, mode, trials, jobs, out, show_progress=True):
+    def stand_in(prepared, mode, trials, jobs, out, show_progress=True, record=None, runner=None):
         modes.append((mode, prepared.spec.seed))
-        return real(prepared, "sampled", trials, jobs, out, False)
+        return real(prepared, "sampled", trials, jobs, out, False, runner=runner)
 
     monkeypatch.setattr(dut.reproduce_mod, "execute", stand_in)
     result = dut.run_claims(["novel-surprise"], [2, 3], "paper", 3, 60, out=tmp_path, show_progress=False)
@@ -89,3 +89,19 @@ def test_robot_modes_keep_each_seeds_folder_and_read_its_trials(tmp_path, monkey
     rows = json.loads((tmp_path / "claims.json").read_text())
     assert {r["mode"] for r in rows} == {"paper"} and all(r["seeds"] == 2 for r in rows)
     assert rows == json.loads(json.dumps(dut._finite(result["claims"])))
+
+
+def test_claims_trials_are_runner_tasks_kept_in_the_trial_store(tmp_path, monkeypatch):
+    """The sampled claims run submits plain-loop trials to the sweeps runner: with --out they land in
+    its trial store, and a rerun takes every trial from there (none recomputed) with the same claims."""
+    from dexter_drake.app import claims as dut
+    from dexter_drake.app import runner
+    from dexter_drake.app.trial_store import FOLDER
+
+    first = dut.run_claims(["table"], [0, 1], "sampled", 3, 30, out=tmp_path, show_progress=False)
+    assert len(list((tmp_path / FOLDER).glob("*.npz"))) == 2 * 3
+    ran = []
+    real = runner.run_task
+    monkeypatch.setattr(runner, "run_task", lambda *a, **k: ran.append(a) or real(*a, **k))
+    again = dut.run_claims(["table"], [0, 1], "sampled", 3, 30, out=tmp_path, show_progress=False)
+    assert ran == [] and again["claims"] == first["claims"]

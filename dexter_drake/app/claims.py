@@ -21,7 +21,6 @@ physics modes run `reproduce` per seed.
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing
 import re
 import sys
 import tempfile
@@ -32,11 +31,13 @@ import numpy as np
 
 from dexter_drake.app import reproduce as reproduce_mod
 from dexter_drake.app.run_config import EXPERIMENTS, Prepared, RunSpec, apply_overrides, check_mode, prepare
+from dexter_drake.app.runner import Runner, RunnerOptions
+from dexter_drake.app.trial_task import Task
 from dexter_drake.atomic_io import write_json
 from dexter_drake.claims import CLAIMS, Trials
 from dexter_drake.claims_stats import evaluate
 from dexter_drake.errors import ConfigError
-from dexter_drake.exploration_loop import QUIESCENCE_FIELDS, run_trial_plain
+from dexter_drake.exploration_loop import QUIESCENCE_FIELDS
 from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
 
 
@@ -56,20 +57,12 @@ def parse_seeds(text: str, option: str = "--seeds") -> list[int]:
     return sorted(seeds)
 
 
-def _plain_trial(task: tuple[RunSpec, int, int]) -> dict[str, np.ndarray]:
-    spec, seed, trial = task
-    return run_trial_plain(spec.scenario, spec.calibration, spec.config, spec.model_config, seed, trial,
-                           spec.actions)
-
-
-def sampled_results(spec: RunSpec, seeds: Sequence[int], trials: int, jobs: int = 1,
-                    pool=None) -> dict[int, list[dict[str, np.ndarray]]]:
-    """Every seed's trials of one experiment with the plain loop; {seed: [trial arrays]} in order."""
-    tasks = [(spec, s, t) for s in seeds for t in range(trials)]
-    if pool is not None:
-        flat = pool.map(_plain_trial, tasks, chunksize=max(1, len(tasks) // (4 * jobs)))
-    else:
-        flat = [_plain_trial(t) for t in tasks]
+def sampled_results(spec: RunSpec, seeds: Sequence[int], trials: int, runner: Runner,
+                    label: str = "trials") -> dict[int, list[dict[str, np.ndarray]]]:
+    """Every seed's trials of one experiment in the plain loop, as the runner's tasks (so
+    any executor, and the trial store, serve); {seed: [trial arrays]} in order."""
+    tasks = [Task("plain", dataclasses.replace(spec, seed=int(s)), t) for s in seeds for t in range(trials)]
+    flat = runner.run(tasks, label)
     return {s: flat[i * trials:(i + 1) * trials] for i, s in enumerate(seeds)}
 
 
@@ -124,8 +117,11 @@ def _load_trials(folder: Path, experiment: str) -> list[dict[str, np.ndarray]]:
 def run_claims(experiments: Sequence[str], seeds: Sequence[int], mode: str = "sampled", trials: int = 25,
                actions: int = 100, jobs: int = 1, out: Path | None = None,
                overrides: Mapping[str, str] | None = None, show_progress: bool = True,
-               command: str | None = None) -> dict:
+               command: str | None = None, options: RunnerOptions | None = None) -> dict:
     """Runs the experiments on every seed and judges every claim; writes `out` if given.
+
+    `options` says where the trials run (default: a local pool of `jobs` workers); with
+    `out`, finished trials are kept in its trial store, so a rerun resumes.
 
     Returns:
         {"claims": [claim objects], "run": {...}, "mechanism": {...}}.
@@ -143,13 +139,14 @@ def run_claims(experiments: Sequence[str], seeds: Sequence[int], mode: str = "sa
                               None, overrides) for name in experiments}
     runs: dict[str, list[Trials]] = {}
     mech: dict[str, dict] = {}
-    pool_ctx = (multiprocessing.get_context("spawn").Pool(jobs) if mode == "sampled" and jobs > 1 else None)
-    try:
+    if options is None:
+        options = RunnerOptions(jobs=jobs, quiet=not show_progress)
+    with Runner(options, out if mode == "sampled" else None) as runner:
         for name, p in prepared.items():
             if show_progress:
                 print(f"claims: {name}, {len(seeds)} seeds x {trials} trials ({mode})", file=sys.stderr)
             if mode == "sampled":
-                results = sampled_results(p.spec, seeds, trials, jobs, pool_ctx)
+                results = sampled_results(p.spec, seeds, trials, runner, f"{name:>15}")
                 mech[name] = mechanism(p.names, results, p.spec.config.epsilon_m)
             else:
                 results = {}
@@ -157,13 +154,11 @@ def run_claims(experiments: Sequence[str], seeds: Sequence[int], mode: str = "sa
                     ps = dataclasses.replace(p, spec=dataclasses.replace(p.spec, seed=int(s)))
                     with tempfile.TemporaryDirectory() as scratch:
                         folder = Path(out) / f"{mode}-seed{s}" if out is not None else Path(scratch)
-                        reproduce_mod.execute(ps, mode, trials, jobs, folder, show_progress)
+                        with Runner(options, folder) as robot_runner:
+                            reproduce_mod.execute(ps, mode, trials, jobs, folder, show_progress,
+                                                  runner=robot_runner)
                         results[s] = _load_trials(folder, name)
             runs[name] = _runs_of(p, results)
-    finally:
-        if pool_ctx is not None:
-            pool_ctx.close()
-            pool_ctx.join()
     rows = evaluate(CLAIMS, runs)
     for row in rows:
         row["mode"] = mode

@@ -2,7 +2,7 @@
 
     dexter-drake claims [--experiment table|three-objects|novel-surprise|all] [--seeds 0-19]
                         [--trials 25] [--actions 100] [--mode sampled|paper|physics]
-                        [--jobs N] [--out DIR] [--set FIELD=VALUE]
+                        [--jobs N] [--executor local|dask] [--out DIR] [--set FIELD=VALUE]
 
 Prints the claims table and, with --out, writes DIR/claims.json (see
 `dexter_drake.app.claims`).
@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import shlex
 from pathlib import Path
+
+from dexter_drake.app.runner import add_arguments, options_from_args
 
 EXPERIMENT_CHOICES = ("table", "three-objects", "novel-surprise", "all")
 
@@ -30,7 +32,8 @@ def _cmd_claims(args: argparse.Namespace) -> int:
                f"--actions {args.actions} --mode {args.mode}"
                + "".join(f" --set {shlex.quote(o)}" for o in args.overrides))
     result = run_claims(names, seeds, args.mode, args.trials, args.actions, args.jobs, args.out,
-                        _overrides(args.overrides), show_progress=not args.quiet, command=command)
+                        _overrides(args.overrides), show_progress=not args.quiet, command=command,
+                        options=options_from_args(args))
     print(table(result["claims"]))
     if args.out is not None:
         print(f"wrote {Path(args.out) / 'claims.json'}")
@@ -70,7 +73,6 @@ def register(subparsers) -> None:
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--mode", default="sampled", choices=("sampled", "paper", "physics"),
                    help="sampled (the plain loop, fast), paper or physics (the robot; slow)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--out", type=Path, default=None, help="folder for claims.json (default: print only)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an exploration field (an ablation row), repeatable")
@@ -78,5 +80,5 @@ def register(subparsers) -> None:
                    help="instead of one run: every reading of the mechanism (readings), or the declared "
                    "two-stage tuning of the reading, initial Q and the rate filter (tuning); sampled mode, "
                    "all experiments; writes DIR/ablation_<name>.json")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_arguments(p)
     p.set_defaults(func=_cmd_claims)

@@ -30,8 +30,9 @@ from typing import Any, Callable
 import numpy as np
 
 from dexter_drake.app.run_config import RunSpec
+from dexter_drake.exploration_loop import run_trial_plain
 
-KINDS = ("sampled", "physics")
+KINDS = ("sampled", "plain", "physics")
 
 #: The packages whose every file is part of the code version.
 _CODE_PACKAGES = ("dexter_drake.systems", "dexter_drake.diagrams", "dexter_drake.models")
@@ -45,7 +46,10 @@ class Task:
     """One trial to run.
 
     Attributes:
-        kind: "sampled" (the sampled world) or "physics" (the simulated robot).
+        kind: "sampled" (the sampled world's Drake Diagram), "plain" (the same trial in the
+            library's plain loop, equal to the Diagram step for step and several times
+            faster: tests/test_exploration_loop.py; it also records the quiescence events)
+            or "physics" (the simulated robot).
         spec: everything the trial needs.
         trial: the trial index (a key of every random stream, with the seed).
         record: a physics trial's Meshcat HTML replay goes here (does not change the result).
@@ -111,6 +115,8 @@ def run_task(task: Task, code: str | None = None, on_step: Callable[[int], None]
     report = _every(on_step, task.actions) if on_step else None
     if task.kind == "sampled":
         return _sampled(task, report)
+    if task.kind == "plain":
+        return _plain(task)
     return _physics(task, report)
 
 
@@ -134,6 +140,11 @@ def _sampled(task: Task, on_action) -> dict[str, np.ndarray]:
     r = run_trial(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions,
                   on_action=on_action)
     return _arrays(r)
+
+
+def _plain(task: Task) -> dict[str, np.ndarray]:
+    s = task.spec
+    return run_trial_plain(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions)
 
 
 def _arrays(r) -> dict[str, np.ndarray]:
