@@ -27,6 +27,7 @@ import numpy as np
 
 from dexter_drake.atomic_io import write_json
 from dexter_drake.errors import ConfigError, read_input_text
+from dexter_drake.state_layout import StateLayout
 
 #: How the "zero mean, unit variance" initialisation enters the estimate.
 #:   "pseudo":  the prior counts as `prior_weight` pseudo-observations with mean 0
@@ -288,3 +289,86 @@ def load_memory(path: str | Path) -> dict[str, GaussianAffordanceModel]:
         raise ConfigError(file, "models", "missing or not a mapping")
     return {name: GaussianAffordanceModel.from_json(m, file, f"models.{name}")
             for name, m in data["models"].items()}
+
+
+# ---------------------------------------------------------------------------
+# A model and its memory as numeric state (the AffordanceMemory's discrete state).
+
+def memory_layout(dim: int) -> StateLayout:
+    """Layout of a `MemoryState` whose model has `dim` features.
+
+    The model's sufficient statistics: count (n), magnitude (Sigma(M) now),
+    change_defined (0 before the first update), change (Sigma-dot of the last
+    update), data_mean (d), scatter (d, d, row-major; Welford). Then what the
+    memory saw last: outcome_id (-1: none), updated (0/1), defined (0/1),
+    predicted_defined (0/1), predicted_change, context_p_defined (0/1),
+    context_p. An undefined value is 0 with its flag 0: no NaN in the state.
+    The model's `ModelConfig` is a parameter of the system, not state.
+    """
+    return StateLayout("AffordanceMemory", (
+        ("count", ()), ("magnitude", ()), ("change_defined", ()), ("change", ()),
+        ("data_mean", (dim,)), ("scatter", (dim, dim)),
+        ("outcome_id", ()), ("updated", ()), ("defined", ()), ("predicted_defined", ()),
+        ("predicted_change", ()), ("context_p_defined", ()), ("context_p", ())))
+
+
+@dataclasses.dataclass
+class MemoryState:
+    """What an affordance memory knows: its model and what it saw last.
+
+    Attributes:
+        model: the Gaussian affordance model.
+        outcome_id: the last outcome request id processed (-1: none).
+        updated: whether that outcome updated the model.
+        defined: whether this action's features are defined now.
+        predicted_change: Sigma-dot the perceived context would cause (NaN: undefined).
+        context_p: p-value of the perceived context under the model (NaN: undefined).
+    """
+
+    model: GaussianAffordanceModel
+    outcome_id: int = -1
+    updated: bool = False
+    defined: bool = True
+    predicted_change: float = float("nan")
+    context_p: float = float("nan")
+
+
+def _optional(layout: StateLayout, v: np.ndarray, flag: str, block: str, value: float) -> None:
+    defined = math.isfinite(value)
+    layout.set(v, flag, float(defined))
+    layout.set(v, block, value if defined else 0.0)
+
+
+def memory_to_vector(memory: MemoryState) -> np.ndarray:
+    """`memory` in `memory_layout(memory.model.dim)`."""
+    m = memory.model
+    layout = memory_layout(m.dim)
+    v = layout.zeros()
+    layout.set(v, "count", m.count)
+    layout.set(v, "magnitude", m.magnitude)
+    _optional(layout, v, "change_defined", "change", m.change)
+    layout.set(v, "data_mean", m.data_mean)
+    layout.set(v, "scatter", m.scatter)
+    layout.set(v, "outcome_id", memory.outcome_id)
+    layout.set(v, "updated", float(memory.updated))
+    layout.set(v, "defined", float(memory.defined))
+    _optional(layout, v, "predicted_defined", "predicted_change", memory.predicted_change)
+    _optional(layout, v, "context_p_defined", "context_p", memory.context_p)
+    return v
+
+
+def memory_from_vector(vector, dim: int, config: ModelConfig) -> MemoryState:
+    """Inverse of `memory_to_vector`, with the model's `config` (the same numbers, bit for bit)."""
+    layout = memory_layout(dim)
+    v = layout.check(vector)
+
+    def optional(flag: str, block: str) -> float:
+        return layout.scalar(v, block) if layout.scalar(v, flag) > 0.5 else float("nan")
+
+    model = GaussianAffordanceModel(dim, config, int(layout.scalar(v, "count")),
+                                    np.array(layout.get(v, "data_mean")),
+                                    np.array(layout.get(v, "scatter")),
+                                    layout.scalar(v, "magnitude"), optional("change_defined", "change"))
+    return MemoryState(model, int(layout.scalar(v, "outcome_id")), layout.scalar(v, "updated") > 0.5,
+                       layout.scalar(v, "defined") > 0.5, optional("predicted_defined", "predicted_change"),
+                       optional("context_p_defined", "context_p"))

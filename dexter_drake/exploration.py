@@ -30,9 +30,10 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward
-from dexter_drake.predicate import (Predicate, QuiescenceConfig, initial_state, predicate_of,
-                                    quiescence_step, state_symbol)
-from dexter_drake.qlearning import QTable, epsilon_greedy
+from dexter_drake.predicate import (STATE_SIZE, Predicate, QuiescenceConfig, initial_state,
+                                    parse_state, predicate_of, quiescence_step, state_symbol)
+from dexter_drake.qlearning import QTable, epsilon_greedy, pack_qtable, qtable_blocks, unpack_qtable
+from dexter_drake.state_layout import StateLayout
 
 NOOP = "NOOP"
 
@@ -317,3 +318,91 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     record = StepRecord(step=state.step, action=a, success=updated, reward=reward, change=changes,
                         predicates=tuple(int(p) for p in preds), next_action=new.action)
     return new, record
+
+
+# ---------------------------------------------------------------------------
+# The program and its last step as numeric state (the ModelExplorer's
+# discrete state groups; layouts below, documented in docs/schemas.md).
+
+def program_layout(config: ExplorerConfig) -> StateLayout:
+    """Layout of an `ExplorerState` over n models and n + 1 actions (NOOP last).
+
+    Blocks: the Q table (`qlearning.qtable_blocks`: q_initial, q_row (4^n),
+    q (4^n, n + 1)); detectors (n, `predicate.STATE_SIZE`: each model's
+    quiescence-detector state, `predicate.py` layout); normaliser (the running
+    maximum of |raw Sigma-dot|, 0 before any); step; state_key (n predicate
+    values of the current state); action (pending, -1 before the first);
+    executions (n + 1); first_quiescence_execution, first_quiescence_step,
+    last_quiescence_execution (n each, -1: not yet).
+    """
+    n = len(config.actions)
+    return StateLayout("ExplorerProgram", qtable_blocks(n, n + 1) + (
+        ("detectors", (n, STATE_SIZE)), ("normaliser", ()), ("step", ()), ("state_key", (n,)),
+        ("action", ()), ("executions", (n + 1,)), ("first_quiescence_execution", (n,)),
+        ("first_quiescence_step", (n,)), ("last_quiescence_execution", (n,))))
+
+
+def program_to_vector(state: ExplorerState, config: ExplorerConfig) -> np.ndarray:
+    """`state` in `program_layout(config)`."""
+    layout = program_layout(config)
+    n = len(config.actions)
+    v = layout.zeros()
+    pack_qtable(layout, v, state.q, n)
+    layout.set(v, "detectors", state.detectors)
+    layout.set(v, "normaliser", state.normaliser)
+    layout.set(v, "step", state.step)
+    layout.set(v, "state_key", [float(p) for p in parse_state(state.state_key)])
+    layout.set(v, "action", state.action)
+    for block in ("executions", "first_quiescence_execution", "first_quiescence_step",
+                  "last_quiescence_execution"):
+        layout.set(v, block, getattr(state, block))
+    return v
+
+
+def program_from_vector(vector, config: ExplorerConfig) -> ExplorerState:
+    """Inverse of `program_to_vector`: the same numbers, bit for bit."""
+    layout = program_layout(config)
+    v = layout.check(vector)
+    n = len(config.actions)
+    ints = {block: layout.get(v, block).astype(np.int64) for block in (
+        "executions", "first_quiescence_execution", "first_quiescence_step", "last_quiescence_execution")}
+    return ExplorerState(q=unpack_qtable(layout, v, config.action_names, n),
+                         detectors=np.array(layout.get(v, "detectors")),
+                         normaliser=layout.scalar(v, "normaliser"), step=int(layout.scalar(v, "step")),
+                         state_key=state_symbol(layout.get(v, "state_key")),
+                         action=int(layout.scalar(v, "action")), **ints)
+
+
+def record_layout(n_models: int) -> StateLayout:
+    """Layout of the last `StepRecord`: has_record (0: no step yet), step, action,
+    success (0/1), reward, change (n), predicates (n), next_action."""
+    return StateLayout("ExplorerStep", (
+        ("has_record", ()), ("step", ()), ("action", ()), ("success", ()), ("reward", ()),
+        ("change", (n_models,)), ("predicates", (n_models,)), ("next_action", ())))
+
+
+def record_to_vector(record: StepRecord | None, n_models: int) -> np.ndarray:
+    """`record` in `record_layout(n_models)` (all zeros for None)."""
+    layout = record_layout(n_models)
+    v = layout.zeros()
+    if record is None:
+        return v
+    for block, value in (("has_record", 1.0), ("step", record.step), ("action", record.action),
+                         ("success", float(record.success)), ("reward", record.reward),
+                         ("change", record.change), ("predicates", record.predicates),
+                         ("next_action", record.next_action)):
+        layout.set(v, block, value)
+    return v
+
+
+def record_from_vector(vector, n_models: int) -> StepRecord | None:
+    """Inverse of `record_to_vector`."""
+    layout = record_layout(n_models)
+    v = layout.check(vector)
+    if layout.scalar(v, "has_record") < 0.5:
+        return None
+    return StepRecord(step=int(layout.scalar(v, "step")), action=int(layout.scalar(v, "action")),
+                      success=layout.scalar(v, "success") > 0.5, reward=layout.scalar(v, "reward"),
+                      change=np.array(layout.get(v, "change")),
+                      predicates=tuple(int(p) for p in layout.get(v, "predicates")),
+                      next_action=int(layout.scalar(v, "next_action")))

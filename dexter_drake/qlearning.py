@@ -19,6 +19,8 @@ from typing import Sequence
 
 import numpy as np
 
+from dexter_drake.state_layout import StateLayout, pack_rows, row_blocks, unpack_rows
+
 
 def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose)."""
@@ -97,3 +99,62 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
     best = q[candidates].max()
     ties = candidates[q[candidates] == best]
     return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+
+
+# ---------------------------------------------------------------------------
+# A Q table as numeric state (Drake discrete state of the learners).
+#
+# The states of an MDP over n predicates are the 4^n strings over "X-01"; state
+# index = the string read as a base-4 number, first predicate most significant,
+# digits X=0, "-"=1, 0=2, 1=3 (so indices sort like the keys). A table is the
+# blocks `<block>_initial` (scalar: the value of an unvisited entry),
+# `<block>_row` (4^n presence flags: the state has a row, as `QTable.values`
+# has a key) and `<block>` (4^n x actions, row-major; absent rows are 0).
+
+_DIGITS = {"X": 0, "-": 1, "0": 2, "1": 3}
+_SYMBOLS = "X-01"
+
+
+def state_count(n_predicates: int) -> int:
+    """Number of predicate states over `n_predicates` predicates (4^n)."""
+    return 4 ** int(n_predicates)
+
+
+def state_index(key: str) -> int:
+    """Index of a state key such as "0X-" in the numeric layout; KeyError on a bad symbol."""
+    index = 0
+    for s in key:
+        index = 4 * index + _DIGITS[s]
+    return index
+
+
+def state_of_index(index: int, n_predicates: int) -> str:
+    """Inverse of `state_index` for states of `n_predicates` predicates."""
+    symbols = []
+    for _ in range(n_predicates):
+        index, digit = divmod(int(index), 4)
+        symbols.append(_SYMBOLS[digit])
+    return "".join(reversed(symbols))
+
+
+def qtable_blocks(n_predicates: int, n_actions: int, block: str = "q") -> tuple:
+    """The layout blocks of a Q table over `n_predicates` predicates and `n_actions` actions."""
+    return ((f"{block}_initial", ()),) + row_blocks(block, state_count(n_predicates), n_actions)
+
+
+def pack_qtable(layout: StateLayout, vector: np.ndarray, table: QTable, n_predicates: int, block: str = "q") -> None:
+    """Writes `table` into its blocks of `vector` (in place); KeyError on a state of another size."""
+    layout.set(vector, f"{block}_initial", table.initial)
+    rows = {}
+    for key, row in table.values.items():
+        if len(key) != n_predicates:
+            raise KeyError(f"state {key!r} is not a state of {n_predicates} predicates")
+        rows[state_index(key)] = row
+    pack_rows(layout, vector, block, rows)
+
+
+def unpack_qtable(layout: StateLayout, vector, actions: Sequence[str], n_predicates: int, block: str = "q") -> QTable:
+    """The QTable held in its blocks of `vector` (rows in state-index order)."""
+    values = {state_of_index(i, n_predicates): row
+              for i, row in unpack_rows(layout, vector, block).items()}
+    return QTable(tuple(actions), values, layout.scalar(vector, f"{block}_initial"))

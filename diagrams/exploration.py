@@ -213,11 +213,10 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     for i, name in enumerate(config.actions):
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
             model_config, feature_scale=scales.model_scale(i)))
-        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period))
+        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(i, model, period))
         builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
-        builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
+        builder.Connect(explorer.GetOutputPort(f"quiescence_{i}"), memory.GetInputPort("quiescence"))
         memories.append(memory)
     builder.Connect(world.GetOutputPort("action_outcome"), explorer.GetInputPort("action_outcome"))
     builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))

@@ -2,7 +2,7 @@
 
     world.action_outcome --> memory_i.action_outcome, explorer.action_outcome
     memory_i.report ------> explorer.model_report_i
-    explorer.normaliser --> memory_i.change_scale
+    explorer.quiescence_i --> memory_i.quiescence
     explorer.action_request --> world.action_request
 
 Every learner lives in the Diagram's Context; `run_trial` advances a Drake
@@ -65,11 +65,10 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         else:
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
-        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period))
+        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(i, model, period))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
-        builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
+        builder.Connect(explorer.GetOutputPort(f"quiescence_{i}"), memory.GetInputPort("quiescence"))
         memories.append(memory)
     builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))
     builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))

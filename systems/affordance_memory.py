@@ -1,26 +1,35 @@
 """Affordance memory as a Drake LeafSystem: one Gaussian model M(a) per system.
 
-The model lives in abstract state and changes only in a periodic unrestricted
+The model's sufficient statistics (count, mean, scatter, magnitude, change) and
+what the memory saw last are numeric discrete state, laid out by
+`dexter_drake.affordance.memory_layout`, and change only in a periodic discrete
 update event that fires after the world's poll (see the port contract in
 `dexter_drake.systems.explorer`): when `action_outcome` carries a request id it
 has not seen, and the outcome is of this memory's action and earned MMI
 reward, the features are folded into the model (a failure changes nothing).
 Whatever the action, it also evaluates the change that folding in the
 currently perceived context would cause (the "surprise" check,
-docs/interpretation.md).
+docs/interpretation.md). The `memory_state` output port is that vector, so a
+`VectorLogSink` records the learning and a copied Context replays it.
+
+The `predicate` output is p(Sigma-dot) of Eq. 3 as the exploration program
+tests it: the one quiescence detector (normalised, filtered, with its hold)
+lives in the program (`dexter_drake.exploration.explore_step`), which exposes
+it per model (`ModelExplorer` output `quiescence_<i>`); the memory reads it on
+its `quiescence` input rather than testing its raw change a second way.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from dexter_drake.affordance import GaussianAffordanceModel
-from dexter_drake.predicate import Predicate
+from dexter_drake.affordance import (GaussianAffordanceModel, MemoryState, memory_from_vector,
+                                     memory_layout, memory_to_vector)
+from dexter_drake.predicate import STATE_SIZE, Predicate, predicate_of
 from dexter_drake.sampled_world import Outcome
 from dexter_drake.systems.sampled_world import MEMORY_OFFSET
 
@@ -30,86 +39,79 @@ from dexter_drake.systems.sampled_world import MEMORY_OFFSET
 REPORT_SIZE = 8
 
 
-@dataclasses.dataclass
-class MemoryState:
-    """Abstract state of an AffordanceMemory.
-
-    Attributes:
-        model: the Gaussian affordance model.
-        outcome_id: the last outcome request id processed (-1: none).
-        updated: whether that outcome updated the model.
-        defined: whether this action's features are defined now.
-        predicted_change: Sigma-dot the perceived context would cause (NaN: undefined).
-        context_p: p-value of the perceived context under the model (NaN: undefined).
-    """
-
-    model: GaussianAffordanceModel
-    outcome_id: int = -1
-    updated: bool = False
-    defined: bool = True
-    predicted_change: float = float("nan")
-    context_p: float = float("nan")
-
-    def __deepcopy__(self, memo) -> "MemoryState":
-        return MemoryState(self.model.copy(), self.outcome_id, self.updated, self.defined,
-                           self.predicted_change, self.context_p)
-
-
 class AffordanceMemory(LeafSystem):
     """M(a_i) = Pr(f | r_mmi, a_i), learned from the world's outcomes.
 
     Args:
         action: index of this memory's action.
         model: the initial model (zero mean, unit variance; or one loaded
-            from a saved memory).
-        epsilon_m: quiescence threshold for the `predicate` output.
-        min_samples: samples needed before the predicate can be 1.
+            from a saved memory); its `ModelConfig` is a parameter.
         period: the poll period, s (one action period).
 
     Ports:
         action_outcome (input, abstract Outcome).
-        change_scale (input, 1, optional): what the change is divided by for
-            the predicate (the explorer's `normaliser`); unconnected: 1.
+        quiescence (input, `predicate.STATE_SIZE`, optional): the program's
+            quiescence-detector state for this model (`ModelExplorer` output
+            `quiescence_<i>`); unconnected, no program tests the model and
+            the predicate is X.
         mean (output, d), covariance (output, d*d, row-major),
         variance_magnitude (output, 1), variance_change (output, 1; 0 before
-        any update), predicate (output, 1: X=-2, "-"=-1, 0, 1),
+        any update), predicate (output, 1: X=-2, "-"=-1, 0, 1: the
+        detector's predicate, "-" while the features are undefined now),
         report (output, 8: [outcome_id, count, updated (0/1), change,
         predicted_defined (0/1), predicted_change, context_p_defined (0/1),
         context_p]; no NaN leaves the system: an undefined value is 0 with
-        its flag 0).
+        its flag 0), memory_state (output: the discrete state,
+        `affordance.memory_layout(d)`).
     """
 
-    def __init__(self, action: int, model: GaussianAffordanceModel, epsilon_m: float = 0.1,
-                 min_samples: int = 2, period: float = 1.0):
+    def __init__(self, action: int, model: GaussianAffordanceModel, period: float = 1.0):
         super().__init__()
         self._action = int(action)
-        self._epsilon_m = float(epsilon_m)
-        self._min_samples = int(min_samples)
+        self._dim, self._config = model.dim, model.config
+        self.layout = memory_layout(model.dim)
         d = model.dim
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
             Outcome(-1, -1, False, (), ())))
-        self._scale = self.DeclareVectorInputPort("change_scale", BasicVector(1))
-        self._state = self.DeclareAbstractState(AbstractValue.Make(MemoryState(model.copy())))
-        self.DeclareVectorOutputPort("mean", d, self._calc_mean)
-        self.DeclareVectorOutputPort("covariance", d * d, self._calc_covariance)
-        self.DeclareVectorOutputPort("variance_magnitude", 1, self._calc_magnitude)
-        self.DeclareVectorOutputPort("variance_change", 1, self._calc_change)
-        self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate)
+        self._quiescence = self.DeclareVectorInputPort("quiescence", BasicVector(STATE_SIZE))
+        self._state = self.DeclareDiscreteState(memory_to_vector(MemoryState(model.copy())))
+        ticket = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("mean", d, self._calc_mean, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("covariance", d * d, self._calc_covariance,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("variance_magnitude", 1, self._calc_magnitude,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("variance_change", 1, self._calc_change,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate,
+                                     prerequisites_of_calc={self.xd_ticket(),
+                                                            self._quiescence.ticket()})
         self.DeclareVectorOutputPort("report", REPORT_SIZE, self._calc_report,
-                                     prerequisites_of_calc={self.abstract_state_ticket(self._state)})
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
-                                                    update=self._learn)
+                                     prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("memory_state", self._state)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
+                                                update=self._learn)
 
     def memory(self, context) -> MemoryState:
-        """The memory held in `context` (read-only use)."""
-        return context.get_abstract_state(self._state).get_value()
+        """The memory held in `context` (a copy, unpacked from the discrete state)."""
+        return memory_from_vector(context.get_discrete_state(self._state).get_value(), self._dim,
+                                  self._config)
 
-    def _learn(self, context, state):
+    def set_memory(self, context, memory: MemoryState) -> None:
+        """Writes `memory` into `context` (e.g. a loaded model into a fresh context)."""
+        if memory.model.dim != self._dim or memory.model.config != self._config:
+            raise ValueError("the memory's model has another dimension or configuration")
+        context.SetDiscreteState(self._state, memory_to_vector(memory))
+
+    def _value(self, context, block: str) -> float:
+        return self.layout.scalar(context.get_discrete_state(self._state).get_value(), block)
+
+    def _learn(self, context, discrete_state):
         outcome: Outcome = self._outcome.Eval(context)
-        old = self.memory(context)
-        if outcome.request_id <= old.outcome_id:
+        if outcome.request_id <= int(self._value(context, "outcome_id")):
             return EventStatus.DidNothing()
-        new = MemoryState(old.model.copy(), outcome.request_id)
+        old = self.memory(context)
+        new = MemoryState(old.model, outcome.request_id)
         new.defined = bool(outcome.defined[self._action]) if len(outcome.defined) > self._action else True
         if outcome.action == self._action and outcome.success:
             f = np.asarray(outcome.features, float)
@@ -117,10 +119,10 @@ class AffordanceMemory(LeafSystem):
                 new.model.update(f)
                 new.updated = True
         if len(outcome.context) > self._action:
-            context = outcome.context[self._action, :new.model.dim]
-            new.predicted_change = new.model.predicted_change(context)
-            new.context_p = new.model.context_p_value(context)
-        state.get_mutable_abstract_state(self._state).set_value(new)
+            perceived = outcome.context[self._action, :new.model.dim]
+            new.predicted_change = new.model.predicted_change(perceived)
+            new.context_p = new.model.context_p_value(perceived)
+        discrete_state.set_value(self._state, memory_to_vector(new))
         return EventStatus.Succeeded()
 
     def _calc_mean(self, context, output):
@@ -130,34 +132,26 @@ class AffordanceMemory(LeafSystem):
         output.SetFromVector(self.memory(context).model.covariance().reshape(-1))
 
     def _calc_magnitude(self, context, output):
-        output.SetAtIndex(0, self.memory(context).model.magnitude)
+        output.SetAtIndex(0, self._value(context, "magnitude"))
 
     def _calc_change(self, context, output):
-        c = self.memory(context).model.change
-        output.SetAtIndex(0, c if math.isfinite(c) else 0.0)
+        defined = self._value(context, "change_defined") > 0.5
+        output.SetAtIndex(0, self._value(context, "change") if defined else 0.0)
 
     def _calc_predicate(self, context, output):
-        m = self.memory(context)
-        if m.model.count == 0:
+        if not self._quiescence.HasValue(context):
             p = Predicate.UNKNOWN
-        elif not m.defined:
+        elif self._value(context, "defined") < 0.5:
             p = Predicate.UNDEFINED
-        elif m.model.count < self._min_samples or not math.isfinite(m.model.change):
-            p = Predicate.TRANSIENT
         else:
-            scale = 1.0
-            if self._scale.HasValue(context):
-                s = float(self._scale.Eval(context)[0])
-                scale = s if math.isfinite(s) and s > 0.0 else 1.0
-            p = Predicate.QUIESCENT if abs(m.model.change) / scale <= self._epsilon_m else Predicate.TRANSIENT
+            p = predicate_of(np.asarray(self._quiescence.Eval(context), dtype=float))
         output.SetAtIndex(0, float(p))
 
     def _calc_report(self, context, output):
-        m = self.memory(context)
-        updated = m.updated and math.isfinite(m.model.change)
-        predicted = math.isfinite(m.predicted_change)
-        p = math.isfinite(m.context_p)
-        output.SetFromVector([m.outcome_id, m.model.count, float(updated),
-                              m.model.change if updated else 0.0, float(predicted),
-                              m.predicted_change if predicted else 0.0, float(p),
-                              m.context_p if p else 0.0])
+        v = context.get_discrete_state(self._state).get_value()
+        L = self.layout
+        updated = L.scalar(v, "updated") > 0.5 and L.scalar(v, "change_defined") > 0.5
+        output.SetFromVector([L.scalar(v, "outcome_id"), L.scalar(v, "count"), float(updated),
+                              L.scalar(v, "change") if updated else 0.0,
+                              L.scalar(v, "predicted_defined"), L.scalar(v, "predicted_change"),
+                              L.scalar(v, "context_p_defined"), L.scalar(v, "context_p")])

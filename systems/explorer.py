@@ -20,16 +20,21 @@ amount of simulated time works unchanged:
   last outcome id it processed, its sample count, whether that outcome updated
   it and the change in variance, the change the perceived context would
   cause, and the context's p-value under the model (for "surprise").
-* explorer output ``normaliser`` (vector 1) may feed each memory's
-  ``change_scale`` input, so a memory's own ``predicate`` output agrees with
-  the explorer's normalised test.
+* explorer output ``quiescence_<i>`` (vector `predicate.STATE_SIZE`) feeds
+  memory i's ``quiescence`` input: the one quiescence detector of model i
+  (normalised, filtered, held) lives in the program, and the memory's
+  ``predicate`` output reads it.
 
 The explorer polls every ``period`` seconds (offset after the memories'): when
 the outcome of its pending request has arrived and every memory reports having
 processed it, it runs `dexter_drake.exploration.explore_step` (reward, Q
-update, predicates, next action) in an unrestricted update event and issues the
-next request. The program state (Q table, detectors, normaliser) is abstract
-state, so a Context is the whole truth and a trial reproduces bit for bit.
+update, predicates, next action) in a periodic discrete update event and
+issues the next request. The program (Q table, detectors, normaliser, counts)
+and its last step are numeric discrete state, laid out by
+`dexter_drake.exploration.program_layout` and `record_layout` and exposed on
+the state output ports ``program_state`` and ``step_state``; the random draws
+come from rng_stream(seed, trial, step, ...), so no generator state exists. A
+Context is the whole truth: a copy of it replays the rest of a trial bit for bit.
 """
 
 from __future__ import annotations
@@ -39,8 +44,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState, StepRecord,
-                                      explore_step, first_action)
+                                      explore_step, first_action, program_from_vector,
+                                      program_layout, program_to_vector, record_from_vector,
+                                      record_layout, record_to_vector)
 from dexter_drake.intrinsic_reward import make_reward
+from dexter_drake.predicate import STATE_SIZE
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Outcome
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
@@ -49,19 +57,6 @@ from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEX
                                                     REPORT_PREDICTED_DEFINED, REPORT_SIZE,
                                                     REPORT_UPDATED)
 from dexter_drake.systems.sampled_world import EXPLORER_OFFSET
-
-
-class _ProgramState:
-    """Abstract state of the explorer: the program and the last step's record."""
-
-    __slots__ = ("program", "record")
-
-    def __init__(self, program: ExplorerState, record: StepRecord | None):
-        self.program = program
-        self.record = record
-
-    def __deepcopy__(self, memo) -> "_ProgramState":
-        return _ProgramState(self.program.copy(), self.record)  # records are immutable
 
 
 class ModelExplorer(LeafSystem):
@@ -79,7 +74,11 @@ class ModelExplorer(LeafSystem):
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
         normaliser (output, 1): the running maximum |Sigma-dot| (1 before any).
+        quiescence_<i> (outputs, `predicate.STATE_SIZE` each): model i's
+            quiescence-detector state (for memory i's `predicate`).
         step_record (output, abstract StepRecord or None): the last step.
+        program_state, step_state (state outputs): the discrete state groups,
+            `exploration.program_layout(config)` and `record_layout(n)`.
     """
 
     def __init__(self, config: ExplorerConfig, seed: int, trial: int, period: float = 1.0):
@@ -93,19 +92,28 @@ class ModelExplorer(LeafSystem):
         self._reports = [self.DeclareVectorInputPort(f"model_report_{i}", BasicVector(REPORT_SIZE))
                          for i in range(n)]
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
-        self._state = self.DeclareAbstractState(AbstractValue.Make(_ProgramState(initial, None)))
-        ticket = {self.abstract_state_ticket(self._state)}
+        self.program_layout, self.record_layout = program_layout(config), record_layout(n)
+        self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
+        self._record = self.DeclareDiscreteState(record_to_vector(None, n))
+        program, record = {self.discrete_state_ticket(self._program)}, \
+            {self.discrete_state_ticket(self._record)}
         self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
-                                     prerequisites_of_calc=ticket)
+                                     prerequisites_of_calc=program)
         self.DeclareVectorOutputPort("predicates", n, self._calc_predicates,
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=ticket)
+                                     prerequisites_of_calc=record)
+        self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=record)
         self.DeclareVectorOutputPort("normaliser", 1, self._calc_normaliser,
-                                     prerequisites_of_calc=ticket)
+                                     prerequisites_of_calc=program)
+        for i in range(n):
+            self.DeclareVectorOutputPort(f"quiescence_{i}", STATE_SIZE,
+                                         lambda context, output, i=i: self._calc_quiescence(
+                                             context, output, i), prerequisites_of_calc=program)
         self.DeclareAbstractOutputPort("step_record", lambda: AbstractValue.Make(None),
-                                       self._calc_step_record, prerequisites_of_calc=ticket)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
-                                                    update=self._decide)
+                                       self._calc_step_record, prerequisites_of_calc=record)
+        self.DeclareStateOutputPort("program_state", self._program)
+        self.DeclareStateOutputPort("step_state", self._record)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+                                                update=self._decide)
 
     @property
     def config(self) -> ExplorerConfig:
@@ -115,20 +123,28 @@ class ModelExplorer(LeafSystem):
         return self._reports[i]
 
     def program(self, context) -> ExplorerState:
-        """The program state held in `context` (read-only use)."""
-        return context.get_abstract_state(self._state).get_value().program
+        """The program state held in `context` (a copy, unpacked from the discrete state)."""
+        return program_from_vector(self._vector(context, self._program), self._config)
 
     def record(self, context) -> StepRecord | None:
-        return context.get_abstract_state(self._state).get_value().record
+        """The last step held in `context` (None before the first)."""
+        return record_from_vector(self._vector(context, self._record), len(self._config.actions))
 
-    def _decide(self, context, state):
-        program = self.program(context)
+    @staticmethod
+    def _vector(context, group) -> np.ndarray:
+        return context.get_discrete_state(group).get_value()
+
+    def _decide(self, context, discrete_state):
+        L = self.program_layout
+        v = self._vector(context, self._program)
+        step = int(L.scalar(v, "step"))
         outcome: Outcome = self._outcome.Eval(context)
-        if outcome.request_id != program.step:
+        if outcome.request_id != step:
             return EventStatus.DidNothing()  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
-        if any(int(r[REPORT_OUTCOME_ID]) != program.step for r in reports):
+        if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
+        program = program_from_vector(v, self._config)
         a = program.action
         success, raw, count = False, float("nan"), 0
         if a < len(reports):
@@ -145,31 +161,37 @@ class ModelExplorer(LeafSystem):
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
                                    context_p=context_p, reward_fn=self._reward)
-        state.get_mutable_abstract_state(self._state).set_value(_ProgramState(new, record))
+        discrete_state.set_value(self._program, program_to_vector(new, self._config))
+        discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
         return EventStatus.Succeeded()
 
     def _calc_action_request(self, context, output):
-        p = self.program(context)
-        output.SetFromVector([p.step, p.action])
+        v = self._vector(context, self._program)
+        output.SetFromVector([self.program_layout.scalar(v, "step"),
+                              self.program_layout.scalar(v, "action")])
 
     def _calc_predicates(self, context, output):
-        rec = self.record(context)
-        if rec is None:
+        v = self._vector(context, self._record)
+        if self.record_layout.scalar(v, "has_record") < 0.5:
             output.SetFromVector(np.full(len(self._config.actions), -2.0))
         else:
-            output.SetFromVector(np.asarray(rec.predicates, float))
+            output.SetFromVector(self.record_layout.get(v, "predicates"))
 
     def _calc_reward(self, context, output):
-        rec = self.record(context)
-        output.SetAtIndex(0, 0.0 if rec is None else rec.reward)
+        v = self._vector(context, self._record)
+        has = self.record_layout.scalar(v, "has_record") > 0.5
+        output.SetAtIndex(0, self.record_layout.scalar(v, "reward") if has else 0.0)
 
     def _calc_normaliser(self, context, output):
         if self._config.quiescence_on == "raw" or self._config.normalisation == "none":
-            output.SetAtIndex(0, 1.0)  # the memories' predicates test the raw change
+            output.SetAtIndex(0, 1.0)  # the program tests the raw change
             return
-        z = self.program(context).normaliser
+        z = self.program_layout.scalar(self._vector(context, self._program), "normaliser")
         output.SetAtIndex(0, z if z > 0.0 else 1.0)
+
+    def _calc_quiescence(self, context, output, i: int):
+        output.SetFromVector(self.program_layout.get(self._vector(context, self._program),
+                                                     "detectors")[i])
 
     def _calc_step_record(self, context, output):
         output.set_value(self.record(context))
-

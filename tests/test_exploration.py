@@ -164,5 +164,5 @@ def test_diagram_graph_shows_the_port_contract():
     scenario, cal, config, model_config = _small_problem()
     dut = build_sampled_exploration(scenario, cal, config, model_config, 0, 0).diagram
     text = dut.GetGraphvizString()
-    for port in ("action_request", "action_outcome", "report", "normaliser", "change_scale"):
+    for port in ("action_request", "action_outcome", "report", "quiescence_0", "quiescence"):
         assert port in text
