@@ -47,9 +47,12 @@ from typing import Iterable, Protocol, Sequence
 import numpy as np
 
 from dexter_drake.mmi import mmi_reward
-from dexter_drake.predicate import Predicate
-from dexter_drake.qlearning import QTable, epsilon_greedy, rng_stream
-from dexter_drake.schema import Outcome, SchemaSpec, check_state_key, schema_predicate
+from dexter_drake.predicate import Predicate, state_symbol
+from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, qtable_blocks, rng_stream,
+                                    state_count, state_index, state_of_index, unpack_qtable)
+from dexter_drake.schema import (OUTCOME_CODES, Outcome, SchemaSpec, check_state_key,
+                                 outcome_from_code, schema_predicate)
+from dexter_drake.state_layout import StateLayout, pack_rows, row_blocks, unpack_rows
 
 #: rng_stream purposes.
 PURPOSE_ACTION = 1
@@ -647,3 +650,119 @@ def reference_learner(spec: SchemaSpec) -> Learner:
         learner.q.values[state] = row
         learner.visits[state] = np.ones(len(spec.actions))
     return learner
+
+
+# ---------------------------------------------------------------------------
+# The learner and the execution as numeric state (the SchemaPolicy's discrete
+# state groups). Predicate states are indexed as in `qlearning.state_index`.
+
+def learner_layout(spec: SchemaSpec) -> StateLayout:
+    """Layout of a `Learner` of `spec`: the Q table (`qlearning.qtable_blocks`:
+    q_initial, q_row (4^n), q (4^n, actions)) and the visit counts (visits_row
+    (4^n), visits (4^n, actions)), n the schema's components."""
+    n, m = len(spec.components), len(spec.actions)
+    return StateLayout(f"{spec.name}Learner",
+                       qtable_blocks(n, m) + row_blocks("visits", state_count(n), m))
+
+
+def learner_to_vector(learner: Learner, spec: SchemaSpec) -> np.ndarray:
+    """`learner` in `learner_layout(spec)`; KeyError on a state that is not one of spec's."""
+    layout = learner_layout(spec)
+    n = len(spec.components)
+    v = layout.zeros()
+    pack_qtable(layout, v, learner.q, n)
+    visits = {}
+    for key, row in learner.visits.items():
+        check_state_key(key, n)
+        visits[state_index(key)] = row
+    pack_rows(layout, v, "visits", visits)
+    return v
+
+
+def learner_from_vector(vector, spec: SchemaSpec) -> Learner:
+    """Inverse of `learner_to_vector` (the same numbers, bit for bit)."""
+    layout = learner_layout(spec)
+    v = layout.check(vector)
+    n = len(spec.components)
+    visits = {state_of_index(i, n): row for i, row in unpack_rows(layout, v, "visits").items()}
+    return Learner(unpack_qtable(layout, v, spec.action_names, n), visits)
+
+
+def _transition_blocks(n: int) -> tuple:
+    return (("last_defined", ()), ("last_episode", ()), ("last_decision", ()), ("last_state", (n,)),
+            ("last_action", ()), ("last_next_state", (n,)), ("last_reward", ()), ("last_duration", ()),
+            ("last_outcome", ()))
+
+
+def run_layout(spec: SchemaSpec) -> StateLayout:
+    """Layout of a `RunState` of `spec` without its `history` (a variable-length log).
+
+    Blocks: episode, running (0/1), outcome (`schema.OUTCOME_CODES`, 0: none),
+    decision, key_defined (0: no decision yet), key (n predicate values),
+    action, decided_at, started_at, ended_at (s), mmi_reward, stimulus_seen
+    (0/1), invocation, lost_defined (0/1), lost_since (s), commands (n), and
+    the last decision step: last_defined, last_episode, last_decision,
+    last_state (n), last_action, last_next_state (n), last_reward,
+    last_duration (s), last_outcome (code).
+    """
+    n = len(spec.components)
+    return StateLayout(f"{spec.name}Execution", (
+        ("episode", ()), ("running", ()), ("outcome", ()), ("decision", ()), ("key_defined", ()),
+        ("key", (n,)), ("action", ()), ("decided_at", ()), ("started_at", ()), ("ended_at", ()),
+        ("mmi_reward", ()), ("stimulus_seen", ()), ("invocation", ()), ("lost_defined", ()),
+        ("lost_since", ()), ("commands", (n,))) + _transition_blocks(n))
+
+
+def _key_values(key: str) -> list[float]:
+    return [float(Predicate.from_symbol(s)) for s in key]
+
+
+def run_to_vector(run: RunState, spec: SchemaSpec) -> np.ndarray:
+    """`run` in `run_layout(spec)` (its history is left out)."""
+    layout = run_layout(spec)
+    n = len(spec.components)
+    v = layout.zeros()
+    for block in ("episode", "decision", "action", "decided_at", "started_at", "ended_at",
+                  "mmi_reward", "invocation"):
+        layout.set(v, block, getattr(run, block))
+    layout.set(v, "running", float(run.running))
+    layout.set(v, "outcome", OUTCOME_CODES[run.outcome])
+    layout.set(v, "stimulus_seen", float(run.stimulus_seen))
+    if run.key:
+        layout.set(v, "key_defined", 1.0)
+        layout.set(v, "key", _key_values(check_state_key(run.key, n)))
+    if run.lost_since is not None:
+        layout.set(v, "lost_defined", 1.0)
+        layout.set(v, "lost_since", run.lost_since)
+    layout.set(v, "commands", run.commands if len(run.commands) == n else np.zeros(n))
+    step = run.last
+    if step is not None:
+        for block, value in (("last_defined", 1.0), ("last_episode", step.episode),
+                             ("last_decision", step.decision), ("last_state", _key_values(step.state)),
+                             ("last_action", step.action), ("last_next_state", _key_values(step.next_state)),
+                             ("last_reward", step.reward), ("last_duration", step.duration),
+                             ("last_outcome", OUTCOME_CODES[step.outcome])):
+            layout.set(v, block, value)
+    return v
+
+
+def run_from_vector(vector, spec: SchemaSpec, history: tuple[Transition, ...] = ()) -> RunState:
+    """Inverse of `run_to_vector`, with the execution's `history` given apart."""
+    layout = run_layout(spec)
+    v = layout.check(vector)
+    s = (lambda block: layout.scalar(v, block))
+    last = None
+    if s("last_defined") > 0.5:
+        last = Transition(int(s("last_episode")), int(s("last_decision")),
+                          state_symbol(layout.get(v, "last_state")), int(s("last_action")),
+                          state_symbol(layout.get(v, "last_next_state")), s("last_reward"),
+                          s("last_duration"), outcome_from_code(s("last_outcome")))
+    return RunState(episode=int(s("episode")), running=s("running") > 0.5,
+                    outcome=outcome_from_code(s("outcome")), decision=int(s("decision")),
+                    key=state_symbol(layout.get(v, "key")) if s("key_defined") > 0.5 else "",
+                    action=int(s("action")), decided_at=s("decided_at"), started_at=s("started_at"),
+                    ended_at=s("ended_at"), mmi_reward=s("mmi_reward"),
+                    stimulus_seen=s("stimulus_seen") > 0.5, invocation=int(s("invocation")),
+                    lost_since=s("lost_since") if s("lost_defined") > 0.5 else None,
+                    commands=tuple(float(c) for c in layout.get(v, "commands")), last=last,
+                    history=tuple(history))

@@ -9,9 +9,16 @@ component is a SEARCHTRACK SchemaPolicy whose `run` input is REACHTOUCH's
 command for it and whose `predicate` output is REACHTOUCH's p_st.
 
 The decisions are `dexter_drake.schema_learning.schema_step`, called in a
-periodic unrestricted update event. The learner (Q table and visit counts) and
-the execution's run state are abstract state, so a Context is the whole truth:
-copy it and the learning replays bit for bit.
+periodic discrete update event. The learner (Q table and visit counts) and the
+execution's run state are numeric discrete state, laid out by
+`schema_learning.learner_layout` and `run_layout` and exposed on the state
+output ports `learner` and `execution_state`; the random draws come from
+rng_stream(seed, episode, decision, ...), so no generator state exists. The
+one exception is the execution's history of decision steps, a
+variable-length record log that no fixed vector can hold: it is abstract
+state, appended by an unrestricted update event at the decision ticks (which
+Drake runs before the discrete ones) from the last step held in the numeric
+state. A Context is the whole truth: copy it and the learning replays bit for bit.
 
 Ports:
     Inputs:
@@ -29,20 +36,25 @@ Ports:
         `predicate` (1): the schema's own predicate value.
         `outcome` (1): `dexter_drake.schema.OUTCOME_CODES` (0 while running).
         `mmi_reward` (1): MMI reward collected in the current/last execution.
-        `learner`, `run_state` (abstract): the state, for loggers and tests.
+        `learner`, `execution_state` (state outputs): the discrete state
+            groups, for loggers (`VectorLogSink`) and tests.
+        `run_state` (abstract RunState): the execution with its history.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
-from dexter_drake.schema import OUTCOME_CODES, SchemaSpec, state_key
-from dexter_drake.schema_learning import (Learner, LearningParams, RunState, idle_state, new_learner,
+from dexter_drake.schema import SchemaSpec, outcome_from_code, schema_predicate, state_key
+from dexter_drake.schema_learning import (Learner, LearningParams, RunState, Transition, idle_state,
+                                          learner_from_vector, learner_layout, learner_to_vector,
+                                          new_learner, run_from_vector, run_layout, run_to_vector,
                                           schema_step, start_execution, stop_execution)
 
 DEFAULT_DECISION_PERIOD = 0.04  # s: the control rate of the controllers and predicates
@@ -80,19 +92,26 @@ class SchemaPolicy(LeafSystem):
         self._predicates = self.DeclareVectorInputPort("predicates", n)
         self._run = self.DeclareVectorInputPort("run", 1)
         initial = learner.copy() if learner is not None else new_learner(spec, self._params)
-        self._learner_index = self.DeclareAbstractState(AbstractValue.Make(initial))
-        self._run_index = self.DeclareAbstractState(AbstractValue.Make(idle_state(spec)))
+        self.learner_layout, self.run_layout = learner_layout(spec), run_layout(spec)
+        self._learner_index = self.DeclareDiscreteState(learner_to_vector(initial, spec))
+        self._run_index = self.DeclareDiscreteState(run_to_vector(idle_state(spec), spec))
+        self._log_index = self.DeclareAbstractState(AbstractValue.Make(_ExecutionLog()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=self._period, offset_sec=0.0,
-                                                    update=self._decide)
-        state_ticket = {self.all_state_ticket()}
+                                                    update=self._record)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=self._period, offset_sec=0.0,
+                                                update=self._decide)
+        run = {self.discrete_state_ticket(self._run_index)}
         self.DeclareVectorOutputPort("component_commands", n, self._calc_component_commands,
-                                     prerequisites_of_calc=state_ticket)
-        self.DeclareVectorOutputPort("action", 1, self._calc_action, prerequisites_of_calc=state_ticket)
-        self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate, prerequisites_of_calc=state_ticket)
-        self.DeclareVectorOutputPort("outcome", 1, self._calc_outcome, prerequisites_of_calc=state_ticket)
-        self.DeclareVectorOutputPort("mmi_reward", 1, self._calc_mmi_reward, prerequisites_of_calc=state_ticket)
+                                     prerequisites_of_calc=run)
+        self.DeclareVectorOutputPort("action", 1, self._calc_action, prerequisites_of_calc=run)
+        self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate, prerequisites_of_calc=run)
+        self.DeclareVectorOutputPort("outcome", 1, self._calc_outcome, prerequisites_of_calc=run)
+        self.DeclareVectorOutputPort("mmi_reward", 1, self._calc_mmi_reward, prerequisites_of_calc=run)
         self.DeclareStateOutputPort("learner", self._learner_index)
-        self.DeclareStateOutputPort("run_state", self._run_index)
+        self.DeclareStateOutputPort("execution_state", self._run_index)
+        self.DeclareAbstractOutputPort("run_state", lambda: AbstractValue.Make(RunState()),
+                                       self._calc_run_state,
+                                       prerequisites_of_calc={self.all_state_ticket()})
 
     @property
     def spec(self) -> SchemaSpec:
@@ -107,16 +126,29 @@ class SchemaPolicy(LeafSystem):
         return self._period
 
     def learner(self, context) -> Learner:
-        """The learner held in this system's context."""
-        return context.get_abstract_state(self._learner_index).get_value()
+        """The learner held in this system's context (a copy, unpacked from the discrete state)."""
+        return learner_from_vector(self._vector(context, self._learner_index), self._spec)
 
     def run_state(self, context) -> RunState:
-        """The execution state held in this system's context."""
-        return context.get_abstract_state(self._run_index).get_value()
+        """The execution state held in this system's context, with its history."""
+        v = self._vector(context, self._run_index)
+        log = context.get_abstract_state(self._log_index).get_value()
+        run = run_from_vector(v, self._spec)
+        history = log.transitions if log.episode == run.episode else ()
+        if run.last is not None and run.last.episode == run.episode and not log.holds(run.last):
+            history = history + (run.last,)
+        return dataclasses.replace(run, history=history)
 
     def set_learner(self, context, learner: Learner) -> None:
         """Replaces the learner in `context` (e.g. carried over to a fresh context)."""
-        context.get_mutable_abstract_state(self._learner_index).set_value(learner.copy())
+        context.SetDiscreteState(self._learner_index, learner_to_vector(learner, self._spec))
+
+    @staticmethod
+    def _vector(context, group) -> np.ndarray:
+        return context.get_discrete_state(group).get_value()
+
+    def _run_value(self, context, block: str) -> float:
+        return self.run_layout.scalar(self._vector(context, self._run_index), block)
 
     def _observed(self, context) -> str:
         if not self._predicates.HasValue(context):
@@ -129,48 +161,77 @@ class SchemaPolicy(LeafSystem):
         value = float(self._run.Eval(context)[0])
         return value if math.isfinite(value) else 0.0
 
-    def _decide(self, context, state) -> None:
+    def _record(self, context, state):
+        """Appends the last decision step (if new) to the execution's log."""
+        run = run_from_vector(self._vector(context, self._run_index), self._spec)
+        log = context.get_abstract_state(self._log_index).get_value()
+        if run.last is None or log.holds(run.last):
+            return EventStatus.DidNothing()
+        kept = log.transitions if log.episode == run.last.episode else ()
+        state.get_mutable_abstract_state(self._log_index).set_value(
+            _ExecutionLog(run.last.episode, kept + (run.last,)))
+        return EventStatus.Succeeded()
+
+    def _decide(self, context, discrete_state):
         t = context.get_time()
-        run = self.run_state(context)
+        run = run_from_vector(self._vector(context, self._run_index), self._spec)
         command = self._command(context)
         if command <= 0.0:
-            if run.running:
-                state.get_mutable_abstract_state(self._run_index).set_value(
-                    stop_execution(self._spec, run, t))
-            elif run.outcome is not None:
-                state.get_mutable_abstract_state(self._run_index).set_value(
-                    stop_execution(self._spec, run, t))
-            return
+            if run.running or run.outcome is not None:
+                discrete_state.set_value(self._run_index,
+                                         run_to_vector(stop_execution(self._spec, run, t), self._spec))
+                return EventStatus.Succeeded()
+            return EventStatus.DidNothing()
         episode = int(round(command))
         if episode != run.episode:
             run = start_execution(self._spec, episode, t)
         elif not run.running:
-            return  # this execution has ended; its outcome holds until a new one starts
+            return EventStatus.DidNothing()  # this execution has ended; its outcome holds until a new one starts
         learner = self.learner(context)
-        if self._learn:
-            learner = learner.copy()
         new_run = schema_step(self._spec, learner, run, self._observed(context), t, self._params,
                               learn=self._learn, explore=self._explore, seed=self._seed)
-        state.get_mutable_abstract_state(self._run_index).set_value(new_run)
+        discrete_state.set_value(self._run_index, run_to_vector(new_run, self._spec))
         if self._learn and new_run.last is not None:
-            state.get_mutable_abstract_state(self._learner_index).set_value(learner)
+            discrete_state.set_value(self._learner_index, learner_to_vector(learner, self._spec))
+        return EventStatus.Succeeded()
 
     def _calc_component_commands(self, context, output) -> None:
-        run = self.run_state(context)
-        commands = run.commands if len(run.commands) == len(self._spec.components) else ()
-        output.SetFromVector(np.asarray(commands or np.zeros(len(self._spec.components)), dtype=float))
+        output.SetFromVector(self.run_layout.get(self._vector(context, self._run_index), "commands"))
 
     def _calc_action(self, context, output) -> None:
-        output.SetAtIndex(0, float(self.run_state(context).action))
+        output.SetAtIndex(0, self._run_value(context, "action"))
 
     def _calc_predicate(self, context, output) -> None:
-        output.SetAtIndex(0, float(self.run_state(context).predicate))
+        running = self._run_value(context, "running") > 0.5
+        outcome = outcome_from_code(self._run_value(context, "outcome"))
+        output.SetAtIndex(0, float(schema_predicate(running, outcome)))
 
     def _calc_outcome(self, context, output) -> None:
-        output.SetAtIndex(0, OUTCOME_CODES[self.run_state(context).outcome])
+        output.SetAtIndex(0, self._run_value(context, "outcome"))
 
     def _calc_mmi_reward(self, context, output) -> None:
-        output.SetAtIndex(0, float(self.run_state(context).mmi_reward))
+        output.SetAtIndex(0, self._run_value(context, "mmi_reward"))
+
+    def _calc_run_state(self, context, output) -> None:
+        output.set_value(self.run_state(context))
+
+
+@dataclasses.dataclass(frozen=True)
+class _ExecutionLog:
+    """The decision steps of one execution (abstract state: a variable-length record log).
+
+    Attributes:
+        episode: the execution they belong to (0: none yet).
+        transitions: its decision steps, in order.
+    """
+
+    episode: int = 0
+    transitions: tuple[Transition, ...] = ()
+
+    def holds(self, step: Transition) -> bool:
+        """Is `step` already the log's last entry?"""
+        return (bool(self.transitions) and self.episode == step.episode
+                and self.transitions[-1].decision == step.decision)
 
 
 class ArmBinding(LeafSystem):
