@@ -18,6 +18,7 @@ Models save and load as JSON (the robot's memory), written atomically.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -294,6 +295,7 @@ def load_memory(path: str | Path) -> dict[str, GaussianAffordanceModel]:
 # ---------------------------------------------------------------------------
 # A model and its memory as numeric state (the AffordanceMemory's discrete state).
 
+@functools.lru_cache(maxsize=None)
 def memory_layout(dim: int) -> StateLayout:
     """Layout of a `MemoryState` whose model has `dim` features.
 

@@ -24,6 +24,7 @@ change. See docs/interpretation.md for the alternatives and their effect.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Sequence
 
@@ -335,7 +336,11 @@ def program_layout(config: ExplorerConfig) -> StateLayout:
     executions (n + 1); first_quiescence_execution, first_quiescence_step,
     last_quiescence_execution (n each, -1: not yet).
     """
-    n = len(config.actions)
+    return _program_layout(len(config.actions))
+
+
+@functools.lru_cache(maxsize=None)
+def _program_layout(n: int) -> StateLayout:
     return StateLayout("ExplorerProgram", qtable_blocks(n, n + 1) + (
         ("detectors", (n, STATE_SIZE)), ("normaliser", ()), ("step", ()), ("state_key", (n,)),
         ("action", ()), ("executions", (n + 1,)), ("first_quiescence_execution", (n,)),
@@ -373,6 +378,7 @@ def program_from_vector(vector, config: ExplorerConfig) -> ExplorerState:
                          action=int(layout.scalar(v, "action")), **ints)
 
 
+@functools.lru_cache(maxsize=None)
 def record_layout(n_models: int) -> StateLayout:
     """Layout of the last `StepRecord`: has_record (0: no step yet), step, action,
     success (0/1), reward, change (n), predicates (n), next_action."""

@@ -15,6 +15,7 @@ be carried and a trial gives the same result serial or in a worker process.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Sequence
 
 import numpy as np
@@ -128,6 +129,7 @@ def state_index(key: str) -> int:
     return index
 
 
+@functools.lru_cache(maxsize=4096)
 def state_of_index(index: int, n_predicates: int) -> str:
     """Inverse of `state_index` for states of `n_predicates` predicates."""
     symbols = []

@@ -41,13 +41,14 @@ empirical distribution of predicate transitions recorded from robot runs
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Iterable, Protocol, Sequence
 
 import numpy as np
 
 from dexter_drake.mmi import mmi_reward
-from dexter_drake.predicate import Predicate, state_symbol
+from dexter_drake.predicate import Predicate
 from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, qtable_blocks, rng_stream,
                                     state_count, state_index, state_of_index, unpack_qtable)
 from dexter_drake.schema import (OUTCOME_CODES, Outcome, SchemaSpec, check_state_key,
@@ -660,9 +661,12 @@ def learner_layout(spec: SchemaSpec) -> StateLayout:
     """Layout of a `Learner` of `spec`: the Q table (`qlearning.qtable_blocks`:
     q_initial, q_row (4^n), q (4^n, actions)) and the visit counts (visits_row
     (4^n), visits (4^n, actions)), n the schema's components."""
-    n, m = len(spec.components), len(spec.actions)
-    return StateLayout(f"{spec.name}Learner",
-                       qtable_blocks(n, m) + row_blocks("visits", state_count(n), m))
+    return _learner_layout(spec.name, len(spec.components), len(spec.actions))
+
+
+@functools.lru_cache(maxsize=None)
+def _learner_layout(name: str, n: int, m: int) -> StateLayout:
+    return StateLayout(f"{name}Learner", qtable_blocks(n, m) + row_blocks("visits", state_count(n), m))
 
 
 def learner_to_vector(learner: Learner, spec: SchemaSpec) -> np.ndarray:
@@ -705,16 +709,28 @@ def run_layout(spec: SchemaSpec) -> StateLayout:
     last_state (n), last_action, last_next_state (n), last_reward,
     last_duration (s), last_outcome (code).
     """
-    n = len(spec.components)
-    return StateLayout(f"{spec.name}Execution", (
+    return _run_layout(spec.name, len(spec.components))
+
+
+@functools.lru_cache(maxsize=None)
+def _run_layout(name: str, n: int) -> StateLayout:
+    return StateLayout(f"{name}Execution", (
         ("episode", ()), ("running", ()), ("outcome", ()), ("decision", ()), ("key_defined", ()),
         ("key", (n,)), ("action", ()), ("decided_at", ()), ("started_at", ()), ("ended_at", ()),
         ("mmi_reward", ()), ("stimulus_seen", ()), ("invocation", ()), ("lost_defined", ()),
         ("lost_since", ()), ("commands", (n,))) + _transition_blocks(n))
 
 
+_SYMBOL_OF_VALUE = {float(p): p.symbol for p in Predicate}
+
+
 def _key_values(key: str) -> list[float]:
     return [float(Predicate.from_symbol(s)) for s in key]
+
+
+def _key(values: list[float], start: int, n: int) -> str:
+    """The state key of n predicate values stored from `start` (exact small integers)."""
+    return "".join(_SYMBOL_OF_VALUE[x] for x in values[start:start + n])
 
 
 def run_to_vector(run: RunState, spec: SchemaSpec) -> np.ndarray:
@@ -750,19 +766,22 @@ def run_from_vector(vector, spec: SchemaSpec, history: tuple[Transition, ...] = 
     """Inverse of `run_to_vector`, with the execution's `history` given apart."""
     layout = run_layout(spec)
     v = layout.check(vector)
-    s = (lambda block: layout.scalar(v, block))
+    values = v.tolist()
+    s = (lambda block: values[layout.offset(block)])
+    n = len(spec.components)
     last = None
     if s("last_defined") > 0.5:
         last = Transition(int(s("last_episode")), int(s("last_decision")),
-                          state_symbol(layout.get(v, "last_state")), int(s("last_action")),
-                          state_symbol(layout.get(v, "last_next_state")), s("last_reward"),
+                          _key(values, layout.offset("last_state"), n), int(s("last_action")),
+                          _key(values, layout.offset("last_next_state"), n), s("last_reward"),
                           s("last_duration"), outcome_from_code(s("last_outcome")))
     return RunState(episode=int(s("episode")), running=s("running") > 0.5,
                     outcome=outcome_from_code(s("outcome")), decision=int(s("decision")),
-                    key=state_symbol(layout.get(v, "key")) if s("key_defined") > 0.5 else "",
+                    key=_key(values, layout.offset("key"), n) if s("key_defined") > 0.5 else "",
                     action=int(s("action")), decided_at=s("decided_at"), started_at=s("started_at"),
                     ended_at=s("ended_at"), mmi_reward=s("mmi_reward"),
                     stimulus_seen=s("stimulus_seen") > 0.5, invocation=int(s("invocation")),
                     lost_since=s("lost_since") if s("lost_defined") > 0.5 else None,
-                    commands=tuple(float(c) for c in layout.get(v, "commands")), last=last,
+                    commands=tuple(values[layout.offset("commands"):layout.offset("commands") + n]),
+                    last=last,
                     history=tuple(history))

@@ -66,9 +66,18 @@ class StateLayout:
         return float(np.asarray(vector)[self._slices[block].start])
 
     def set(self, vector: np.ndarray, block: str, value) -> None:
-        """Writes `value` (broadcast to the block's shape) into `vector` in place."""
-        vector[self._slices[block]] = np.broadcast_to(np.asarray(value, dtype=float),
-                                                      self._shapes[block]).reshape(-1)
+        """Writes `value` (a scalar fills the block) into `vector` in place."""
+        where = self._slices[block]
+        if not self._shapes[block]:
+            vector[where.start] = value
+        elif np.ndim(value) == 0:
+            vector[where] = value
+        else:
+            vector[where] = np.asarray(value, dtype=float).reshape(-1)
+
+    def offset(self, block: str) -> int:
+        """Index of a block's first element (of a scalar block: the element)."""
+        return self._slices[block].start
 
     def pack(self, values: Mapping[str, object]) -> np.ndarray:
         """A new vector from every block's value; KeyError names a missing block."""

@@ -163,10 +163,13 @@ class SchemaPolicy(LeafSystem):
 
     def _record(self, context, state):
         """Appends the last decision step (if new) to the execution's log."""
-        run = run_from_vector(self._vector(context, self._run_index), self._spec)
-        log = context.get_abstract_state(self._log_index).get_value()
-        if run.last is None or log.holds(run.last):
+        if self._run_value(context, "last_defined") < 0.5:
             return EventStatus.DidNothing()
+        log = context.get_abstract_state(self._log_index).get_value()
+        if log.transitions and log.episode == self._run_value(context, "last_episode") \
+                and log.transitions[-1].decision == self._run_value(context, "last_decision"):
+            return EventStatus.DidNothing()  # already logged
+        run = run_from_vector(self._vector(context, self._run_index), self._spec)
         kept = log.transitions if log.episode == run.last.episode else ()
         state.get_mutable_abstract_state(self._log_index).set_value(
             _ExecutionLog(run.last.episode, kept + (run.last,)))
@@ -174,8 +177,11 @@ class SchemaPolicy(LeafSystem):
 
     def _decide(self, context, discrete_state):
         t = context.get_time()
-        run = run_from_vector(self._vector(context, self._run_index), self._spec)
         command = self._command(context)
+        if (command > 0.0 and int(round(command)) == self._run_value(context, "episode")
+                and self._run_value(context, "running") < 0.5):
+            return EventStatus.DidNothing()  # this execution has ended; its outcome holds until a new one starts
+        run = run_from_vector(self._vector(context, self._run_index), self._spec)
         if command <= 0.0:
             if run.running or run.outcome is not None:
                 discrete_state.set_value(self._run_index,
@@ -190,6 +196,8 @@ class SchemaPolicy(LeafSystem):
         learner = self.learner(context)
         new_run = schema_step(self._spec, learner, run, self._observed(context), t, self._params,
                               learn=self._learn, explore=self._explore, seed=self._seed)
+        if new_run is run and episode == run.episode:
+            return EventStatus.DidNothing()  # nothing happened: the state stays as it is
         discrete_state.set_value(self._run_index, run_to_vector(new_run, self._spec))
         if self._learn and new_run.last is not None:
             discrete_state.set_value(self._learner_index, learner_to_vector(learner, self._spec))
@@ -227,6 +235,9 @@ class _ExecutionLog:
 
     episode: int = 0
     transitions: tuple[Transition, ...] = ()
+
+    def __deepcopy__(self, memo) -> "_ExecutionLog":
+        return self  # immutable: Drake copies abstract state at every unrestricted update
 
     def holds(self, step: Transition) -> bool:
         """Is `step` already the log's last entry?"""
