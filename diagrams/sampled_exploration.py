@@ -17,6 +17,7 @@ import dataclasses
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
 from dexter_drake.exploration import ExplorerConfig, StepRecord
@@ -36,12 +37,14 @@ class ExplorationDiagram:
     memories: list[AffordanceMemory]
     explorer: ModelExplorer
     period: float
+    loggers: dict[str, VectorLogSink] = dataclasses.field(default_factory=dict)
 
 
 def build_sampled_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                               model_config: ModelConfig, seed: int, trial: int,
                               period: float = 1.0,
-                              models: list[GaussianAffordanceModel] | None = None) -> ExplorationDiagram:
+                              models: list[GaussianAffordanceModel] | None = None,
+                              log_learners: bool = False) -> ExplorationDiagram:
     """Builds world + one memory per behaviour + explorer.
 
     Args:
@@ -53,6 +56,9 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         seed, trial: random-stream keys.
         period: seconds per action.
         models: initial models (e.g. a loaded memory); default: fresh priors.
+        log_learners: add a VectorLogSink, sampled once per action period, on
+            the explorer's `program_state` ("explorer") and each memory's
+            `memory_state` (its system name): the learning, recorded.
     """
     builder = DiagramBuilder()
     world_model = SampledWorld(scenario, calibration, config.actions)
@@ -72,9 +78,15 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         memories.append(memory)
     builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))
     builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))
+    loggers = {}
+    if log_learners:
+        loggers["explorer"] = LogVectorOutput(explorer.GetOutputPort("program_state"), builder, period)
+        for memory in memories:
+            loggers[memory.get_name()] = LogVectorOutput(memory.GetOutputPort("memory_state"), builder,
+                                                         period)
     diagram = builder.Build()
     diagram.set_name(f"exploration_{scenario.name}")
-    return ExplorationDiagram(diagram, world, memories, explorer, period)
+    return ExplorationDiagram(diagram, world, memories, explorer, period, loggers)
 
 
 @dataclasses.dataclass

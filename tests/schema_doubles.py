@@ -10,8 +10,13 @@ simulated station (dexter_drake.diagrams.schema).
 from __future__ import annotations
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
 
+from dexter_drake.diagrams.schema import SchemaExecutor
 from dexter_drake.schema import REACHTOUCH, SEARCHTRACK
+from dexter_drake.systems.schema_policy import SchemaPolicy
 
 
 class SearchTrackWorldDouble:
@@ -158,3 +163,21 @@ class ModelWorldSystem:
                 output.SetFromVector([float(p) for p in parse_state(key)])
 
         return _World()
+
+
+def learning_on_a_double(spec, world, seed: int, *, log_learner: bool = False):
+    """A learning SchemaPolicy of `spec` against `world` (a predicate-level double) in a Simulator.
+
+    Returns (simulator, policy, executor, learner log or None); the log is a
+    VectorLogSink on the policy's `learner` state port, sampled every second.
+    """
+    builder = DiagramBuilder()
+    policy = builder.AddSystem(SchemaPolicy(spec, learn=True, seed=seed))
+    double = builder.AddSystem(ModelWorldSystem.make(spec, world, seed))
+    builder.Connect(policy.GetOutputPort("action"), double.get_input_port(0))
+    builder.Connect(double.get_output_port(0), policy.GetInputPort("predicates"))
+    builder.ExportInput(policy.GetInputPort("run"), "run")
+    log = LogVectorOutput(policy.GetOutputPort("learner"), builder, 1.0) if log_learner else None
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    return simulator, policy, SchemaExecutor(simulator, policy, diagram.GetInputPort("run")), log

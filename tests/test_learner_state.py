@@ -9,35 +9,30 @@ learner's state output port, and replay the rest of a trial from a copy of the
 Context taken mid-trial.
 """
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
 
 from dexter_drake.affordance import (GaussianAffordanceModel, MemoryState, ModelConfig,
                                      memory_from_vector, memory_layout, memory_to_vector)
 from dexter_drake.diagrams.sampled_exploration import build_sampled_exploration
+from dexter_drake.diagrams.schema import SchemaExecutor
 from dexter_drake.exploration import (ExplorerConfig, explore_step, first_action, program_from_vector,
                                       program_layout, program_to_vector, record_from_vector,
                                       record_to_vector)
 from dexter_drake.predicate import Predicate, predicate_of
 from dexter_drake.qlearning import rng_stream, state_index, state_of_index
-from dexter_drake.sampled_world import SampledWorld, paper_calibration
+from dexter_drake.sampled_world import paper_calibration
 from dexter_drake.scenario import resolve_scenario
 from dexter_drake.schema import REACHTOUCH, SEARCHTRACK
 from dexter_drake.schema_learning import (LearningParams, learn_on_model, learner_from_vector,
                                           learner_layout, learner_to_vector, run_from_vector,
                                           run_on_model, run_to_vector)
 from dexter_drake.state_layout import StateLayout
-from dexter_drake.systems.affordance_memory import AffordanceMemory
-from dexter_drake.systems.explorer import ModelExplorer
-from dexter_drake.systems.sampled_world import EXPLORER_OFFSET, SampledWorldSystem
-from dexter_drake.systems.schema_policy import SchemaPolicy
-from tests.schema_doubles import ModelWorldSystem, ReachTouchWorldDouble, SearchTrackWorldDouble
+from dexter_drake.systems.sampled_world import EXPLORER_OFFSET
+from schema_doubles import ReachTouchWorldDouble, SearchTrackWorldDouble, learning_on_a_double
 
 
 def _problem(**explorer):
@@ -133,33 +128,14 @@ def test_program_and_learner_round_trips_are_bit_exact():
 
 # -- logged learning -----------------------------------------------------------
 
-def _logged_exploration(scenario, cal, config, model_config, seed, trial):
-    """The sampled exploration wiring with a VectorLogSink on every learner's state port."""
-    builder = DiagramBuilder()
-    world_model = SampledWorld(scenario, cal, config.actions)
-    world = builder.AddSystem(SampledWorldSystem(world_model, seed, trial))
-    explorer = builder.AddSystem(ModelExplorer(config, seed, trial))
-    memories = []
-    for i in range(len(config.actions)):
-        model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
-            model_config, feature_scale=world_model.model_scale(i)))
-        memory = builder.AddSystem(AffordanceMemory(i, model))
-        builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
-        builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
-        builder.Connect(explorer.GetOutputPort(f"quiescence_{i}"), memory.GetInputPort("quiescence"))
-        memories.append(memory)
-    builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))
-    builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))
-    program_log = LogVectorOutput(explorer.GetOutputPort("program_state"), builder, 1.0)
-    memory_logs = [LogVectorOutput(m.GetOutputPort("memory_state"), builder, 1.0) for m in memories]
-    return builder.Build(), explorer, memories, program_log, memory_logs
-
-
 def test_a_vector_log_sink_records_the_learning_of_a_sampled_trial():
     scenario, cal, config, model_config = _problem()
-    diagram, explorer, memories, program_log, memory_logs = _logged_exploration(
-        scenario, cal, config, model_config, seed=5, trial=2)
-    simulator = Simulator(diagram)
+    built = build_sampled_exploration(scenario, cal, config, model_config, seed=5, trial=2,
+                                      log_learners=True)
+    explorer, memories = built.explorer, built.memories
+    program_log = built.loggers["explorer"]
+    memory_logs = [built.loggers[m.get_name()] for m in memories]
+    simulator = Simulator(built.diagram)
     context = simulator.get_context()
     records = []
     steps = 15
@@ -243,23 +219,10 @@ def test_a_saved_context_replays_the_rest_of_a_trial_bit_for_bit():
     assert not np.array_equal(end[0], _learner_vectors(built, other.get_context())[0])
 
 
-def _schema_diagram(seed: int):
-    builder = DiagramBuilder()
-    dut = builder.AddSystem(SchemaPolicy(SEARCHTRACK, learn=True, seed=seed))
-    world = builder.AddSystem(ModelWorldSystem.make(SEARCHTRACK, SearchTrackWorldDouble(), seed))
-    builder.Connect(dut.GetOutputPort("action"), world.get_input_port(0))
-    builder.Connect(world.get_output_port(0), dut.GetInputPort("predicates"))
-    builder.ExportInput(dut.GetInputPort("run"), "run")
-    log = LogVectorOutput(dut.GetOutputPort("learner"), builder, 1.0)
-    return builder.Build(), dut, log
-
-
 def test_schema_learning_is_logged_and_a_saved_context_replays_it():
-    from dexter_drake.diagrams.schema import SchemaExecutor
-
-    diagram, dut, log = _schema_diagram(seed=3)
-    simulator = Simulator(diagram)
-    executor = SchemaExecutor(simulator, dut, diagram.GetInputPort("run"))
+    simulator, dut, executor, log = learning_on_a_double(SEARCHTRACK, SearchTrackWorldDouble(), 3,
+                                                         log_learner=True)
+    diagram = simulator.get_system()
     first = [executor.run("SEARCHTRACK(green)") for _ in range(6)]
     saved = simulator.get_context().Clone()
     rest = [executor.run("SEARCHTRACK(green)") for _ in range(6)]

@@ -10,7 +10,7 @@ import pytest
 from dexter_drake.schema import REACHTOUCH, SEARCHTRACK, Outcome, matches_reference, policy_agreement
 from dexter_drake.schema_learning import (LearningParams, TransitionModel, learn_on_model,
                                           plot_learning_curve)
-from schema_doubles import ModelWorldSystem, ReachTouchWorldDouble, SearchTrackWorldDouble
+from schema_doubles import ReachTouchWorldDouble, SearchTrackWorldDouble, learning_on_a_double
 
 EPISODES = 150
 
@@ -50,22 +50,8 @@ def test_recorded_transition_model_relearns_the_policy():
 
 
 def test_learning_in_drake_events_on_a_live_simulator(tmp_path):
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
-    from dexter_drake.diagrams.schema import SchemaExecutor
-    from dexter_drake.systems.schema_policy import SchemaPolicy
-
     def learn(seed, episodes):
-        builder = DiagramBuilder()
-        dut = builder.AddSystem(SchemaPolicy(SEARCHTRACK, learn=True, seed=seed))
-        world = builder.AddSystem(ModelWorldSystem.make(SEARCHTRACK, SearchTrackWorldDouble(), seed))
-        builder.Connect(dut.GetOutputPort("action"), world.get_input_port(0))
-        builder.Connect(world.get_output_port(0), dut.GetInputPort("predicates"))
-        builder.ExportInput(dut.GetInputPort("run"), "run")
-        diagram = builder.Build()
-        simulator = Simulator(diagram)
-        executor = SchemaExecutor(simulator, dut, diagram.GetInputPort("run"))
+        simulator, dut, executor, _ = learning_on_a_double(SEARCHTRACK, SearchTrackWorldDouble(), seed)
         results = [executor.run("SEARCHTRACK(green)") for _ in range(episodes)]
         return dut.learner(dut.GetMyContextFromRoot(simulator.get_context())), results
 
