@@ -75,6 +75,7 @@ def test_memory_round_trip_is_bit_exact_and_keeps_no_nan():
     rng = np.random.default_rng(1)
     for _ in range(5):
         model.update(rng.normal(size=3) * 0.1)
+    model.rejected_updates = 2
     memory = MemoryState(model, 7, True, False, model.predicted_change([0.01, 0.02, 0.0]), 0.25)
     v = memory_to_vector(memory)
     assert v.shape == (memory_layout(3).size,)
@@ -83,6 +84,7 @@ def test_memory_round_trip_is_bit_exact_and_keeps_no_nan():
     np.testing.assert_array_equal(back.model.data_mean, model.data_mean)
     np.testing.assert_array_equal(back.model.scatter, model.scatter)
     assert (back.model.magnitude, back.model.change) == (model.magnitude, model.change)
+    assert back.model.rejected_updates == 2
     assert (back.predicted_change, back.context_p) == (memory.predicted_change, 0.25)
     np.testing.assert_array_equal(memory_to_vector(back), v)
 
