@@ -24,8 +24,91 @@ from dexter_drake.state_layout import StateLayout, pack_rows, row_blocks, unpack
 
 
 def rng_stream(seed: int, *keys: int) -> np.random.Generator:
-    """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose)."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+    """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose).
+
+    Exactly `np.random.default_rng(np.random.SeedSequence([seed, *keys]))`, bit for
+    bit, but faster: the SeedSequence hash of a run of 64 consecutive values of the
+    second key (the step) is computed at once in numpy (`seed_words`) and cached,
+    and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
+    """
+    entropy = (int(seed), *map(int, keys))
+    if len(entropy) < 3 or not all(0 <= k <= _M32 for k in entropy):
+        return np.random.default_rng(np.random.SeedSequence(list(entropy)))
+    step = entropy[2]
+    block = _seed_block(entropy[:2], step - step % _BLOCK, entropy[3:])
+    return np.random.Generator(np.random.PCG64(_Words(block[step % _BLOCK])))
+
+
+_M32 = 0xFFFFFFFF
+_BLOCK = 64
+# numpy's SeedSequence constants (numpy/random/bit_generator.pyx, after M. O'Neill's seed_seq_fe).
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R, _POOL = 0xCA01F9DD, 0x4973F715, 4
+
+
+class _Words(np.random.bit_generator.ISeedSequence):
+    """A seed sequence whose state words are already computed."""
+
+    __slots__ = ("words",)
+
+    def __init__(self, words: np.ndarray):
+        self.words = words
+
+    def generate_state(self, n_words, dtype=np.uint32):
+        if n_words != 4 or dtype != np.uint64:  # only what PCG64 asks for
+            raise ValueError("precomputed words serve PCG64 only")
+        return self.words.copy()
+
+
+def seed_words(entropy: np.ndarray) -> np.ndarray:
+    """SeedSequence(row).generate_state(4, uint64) for each row of 32-bit words, (m, 4).
+
+    numpy's algorithm (hashmix into a pool of 4 words, mix every pair, mix in
+    the remaining entropy, then draw the state) vectorised over rows.
+    """
+    ent = np.asarray(entropy, dtype=np.uint64)
+    m, length = ent.shape
+    h = _INIT_A
+
+    def hashmix(v):
+        nonlocal h
+        v = v ^ np.uint64(h)
+        h = (h * _MULT_A) & _M32
+        v = (v * np.uint64(h)) & np.uint64(_M32)
+        return v ^ (v >> np.uint64(16))
+
+    def mix(x, y):
+        r = (np.uint64(_MIX_L) * x - np.uint64(_MIX_R) * y) & np.uint64(_M32)
+        return r ^ (r >> np.uint64(16))
+
+    zero = np.zeros(m, np.uint64)
+    pool = [hashmix(ent[:, i] if i < length else zero) for i in range(_POOL)]
+    for src in range(_POOL):
+        for dst in range(_POOL):
+            if src != dst:
+                pool[dst] = mix(pool[dst], hashmix(pool[src]))
+    for src in range(_POOL, length):
+        for dst in range(_POOL):
+            pool[dst] = mix(pool[dst], hashmix(ent[:, src]))
+    hb = _INIT_B
+    out = np.empty((m, 2 * _POOL), np.uint32)
+    for i in range(2 * _POOL):
+        v = pool[i % _POOL] ^ np.uint64(hb)
+        hb = (hb * _MULT_B) & _M32
+        v = (v * np.uint64(hb)) & np.uint64(_M32)
+        out[:, i] = v ^ (v >> np.uint64(16))
+    return out.view("<u8").astype(np.uint64)
+
+
+@functools.lru_cache(maxsize=1024)
+def _seed_block(head: tuple[int, ...], first: int, tail: tuple[int, ...]) -> np.ndarray:
+    """seed_words of (*head, first + j, *tail) for j < _BLOCK (read-only)."""
+    steps = np.arange(first, first + _BLOCK, dtype=np.uint64)
+    rows = np.column_stack([np.full(_BLOCK, k, np.uint64) for k in head] + [steps]
+                           + [np.full(_BLOCK, k, np.uint64) for k in tail])
+    words = seed_words(rows)
+    words.flags.writeable = False
+    return words
 
 
 @dataclasses.dataclass
@@ -107,10 +190,11 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
 #
 # The states of an MDP over n predicates are the 4^n strings over "X-01"; state
 # index = the string read as a base-4 number, first predicate most significant,
-# digits X=0, "-"=1, 0=2, 1=3 (so indices sort like the keys). A table is the
-# blocks `<block>_initial` (scalar: the value of an unvisited entry),
-# `<block>_row` (4^n presence flags: the state has a row, as `QTable.values`
-# has a key) and `<block>` (4^n x actions, row-major; absent rows are 0).
+# digits X=0, "-"=1, 0=2, 1=3 (so indices sort like the keys). A table over R
+# state rows (4^n predicate states, or any fixed list of keys) is the blocks
+# `<block>_initial` (scalar: the value of an unvisited entry), `<block>_row`
+# (R presence flags: the state has a row, as `QTable.values` has a key) and
+# `<block>` (R x actions, row-major; absent rows are 0).
 
 _DIGITS = {"X": 0, "-": 1, "0": 2, "1": 3}
 _SYMBOLS = "X-01"
@@ -139,24 +223,33 @@ def state_of_index(index: int, n_predicates: int) -> str:
     return "".join(reversed(symbols))
 
 
-def qtable_blocks(n_predicates: int, n_actions: int, block: str = "q") -> tuple:
-    """The layout blocks of a Q table over `n_predicates` predicates and `n_actions` actions."""
-    return ((f"{block}_initial", ()),) + row_blocks(block, state_count(n_predicates), n_actions)
+@functools.lru_cache(maxsize=None)
+def predicate_state_keys(n_predicates: int) -> tuple[str, ...]:
+    """Every state key over `n_predicates` predicates, in index order."""
+    return tuple(state_of_index(i, n_predicates) for i in range(state_count(n_predicates)))
 
 
-def pack_qtable(layout: StateLayout, vector: np.ndarray, table: QTable, n_predicates: int, block: str = "q") -> None:
-    """Writes `table` into its blocks of `vector` (in place); KeyError on a state of another size."""
+def qtable_blocks(rows: int, n_actions: int, block: str = "q") -> tuple:
+    """The layout blocks of a Q table with `rows` state rows and `n_actions` actions."""
+    return ((f"{block}_initial", ()),) + row_blocks(block, rows, n_actions)
+
+
+def pack_qtable(layout: StateLayout, vector: np.ndarray, table: QTable, keys: Sequence[str],
+                block: str = "q") -> None:
+    """Writes `table` into its blocks of `vector` (in place), row i holding state `keys[i]`;
+    KeyError on a state that is not in `keys`."""
     layout.set(vector, f"{block}_initial", table.initial)
-    rows = {}
-    for key, row in table.values.items():
-        if len(key) != n_predicates:
-            raise KeyError(f"state {key!r} is not a state of {n_predicates} predicates")
-        rows[state_index(key)] = row
-    pack_rows(layout, vector, block, rows)
+    index = _key_index(tuple(keys))
+    pack_rows(layout, vector, block, {index[key]: row for key, row in table.values.items()})
 
 
-def unpack_qtable(layout: StateLayout, vector, actions: Sequence[str], n_predicates: int, block: str = "q") -> QTable:
-    """The QTable held in its blocks of `vector` (rows in state-index order)."""
-    values = {state_of_index(i, n_predicates): row
-              for i, row in unpack_rows(layout, vector, block).items()}
+def unpack_qtable(layout: StateLayout, vector, actions: Sequence[str], keys: Sequence[str],
+                  block: str = "q") -> QTable:
+    """The QTable held in its blocks of `vector` (rows in layout order)."""
+    values = {keys[i]: row for i, row in unpack_rows(layout, vector, block).items()}
     return QTable(tuple(actions), values, layout.scalar(vector, f"{block}_initial"))
+
+
+@functools.lru_cache(maxsize=64)
+def _key_index(keys: tuple[str, ...]) -> dict[str, int]:
+    return {key: i for i, key in enumerate(keys)}

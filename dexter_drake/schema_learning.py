@@ -49,8 +49,9 @@ import numpy as np
 
 from dexter_drake.mmi import mmi_reward
 from dexter_drake.predicate import Predicate
-from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, qtable_blocks, rng_stream,
-                                    state_count, state_index, state_of_index, unpack_qtable)
+from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, predicate_state_keys,
+                                    qtable_blocks, rng_stream, state_count, state_index,
+                                    state_of_index, unpack_qtable)
 from dexter_drake.schema import (OUTCOME_CODES, Outcome, SchemaSpec, check_state_key,
                                  outcome_from_code, schema_predicate)
 from dexter_drake.state_layout import StateLayout, pack_rows, row_blocks, unpack_rows
@@ -666,7 +667,8 @@ def learner_layout(spec: SchemaSpec) -> StateLayout:
 
 @functools.lru_cache(maxsize=None)
 def _learner_layout(name: str, n: int, m: int) -> StateLayout:
-    return StateLayout(f"{name}Learner", qtable_blocks(n, m) + row_blocks("visits", state_count(n), m))
+    rows = state_count(n)
+    return StateLayout(f"{name}Learner", qtable_blocks(rows, m) + row_blocks("visits", rows, m))
 
 
 def learner_to_vector(learner: Learner, spec: SchemaSpec) -> np.ndarray:
@@ -674,7 +676,7 @@ def learner_to_vector(learner: Learner, spec: SchemaSpec) -> np.ndarray:
     layout = learner_layout(spec)
     n = len(spec.components)
     v = layout.zeros()
-    pack_qtable(layout, v, learner.q, n)
+    pack_qtable(layout, v, learner.q, predicate_state_keys(n))
     visits = {}
     for key, row in learner.visits.items():
         check_state_key(key, n)
@@ -689,7 +691,7 @@ def learner_from_vector(vector, spec: SchemaSpec) -> Learner:
     v = layout.check(vector)
     n = len(spec.components)
     visits = {state_of_index(i, n): row for i, row in unpack_rows(layout, v, "visits").items()}
-    return Learner(unpack_qtable(layout, v, spec.action_names, n), visits)
+    return Learner(unpack_qtable(layout, v, spec.action_names, predicate_state_keys(n)), visits)
 
 
 def _transition_blocks(n: int) -> tuple:

@@ -72,9 +72,12 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         else:
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
-        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(i, model, period))
+        memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
+            i, model, period, config.surprise))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
+        if explorer.model_port(i) is not None:  # a reward family that reads models
+            builder.Connect(memory.GetOutputPort("model"), explorer.model_port(i))
         builder.Connect(explorer.GetOutputPort(f"quiescence_{i}"), memory.GetInputPort("quiescence"))
         memories.append(memory)
     builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))

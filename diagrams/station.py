@@ -28,56 +28,86 @@ torques for all actuators, N m) instead of `{r}.position`.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
+                              MeshcatVisualizer, MeshcatVisualizerParams, RenderCameraCore, RenderEngineVtkParams,
+                              SceneGraph)
+from pydrake.math import RigidTransform
+from pydrake.multibody.meshcat import ContactVisualizer
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder
+from pydrake.systems.primitives import Demultiplexer, MatrixGain, ZeroOrderHold
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
+
+from dexter_drake import perception as P
 from dexter_drake.dexter_model import SceneModel, add_station_plant, set_object_position
 from dexter_drake.resources import (
     FINGERTIP_BODIES, HANDS, Resource, full_posture, make_resources, set_positions)
 from dexter_drake.scenario import Scenario
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from pydrake.geometry import SceneGraph
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.systems.framework import Context, Diagram
+from dexter_drake.systems.camera_scene import add_camera_scene
+from dexter_drake.systems.contact_sensing import FingertipForceSensor
+from dexter_drake.systems.ground_truth import ObjectPoses
+from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH, MotorUnits
 
 CAMERA_NAMES = ("left_camera", "right_camera")
 RENDERER = "dexter_vtk"
 
 
 @dataclasses.dataclass(frozen=True)
-class CameraModel:
-    """A head camera's pinhole model (Drake's convention, pixels and metres).
+class StationCamera:
+    """One head camera of the station: where it is, its pinhole model, range and rate.
 
-    The camera frame C has +z along the optical axis, +x right and +y down in
-    the image; pixel (u, v) of a point p_C is (fx x/z + cx, fy y/z + cy), with
-    (0, 0) the centre of the top-left pixel.
+    The intrinsics are `pinhole`'s (`dexter_drake.perception.CameraModel`, the one
+    camera model perception, track and the analysis use); the camera frame C has
+    +z along the optical axis, +x right and +y down in the image (Drake's convention).
 
     Attributes:
         name: "left_camera" or "right_camera" (the station's port prefix).
         frame: the plant frame name of the camera on the head model.
-        width, height: image size, pixels.
-        fov_y: vertical field of view, rad.
-        fx, fy, cx, cy: intrinsics, pixels.
+        pinhole: image size, field of view, focal length and principal point.
         near, far: clipping range (and depth range), m.
         rate: image rate, Hz.
     """
 
     name: str
     frame: str
-    width: int
-    height: int
-    fov_y: float
-    fx: float
-    fy: float
-    cx: float
-    cy: float
+    pinhole: P.CameraModel
     near: float
     far: float
     rate: float
+
+    @property
+    def width(self) -> int:
+        return self.pinhole.width
+
+    @property
+    def height(self) -> int:
+        return self.pinhole.height
+
+    @property
+    def fov_y(self) -> float:
+        return self.pinhole.fov_y
+
+    @property
+    def fx(self) -> float:
+        return self.pinhole.focal
+
+    @property
+    def fy(self) -> float:
+        return self.pinhole.focal
+
+    @property
+    def cx(self) -> float:
+        return float(self.pinhole.principal_point[0])
+
+    @property
+    def cy(self) -> float:
+        return float(self.pinhole.principal_point[1])
 
     @property
     def K(self) -> np.ndarray:
@@ -92,7 +122,7 @@ class StationInfo:
     Attributes:
         scenario: the scenario the station was built from.
         resources: Dexter's motor resources (joints, indices, limits, frames).
-        cameras: {"left_camera": CameraModel, "right_camera": CameraModel}
+        cameras: {"left_camera": StationCamera, "right_camera": StationCamera}
             (empty when built without cameras).
         object_names: the scene objects, in `object_poses` order.
         ball_names: the free objects among them.
@@ -103,7 +133,7 @@ class StationInfo:
 
     scenario: Scenario
     resources: dict[str, Resource]
-    cameras: dict[str, CameraModel]
+    cameras: dict[str, StationCamera]
     object_names: tuple[str, ...]
     ball_names: tuple[str, ...]
     scene: SceneModel
@@ -120,12 +150,14 @@ class Station:
         plant: its MultibodyPlant.
         scene_graph: its SceneGraph.
         info: StationInfo.
+        motor_units: its MotorUnits (None without motor units).
     """
 
     diagram: "Diagram"
     plant: "MultibodyPlant"
     scene_graph: "SceneGraph"
     info: StationInfo
+    motor_units: object = None
 
     def plant_context(self, context: "Context") -> "Context":
         """The plant's (mutable) subcontext of a station context."""
@@ -153,10 +185,9 @@ class Station:
         res = self.info.resources[resource]
         q = full_posture(resource, q)
         set_positions(self.plant, self.plant_context(context), res, q)
-        if self.info.motor_units:
-            motor_units = self.diagram.GetSubsystemByName("motor_units")
-            sub = motor_units.GetMyMutableContextFromRoot(context)
-            motor_units.set_reference(sub, res, q)
+        if self.motor_units is not None:
+            sub = self.motor_units.GetMyMutableContextFromRoot(context)
+            self.motor_units.set_reference(sub, res, q)
 
     def set_object_position(self, context: "Context", name: str, position: Sequence[float]) -> None:
         """Places a ball at rest at `position` (m, world)."""
@@ -167,18 +198,15 @@ class Station:
         self.set_object_position(context, name, self.info.scene.park_positions[name])
 
 
-def camera_models(scenario: Scenario) -> dict[str, CameraModel]:
-    """The two head cameras' pinhole models for a scenario (no Drake needed)."""
+def camera_models(scenario: Scenario) -> dict[str, StationCamera]:
+    """The two head cameras of a scenario (no Drake needed)."""
     cam = scenario.cameras
-    fy = 0.5 * cam.height / math.tan(0.5 * cam.fov_y)
-    return {name: CameraModel(name=name, frame=name, width=cam.width, height=cam.height,
-                              fov_y=cam.fov_y, fx=fy, fy=fy, cx=0.5 * cam.width - 0.5,
-                              cy=0.5 * cam.height - 0.5, near=cam.near, far=cam.far,
-                              rate=cam.rate)
+    pinhole = P.CameraModel(cam.width, cam.height, cam.fov_y)
+    return {name: StationCamera(name=name, frame=name, pinhole=pinhole, near=cam.near, far=cam.far, rate=cam.rate)
             for name in CAMERA_NAMES}
 
 
-def _camera_unit(name: str, model: CameraModel, parent_id, X_PB, sample_depth: bool = True):
+def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth: bool = True):
     """One head camera as a small Diagram: an RgbdSensor whose colour (and, with
     `sample_depth`, depth) images are sampled by zero-order holds at the camera
     rate; without `sample_depth` the depth image is rendered when read.
@@ -186,14 +214,6 @@ def _camera_unit(name: str, model: CameraModel, parent_id, X_PB, sample_depth: b
     (Drake's RgbdSensorDiscrete also samples a 16-bit depth image, a third
     render per frame that nobody here reads; docs/robot_model.md.)
     """
-    from pydrake.common.value import AbstractValue
-    from pydrake.geometry import (
-        ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, RenderCameraCore)
-    from pydrake.math import RigidTransform
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ZeroOrderHold
-    from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
-
     info = CameraInfo(width=model.width, height=model.height, fov_y=model.fov_y)
     core = RenderCameraCore(RENDERER, info, ClippingRange(model.near, model.far), RigidTransform())
     builder = DiagramBuilder()
@@ -219,11 +239,7 @@ def _camera_unit(name: str, model: CameraModel, parent_id, X_PB, sample_depth: b
     return diagram
 
 
-def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, CameraModel]:
-    from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
-
-    from dexter_drake.systems.camera_scene import add_camera_scene
-
+def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, StationCamera]:
     # Mesa's software rasteriser (llvmpipe) otherwise starts a thread per core;
     # for 320 x 240 images one thread is as fast and leaves the cores to the
     # simulation (and to parallel trials). An explicit setting wins.
@@ -286,12 +302,6 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     Returns:
         A Station (diagram, plant, scene_graph, info).
     """
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Demultiplexer, MatrixGain
-
-    from dexter_drake.systems.contact_sensing import FingertipForceSensor
-    from dexter_drake.systems.ground_truth import ObjectPoses
-
     builder = DiagramBuilder()
     plant, scene_graph, scene = add_station_plant(builder, scenario, with_pd_gains=motor_units)
     plant.set_name("plant")
@@ -299,8 +309,6 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     nx = plant.num_multibody_states()
 
     if motor_units:
-        from dexter_drake.systems.motor_units import DEFAULT_REFERENCE_BANDWIDTH, MotorUnits
-
         units = builder.AddSystem(MotorUnits(
             plant, resources, period=scenario.time_step,
             bandwidth=reference_bandwidth or DEFAULT_REFERENCE_BANDWIDTH))
@@ -344,13 +352,9 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
     if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
         frame_from_front(meshcat, scenario)
         if contact_visualizer:
-            from pydrake.multibody.meshcat import ContactVisualizer
-
             ContactVisualizer.AddToBuilder(builder, plant, meshcat)
 
     diagram = builder.Build()
@@ -358,4 +362,5 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     info = StationInfo(scenario=scenario, resources=resources, cameras=models,
                        object_names=object_names, ball_names=scene.balls, scene=scene,
                        time_step=scenario.time_step, motor_units=motor_units)
-    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, info=info)
+    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, info=info,
+                   motor_units=units if motor_units else None)

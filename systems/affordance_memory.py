@@ -47,6 +47,10 @@ class AffordanceMemory(LeafSystem):
         model: the initial model (zero mean, unit variance; or one loaded
             from a saved memory); its `ModelConfig` is a parameter.
         period: the poll period, s (one action period).
+        surprise: which surprise check the explorer reads ("likelihood",
+            "change" or "none", `exploration.SURPRISES`): only that one is
+            evaluated on the perceived context (the others report undefined);
+            None: both.
 
     Ports:
         action_outcome (input, abstract Outcome).
@@ -61,12 +65,16 @@ class AffordanceMemory(LeafSystem):
         report (output, 8: [outcome_id, count, updated (0/1), change,
         predicted_defined (0/1), predicted_change, context_p_defined (0/1),
         context_p]; no NaN leaves the system: an undefined value is 0 with
-        its flag 0), memory_state (output: the discrete state,
-        `affordance.memory_layout(d)`).
+        its flag 0), model (output, abstract GaussianAffordanceModel: the
+        current model, unpacked from the state; read by reward families that
+        compare the model before and after an update), memory_state (output:
+        the discrete state, `affordance.memory_layout(d)`).
     """
 
-    def __init__(self, action: int, model: GaussianAffordanceModel, period: float = 1.0):
+    def __init__(self, action: int, model: GaussianAffordanceModel, period: float = 1.0,
+                 surprise: str | None = None):
         super().__init__()
+        self._surprise = surprise
         self._action = int(action)
         self._dim, self._config = model.dim, model.config
         self.layout = memory_layout(model.dim)
@@ -88,6 +96,8 @@ class AffordanceMemory(LeafSystem):
                                                             self._quiescence.ticket()})
         self.DeclareVectorOutputPort("report", REPORT_SIZE, self._calc_report,
                                      prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort("model", lambda: AbstractValue.Make(model.copy()),
+                                       self._calc_model, prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("memory_state", self._state)
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
                                                 update=self._learn)
@@ -120,10 +130,15 @@ class AffordanceMemory(LeafSystem):
                 new.updated = True
         if len(outcome.context) > self._action:
             perceived = outcome.context[self._action, :new.model.dim]
-            new.predicted_change = new.model.predicted_change(perceived)
-            new.context_p = new.model.context_p_value(perceived)
+            if self._surprise in (None, "change"):
+                new.predicted_change = new.model.predicted_change(perceived)
+            if self._surprise in (None, "likelihood"):
+                new.context_p = new.model.context_p_value(perceived)
         discrete_state.set_value(self._state, memory_to_vector(new))
         return EventStatus.Succeeded()
+
+    def _calc_model(self, context, output):
+        output.set_value(self.memory(context).model)  # a fresh copy each time
 
     def _calc_mean(self, context, output):
         output.SetFromVector(self.memory(context).model.mean())

@@ -35,6 +35,14 @@ and its last step are numeric discrete state, laid out by
 the state output ports ``program_state`` and ``step_state``; the random draws
 come from rng_stream(seed, trial, step, ...), so no generator state exists. A
 Context is the whole truth: a copy of it replays the rest of a trial bit for bit.
+
+The one exception: a reward family that reads models (``needs_models``, e.g.
+learning progress) also needs the models seen at the last decision (the
+``before`` of the next update) and each action's history of prediction errors,
+which grows with every update; no fixed vector holds them, so they are
+abstract state, and for those families the decision is an unrestricted update
+event (it writes the same discrete state and that record). The paper's r_aff
+reads no models: its explorer has no abstract state.
 """
 
 from __future__ import annotations
@@ -47,7 +55,6 @@ from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState,
                                       explore_step, first_action, program_from_vector,
                                       program_layout, program_to_vector, record_from_vector,
                                       record_layout, record_to_vector)
-from dexter_drake.intrinsic_reward import make_reward
 from dexter_drake.predicate import STATE_SIZE
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Outcome
@@ -70,6 +77,8 @@ class ModelExplorer(LeafSystem):
     Ports:
         action_outcome (input, abstract Outcome).
         model_report_<i> (inputs, 8 each): one per behaviour's memory.
+        model_<i> (inputs, abstract GaussianAffordanceModel; only when the
+            reward family reads models): each memory's `model` output.
         action_request (output, 2): [request_id, action].
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
@@ -85,12 +94,19 @@ class ModelExplorer(LeafSystem):
         super().__init__()
         self._config = config
         self._seed, self._trial = int(seed), int(trial)
-        self._reward = make_reward(config.reward)
+        self._reward = config.make_reward()
         n = len(config.actions)
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
             Outcome(-1, -1, False, (), ())))
         self._reports = [self.DeclareVectorInputPort(f"model_report_{i}", BasicVector(REPORT_SIZE))
                          for i in range(n)]
+        self._models = []
+        self._held = None
+        if getattr(self._reward, "needs_models", False):
+            self._models = [self.DeclareAbstractInputPort(f"model_{i}", AbstractValue.Make(None))
+                            for i in range(n)]
+            self._held = self.DeclareAbstractState(AbstractValue.Make(_ModelRecord((), ((),) * n)))
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
@@ -112,8 +128,12 @@ class ModelExplorer(LeafSystem):
                                        self._calc_step_record, prerequisites_of_calc=record)
         self.DeclareStateOutputPort("program_state", self._program)
         self.DeclareStateOutputPort("step_state", self._record)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
-                                                update=self._decide)
+        if self._models:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+                                                        update=self._decide_with_models)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+                                                    update=self._decide)
 
     @property
     def config(self) -> ExplorerConfig:
@@ -122,9 +142,14 @@ class ModelExplorer(LeafSystem):
     def model_report_port(self, i: int):
         return self._reports[i]
 
+    def model_port(self, i: int):
+        """The `model_<i>` input, or None when the reward reads no models."""
+        return self._models[i] if self._models else None
+
     def program(self, context) -> ExplorerState:
         """The program state held in `context` (a copy, unpacked from the discrete state)."""
-        return program_from_vector(self._vector(context, self._program), self._config)
+        errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
+        return program_from_vector(self._vector(context, self._program), self._config, errors)
 
     def record(self, context) -> StepRecord | None:
         """The last step held in `context` (None before the first)."""
@@ -134,7 +159,21 @@ class ModelExplorer(LeafSystem):
     def _vector(context, group) -> np.ndarray:
         return context.get_discrete_state(group).get_value()
 
+    def _hold_models(self, context, state):
+        """At initialisation: the memories' initial models, the `before` of their first updates."""
+        held = context.get_abstract_state(self._held).get_value()
+        models = tuple(port.Eval(context) for port in self._models)
+        state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, held.errors))
+        return EventStatus.Succeeded()
+
     def _decide(self, context, discrete_state):
+        return self._step(context, discrete_state, None)
+
+    def _decide_with_models(self, context, state):
+        return self._step(context, state.get_mutable_discrete_state(), state)
+
+    def _step(self, context, discrete_state, state):
+        """One decision: writes the discrete state (and, with models, the model record in `state`)."""
         L = self.program_layout
         v = self._vector(context, self._program)
         step = int(L.scalar(v, "step"))
@@ -144,7 +183,7 @@ class ModelExplorer(LeafSystem):
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
-        program = program_from_vector(v, self._config)
+        program = self.program(context)
         a = program.action
         success, raw, count = False, float("nan"), 0
         if a < len(reports):
@@ -158,11 +197,21 @@ class ModelExplorer(LeafSystem):
                      for r in reports]
         defined = list(outcome.defined) if len(outcome.defined) == len(reports) else [True] * len(reports)
         rng = rng_stream(self._seed, self._trial, program.step + 1, RNG_CHOICE)
+        models, models_kw = (), {}
+        if self._models:
+            held = context.get_abstract_state(self._held).get_value().models
+            models = tuple(port.Eval(context) for port in self._models)
+            if success and held:
+                after = models[a]
+                models_kw = {"before": held[a], "after": after,
+                             "features": after.scale(outcome.features)}
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
-                                   context_p=context_p, reward_fn=self._reward)
+                                   context_p=context_p, reward_fn=self._reward, **models_kw)
         discrete_state.set_value(self._program, program_to_vector(new, self._config))
         discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
+        if state is not None:
+            state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
         return EventStatus.Succeeded()
 
     def _calc_action_request(self, context, output):
@@ -195,3 +244,20 @@ class ModelExplorer(LeafSystem):
 
     def _calc_step_record(self, context, output):
         output.set_value(self.record(context))
+
+
+class _ModelRecord:
+    """Abstract state of an explorer whose reward reads models (variable length, immutable).
+
+    Attributes:
+        models: the memories' models seen at the last decision (the `before` of the next update).
+        errors: per action, the prediction errors of its updates so far (`ExplorerState.errors`).
+    """
+
+    __slots__ = ("models", "errors")
+
+    def __init__(self, models: tuple, errors: tuple):
+        self.models, self.errors = models, errors
+
+    def __deepcopy__(self, memo) -> "_ModelRecord":
+        return self  # never modified once in a Context: a clone shares it

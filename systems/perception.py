@@ -28,9 +28,7 @@ from typing import Sequence
 import numpy as np
 
 from pydrake.common.value import AbstractValue
-from pydrake.autodiffutils import AutoDiffXd
-from pydrake.systems.framework import LeafSystem, LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from dexter_drake import perception as P
@@ -208,52 +206,3 @@ def connect_perception(builder, perception: StereoPerception, station_system, ca
                             perception.GetInputPort(f"{side}_depth"))
         builder.Connect(camera_poses.GetOutputPort(f"{side}_camera_pose"),
                         perception.GetInputPort(f"{side}_camera_pose"))
-
-
-@TemplateSystem.define("TargetProjection_", T_list=[float, AutoDiffXd])
-def TargetProjection_(T):
-
-    class Impl(LeafSystem_[T]):
-        """The camera model in place of rendering and segmentation, for analysis.
-
-        Projects a world-fixed target point into both cameras and outputs the
-        features `StereoPerception` would measure with perfect segmentation:
-        `left_blob`, `right_blob` (centroid = projection, area `area`, zero
-        velocity) and `stereo` (x = the target, volume `volume`). Inputs
-        `left_camera_pose`, `right_camera_pose` (12). Differentiable, so the
-        track loop can be linearised.
-        """
-
-        def _construct(self, camera: P.CameraModel, target, area: float = 200.0, volume: float = 2.7e-4,
-                       converter=None):
-            LeafSystem_[T].__init__(self, converter)
-            self._args = (camera, tuple(target), area, volume)
-            self._camera, self._target = camera, np.asarray(target, dtype=float)
-            self._area, self._volume = area, volume
-            self._poses = {s: self.DeclareVectorInputPort(f"{s}_camera_pose", 12) for s in ("left", "right")}
-            for s in ("left", "right"):
-                self.DeclareVectorOutputPort(f"{s}_blob", P.BLOB_SIZE,
-                                             lambda c, o, s=s: self._calc_blob(c, o, s))
-            self.DeclareVectorOutputPort("stereo", P.STEREO_SIZE, self._calc_stereo)
-
-        def _construct_copy(self, other, converter=None):
-            Impl._construct(self, *other._args, converter=converter)
-
-        def _calc_blob(self, context, output, side):
-            v = np.asarray(self._poses[side].Eval(context))
-            p_C = v[3:12].reshape(3, 3).T @ (self._target - v[:3])
-            uv = self._camera.project(p_C)
-            b = np.zeros(P.BLOB_SIZE, dtype=v.dtype)
-            b[P.BLOB_FOUND], b[P.BLOB_AREA] = 1.0, self._area
-            b[P.BLOB_U], b[P.BLOB_V] = uv[0], uv[1]
-            output.SetFromVector(b)
-
-        def _calc_stereo(self, context, output):
-            s = np.zeros(P.STEREO_SIZE)
-            s[P.STEREO_FOUND], s[P.STEREO_X], s[P.STEREO_VOLUME] = 1.0, self._target, self._volume
-            output.SetFromVector(s)
-
-    return Impl
-
-
-TargetProjection = TargetProjection_[None]

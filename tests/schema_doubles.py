@@ -14,7 +14,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from dexter_drake.diagrams.schema import SchemaExecutor
+from dexter_drake.diagrams.schema_runs import SchemaExecutor
 from dexter_drake.schema import REACHTOUCH, SEARCHTRACK
 from dexter_drake.systems.schema_policy import SchemaPolicy
 

@@ -9,6 +9,7 @@ learner's state output port, and replay the rest of a trial from a copy of the
 Context taken mid-trial.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -18,7 +19,7 @@ from pydrake.systems.analysis import Simulator
 from dexter_drake.affordance import (GaussianAffordanceModel, MemoryState, ModelConfig,
                                      memory_from_vector, memory_layout, memory_to_vector)
 from dexter_drake.diagrams.sampled_exploration import build_sampled_exploration
-from dexter_drake.diagrams.schema import SchemaExecutor
+from dexter_drake.diagrams.schema_runs import SchemaExecutor
 from dexter_drake.exploration import (ExplorerConfig, explore_step, first_action, program_from_vector,
                                       program_layout, program_to_vector, record_from_vector,
                                       record_to_vector)
@@ -102,7 +103,7 @@ def test_program_and_learner_round_trips_are_bit_exact():
     back = program_from_vector(program_to_vector(program, config), config)
     assert len(program.q.values) >= 2
     assert {k: list(v) for k, v in back.q.values.items()} == {k: list(v) for k, v in program.q.values.items()}
-    for name in ("normaliser", "step", "state_key", "action"):
+    for name in ("normaliser", "step", "state_key", "action", "reward_scale", "errors"):
         assert getattr(back, name) == getattr(program, name), name
     for name in ("detectors", "executions", "first_quiescence_execution", "first_quiescence_step",
                  "last_quiescence_execution"):
@@ -112,7 +113,17 @@ def test_program_and_learner_round_trips_are_bit_exact():
     assert rec.step == record.step and rec.reward == record.reward and rec.predicates == record.predicates
     np.testing.assert_array_equal(rec.change, record.change)
     assert record_from_vector(record_to_vector(None, 3), 3) is None
-    assert program_layout(config).size == 1 + 64 + 64 * 4 + 3 * 5 + 1 + 1 + 3 + 1 + 4 + 3 * 3
+    assert program_layout(config).size == 1 + 64 + 64 * 4 + 3 * 5 + 1 + 1 + 3 + 1 + 4 + 3 * 3 + 1
+    # The factored Q form: one row per (model, predicate), 4n rows instead of 4^n.
+    factored = dataclasses.replace(config, q_form="factored")
+    program = first_action(factored, rng_stream(0, 0, 0, 1))
+    for step in range(10):
+        program, _ = explore_step(program, factored, success=True, raw_change=0.5 / (step + 1),
+                                  defined=[True] * 3, rng=rng_stream(0, 0, step + 1, 1), model_count=step)
+    back = program_from_vector(program_to_vector(program, factored), factored)
+    assert any(":" in k for k in program.q.values)
+    assert {k: list(v) for k, v in back.q.values.items()} == {k: list(v) for k, v in program.q.values.items()}
+    assert program_layout(factored).size == program_layout(config).size - (64 - 12) * 5
 
     learned = learn_on_model(REACHTOUCH, ReachTouchWorldDouble(), 30, seed=1).learner
     v = learner_to_vector(learned, REACHTOUCH)
