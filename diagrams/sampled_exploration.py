@@ -45,7 +45,8 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
                               model_config: ModelConfig, seed: int, trial: int,
                               period: float = 1.0,
                               models: list[GaussianAffordanceModel] | None = None,
-                              log_learners: bool = False) -> ExplorationDiagram:
+                              log_learners: bool = False,
+                              agent_action: bool = False) -> ExplorationDiagram:
     """Builds world + one memory per behaviour + explorer.
 
     Args:
@@ -60,11 +61,16 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         log_learners: add a VectorLogSink, sampled once per action period, on
             the explorer's `program_state` ("explorer") and each memory's
             `memory_state` (its system name): the learning, recorded.
+        agent_action: the actions come from the diagram's `agent_action` input
+            (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
     builder = DiagramBuilder()
     world_model = SampledWorld(scenario, calibration, config.actions)
     world = builder.AddNamedSystem("sampled_world", SampledWorldSystem(world_model, seed, trial, period))
-    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period))
+    explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
+                                                               agent_action=agent_action))
+    if agent_action:
+        builder.ExportInput(explorer.GetInputPort("agent_action"), "agent_action")
     memories = []
     for i, name in enumerate(config.actions):
         if models is not None:
