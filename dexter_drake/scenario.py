@@ -180,8 +180,10 @@ class Exploration:
         reward: intrinsic reward name (dexter_drake.intrinsic_reward; "r_aff").
         reward_options: the reward family's options, e.g. {beta: 2.0} for
             "count" (docs/rewards.md).
-        normalisation: what |Sigma-dot| is divided by: "running_max",
-            "running_max_data" or "none" (dexter_drake.exploration).
+        normalisation: what |Sigma-dot| is divided by: "running_max" (the
+            paper's sentence read literally), "running_max_data", "per_model" or
+            "none" (dexter_drake.exploration); "none" with the log-trace
+            magnitude was chosen on the tuning seeds (docs/interpretation.md).
         surprise: how a perceived context turns a quiescent model's predicate
             back to 0: "likelihood" (its p-value under the model is below
             surprise_alpha), "change" or "none" (docs/interpretation.md).
@@ -198,7 +200,9 @@ class Exploration:
         hold: consecutive quiet executions before a model's predicate is 1.
         prior: how the unit-variance prior enters: "replace" or "pseudo".
         magnitude: Sigma(M) of a covariance: "trace", "geometric",
-            "frobenius" or "std_sum" (dexter_drake.affordance).
+            "frobenius", "std_sum" or "log_trace" (dexter_drake.affordance;
+            "log_trace", chosen on the tuning seeds, makes Sigma-dot the
+            relative change of the variance).
         q_form: the program's action values: "joint" (one Q table over the
             predicate state, the paper's) or "factored" (one per model's
             predicate, summed; dexter_drake.exploration).
@@ -211,7 +215,7 @@ class Exploration:
     discount: float = 0.0
     reward: str = "r_aff"
     reward_options: dict[str, float] = dataclasses.field(default_factory=dict)
-    normalisation: str = "running_max"
+    normalisation: str = "none"
     surprise: str = "likelihood"
     surprise_alpha: float = 1e-4
     filter_time_constant: float = 1.0
@@ -219,7 +223,7 @@ class Exploration:
     quiescence_on: str = "normalised"
     hold: int = 1
     prior: str = "replace"
-    magnitude: str = "trace"
+    magnitude: str = "log_trace"
     q_form: str = "joint"
 
 

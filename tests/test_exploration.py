@@ -82,7 +82,7 @@ def test_filtered_quiescence_and_likelihood_surprise():
 
 
 def test_changes_are_normalised_to_the_running_maximum_over_models():
-    config = ExplorerConfig(("A", "B"), epsilon=0.0, normalisation="running_max")
+    config = ExplorerConfig(("A", "B"), epsilon=0.0, normalisation="running_max", q_initial=0.0)
     dut = initial_explorer_state(config)
     dut, rec = _step(dut, config, 0, True, 2.0, 2, defined=(True, True))
     assert rec.change == pytest.approx([1.0, 0.0]) and rec.reward == pytest.approx(0.95)
@@ -93,7 +93,8 @@ def test_changes_are_normalised_to_the_running_maximum_over_models():
 
 
 def test_q_update_on_a_two_state_example_by_hand():
-    config = ExplorerConfig(("A",), epsilon=0.0, learning_rate=0.5, discount=0.9, normalisation="none")
+    config = ExplorerConfig(("A",), epsilon=0.0, learning_rate=0.5, discount=0.9, normalisation="none",
+                            q_initial=0.0)
     dut = initial_explorer_state(config)
     # X --A (fails: reward -0.05)--> X: Q(X,A) = 0.5 * (-0.05 + 0.9 * max(0, 0)) = -0.025.
     dut, _ = _step(dut, config, 0, False, math.nan, 0)
@@ -149,7 +150,7 @@ def test_the_explorer_runs_as_a_diagram_under_a_simulator():
     b = run_trial(scenario, cal, config, model_config, seed=3, trial=1, actions=30)
     np.testing.assert_array_equal(a.action, b.action)
     np.testing.assert_array_equal(a.reward, b.reward)
-    from bench.plain_loop import run_trial_plain
+    from dexter_drake.exploration_loop import run_trial_plain
 
     plain = run_trial_plain(scenario, cal, config, model_config, 3, 1, 30)
     np.testing.assert_array_equal(a.action, plain["action"])
@@ -166,3 +167,53 @@ def test_diagram_graph_shows_the_port_contract():
     text = dut.GetGraphvizString()
     for port in ("action_request", "action_outcome", "report", "quiescence_0", "quiescence"):
         assert port in text
+
+
+def test_one_set_of_exploration_defaults():
+    """ExplorerConfig's defaults are the scenario's `exploration:` block's, field by field."""
+    import dataclasses
+
+    from dexter_drake.app.run_config import explorer_config
+    from dexter_drake.scenario import Exploration, resolve_scenario
+
+    config = ExplorerConfig(("A",))
+    shared = [f.name for f in dataclasses.fields(Exploration) if hasattr(config, f.name)]
+    assert len(shared) >= 12
+    for name in shared:
+        mine, theirs = getattr(config, name), getattr(Exploration(), name)
+        if isinstance(theirs, dict):  # reward_options: the scenario's mapping, as sorted pairs
+            theirs = tuple(sorted(theirs.items()))
+        assert mine == theirs, name
+    scenario = resolve_scenario("table")
+    from_scenario, model = explorer_config(scenario)
+    assert from_scenario == dataclasses.replace(config, actions=from_scenario.actions)
+    from dexter_drake.affordance import ModelConfig
+
+    assert (ModelConfig().prior, ModelConfig().magnitude) == (model.prior, model.magnitude)
+
+
+def test_per_model_normalisation_by_hand():
+    """Each model's change over its own largest change: B's small changes stay large for B."""
+    config = ExplorerConfig(("A", "B"), epsilon=0.0, normalisation="per_model", filter_time_constant=0.0)
+    dut = initial_explorer_state(config)
+    dut, rec = _step(dut, config, 0, True, 8.0, 2, defined=(True, True))
+    assert rec.change == pytest.approx([1.0, 0.0])
+    dut, rec = _step(dut, config, 1, True, 0.4, 2, defined=(True, True))
+    assert rec.change == pytest.approx([0.0, 1.0])  # running_max would give 0.05: quiescent
+    dut, rec = _step(dut, config, 1, True, 0.2, 3, defined=(True, True))
+    assert rec.change == pytest.approx([0.0, 0.5]) and rec.predicates[1] == Predicate.TRANSIENT
+    dut, rec = _step(dut, config, 1, True, 0.02, 4, defined=(True, True))
+    assert rec.change == pytest.approx([0.0, 0.05]) and rec.predicates[1] == Predicate.QUIESCENT
+    assert list(dut.model_normaliser) == [8.0, 0.4] and dut.normaliser == 8.0
+
+
+def test_log_trace_magnitude_is_the_relative_change():
+    from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
+
+    dut = GaussianAffordanceModel(2, ModelConfig(magnitude="log_trace"))
+    ref = GaussianAffordanceModel(2, ModelConfig(magnitude="trace"))
+    rng = np.random.default_rng(0)
+    for x in rng.normal(0, 3, (6, 2)):
+        before = ref.magnitude
+        ref.update(x)
+        assert dut.update(x) == pytest.approx(math.log(ref.magnitude / before))

@@ -106,14 +106,14 @@ def test_program_and_learner_round_trips_are_bit_exact():
     for name in ("normaliser", "step", "state_key", "action", "reward_scale", "errors"):
         assert getattr(back, name) == getattr(program, name), name
     for name in ("detectors", "executions", "first_quiescence_execution", "first_quiescence_step",
-                 "last_quiescence_execution"):
+                 "last_quiescence_execution", "model_normaliser"):
         np.testing.assert_array_equal(getattr(back, name), getattr(program, name))
     assert back.executions.dtype == np.int64
     rec = record_from_vector(record_to_vector(record, 3), 3)
     assert rec.step == record.step and rec.reward == record.reward and rec.predicates == record.predicates
     np.testing.assert_array_equal(rec.change, record.change)
     assert record_from_vector(record_to_vector(None, 3), 3) is None
-    assert program_layout(config).size == 1 + 64 + 64 * 4 + 3 * 5 + 1 + 1 + 3 + 1 + 4 + 3 * 3 + 1
+    assert program_layout(config).size == 1 + 64 + 64 * 4 + 3 * 5 + 1 + 1 + 3 + 1 + 4 + 3 * 3 + 1 + 3
     # The factored Q form: one row per (model, predicate), 4n rows instead of 4^n.
     factored = dataclasses.replace(config, q_form="factored")
     program = first_action(factored, rng_stream(0, 0, 0, 1))

@@ -37,6 +37,7 @@ COMMAND_MODULES = (
     "dexter_drake.app.plot",  # plot
     "dexter_drake.app.cli_stability",  # stability
     "dexter_drake.app.cli_compare",  # compare
+    "dexter_drake.app.cli_claims",  # claims
 )
 
 
