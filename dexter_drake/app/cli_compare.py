@@ -2,6 +2,7 @@
 
     dexter-drake compare [--rewards all|r_aff,entropy_change,...] [--experiment NAME|all]
                          [--seeds 0-9] [--trials 25] [--actions 100] [--out DIR] [--jobs N]
+                         [--executor local|dask] [--scheduler ADDRESS] [--fresh] [--quiet]
 
 Writes DIR/compare.json, DIR/compare.md and DIR/fig_<experiment>.png (see
 `dexter_drake.app.compare`); prints the table. Bad options print one line and exit 2
@@ -14,6 +15,8 @@ import argparse
 import shlex
 import sys
 from pathlib import Path
+
+from dexter_drake.app.runner import add_arguments, options_from_args
 
 
 def register(subparsers) -> None:
@@ -31,8 +34,7 @@ def register(subparsers) -> None:
     p.add_argument("--trials", type=int, default=25, help="trials per seed (default 25)")
     p.add_argument("--actions", type=int, default=100, help="actions per trial (default 100)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: print only)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_arguments(p)
     p.set_defaults(func=_compare)
 
 
@@ -41,7 +43,7 @@ def _compare(args) -> int:
 
     checked = plan(args.rewards, args.experiment, args.seeds, args.trials, args.actions)
     command = "dexter-drake compare " + " ".join(shlex.quote(a) for a in _argv_after("compare"))
-    result = compare(checked, args.jobs, args.out, show_progress=not args.quiet, command=command)
+    result = compare(checked, args.jobs, args.out, command=command, options=options_from_args(args))
     print(table(result))
     return 0
 
