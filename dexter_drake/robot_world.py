@@ -4,7 +4,7 @@
 unrestricted update event. It honours the explorer's port contract
 (`dexter_drake.systems.explorer`): it answers each `action_request`
 [request_id, action] once, when the action is done, with the same
-`dexter_drake.sampled_world.Outcome` the sampled world emits. One action:
+`dexter_drake.sampled_world.ActionOutcome` the sampled world emits. One action:
 
 1. IDLE: a new request arrives. For a behaviour, its features f are read from
    sigma *now*, with the robot at rest (Sec. III: "measured immediately before
@@ -35,7 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake import perception as P
-from dexter_drake.sampled_world import FEATURE_DIMS, Outcome
+from dexter_drake.sampled_world import FEATURE_DIMS, ActionOutcome
 from dexter_drake.scenario import parse_behaviour
 
 #: Width of a behaviour's row in `sigma_rows`: [defined, f_0 .. f_6].
@@ -96,7 +96,7 @@ class WorldState:
     features: tuple[float, ...]
     success: bool
     scene_step: int
-    outcome: Outcome
+    outcome: ActionOutcome
 
     def __copy__(self):
         return self
@@ -175,7 +175,7 @@ def sigma_rows(behaviours: Behaviours, blobs: dict[str, np.ndarray], stereos: di
 
 
 def perceived(behaviours: Behaviours, rows: np.ndarray) -> tuple[tuple[bool, ...], np.ndarray]:
-    """(defined, context) of an Outcome from `sigma_rows`: context NaN where undefined."""
+    """(defined, context) of an ActionOutcome from `sigma_rows`: context NaN where undefined."""
     rows = np.asarray(rows, float).reshape(len(behaviours.names), ROW)
     defined = tuple(bool(r[0] > 0.5 and np.all(np.isfinite(r))) for r in rows)
     context = np.full((len(behaviours.names), 7), np.nan)
@@ -188,7 +188,7 @@ def perceived(behaviours: Behaviours, rows: np.ndarray) -> tuple[tuple[bool, ...
 
 def initial_state(behaviours: Behaviours) -> WorldState:
     n = len(behaviours.names)
-    none = Outcome(-1, -1, False, (), (True,) * n, np.full((n, 7), np.nan))
+    none = ActionOutcome(-1, -1, False, (), (True,) * n, np.full((n, 7), np.nan))
     return WorldState(Phase.SCENE, 0.0, -1, -1, (), False, 0, none)
 
 
@@ -248,9 +248,9 @@ def world_step(behaviours: Behaviours, params: WorldParams, s: WorldState, t: fl
             return None
         defined, context = perceived(behaviours, rows)
         if s.request_id < 0:
-            outcome = Outcome(-1, -1, False, (), defined, context)
+            outcome = ActionOutcome(-1, -1, False, (), defined, context)
         else:
-            outcome = Outcome(s.request_id, s.action, s.success, s.features, defined, context)
+            outcome = ActionOutcome(s.request_id, s.action, s.success, s.features, defined, context)
         return dataclasses.replace(s, phase=Phase.IDLE, t0=t, outcome=outcome)
     if s.phase == Phase.IDLE:
         req = np.asarray(request, float)

@@ -402,7 +402,7 @@ def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
 
 
 @dataclasses.dataclass(frozen=True)
-class Outcome:
+class ActionOutcome:
     """The world's answer to one action request (see systems/explorer.py).
 
     Attributes:
@@ -426,10 +426,10 @@ class Outcome:
     context: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 7)))
 
     # Immutable (its arrays are never written), so a Drake state clone shares it.
-    def __copy__(self) -> "Outcome":
+    def __copy__(self) -> "ActionOutcome":
         return self
 
-    def __deepcopy__(self, memo) -> "Outcome":
+    def __deepcopy__(self, memo) -> "ActionOutcome":
         return self
 
 
@@ -540,18 +540,18 @@ class SampledWorld:
         self._contexts[key] = out
         return out
 
-    def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
+    def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
         step = int(request_id)
         after = (self.defined(step + 1), self.context(step + 1, seed, trial))
         if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
-            return Outcome(step, action, False, (), *after)
+            return ActionOutcome(step, action, False, (), *after)
         f = self.context(step, seed, trial)[action, :self.feature_dim(action)]
         if not np.all(np.isfinite(f)):
-            return Outcome(step, action, False, (), *after)
+            return ActionOutcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)
         success = bool(self._draws(seed, trial, step)[1][action] < p)
-        return Outcome(step, action, success, tuple(float(x) for x in f), *after)
+        return ActionOutcome(step, action, success, tuple(float(x) for x in f), *after)
 
 
 # -- refitting from robot runs --------------------------------------------------

@@ -46,7 +46,7 @@ from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import ExplorerConfig, StepRecord
 from dexter_drake.policy_io import load_shipped_policy
 from dexter_drake.robot_world import Behaviours, WorldParams
-from dexter_drake.sampled_world import Calibration, Outcome, OutcomeRecord
+from dexter_drake.sampled_world import Calibration, ActionOutcome, OutcomeRecord
 from dexter_drake.scenario import Scenario, parse_behaviour
 from dexter_drake.schema import get_schema
 from dexter_drake.schema_learning import LearningParams, reference_learner
@@ -225,7 +225,7 @@ class PhysicsTrial:
     """
 
     result: object
-    outcomes: list[Outcome]
+    outcomes: list[ActionOutcome]
     records: list[OutcomeRecord]
     wall_s: float
     sim_s: float
@@ -263,7 +263,7 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     world_context = built.world.GetMyContextFromRoot(context)
     director_context = built.director.GetMyContextFromRoot(context)
     records: list[StepRecord] = []
-    outcomes: list[Outcome] = []
+    outcomes: list[ActionOutcome] = []
     started: dict[int, float] = {}
     durations: list[float] = []
 

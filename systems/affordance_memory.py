@@ -30,7 +30,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from dexter_drake.affordance import (GaussianAffordanceModel, MemoryState, memory_from_vector,
                                      memory_layout, memory_to_vector)
 from dexter_drake.predicate import STATE_SIZE, Predicate, predicate_of
-from dexter_drake.sampled_world import Outcome
+from dexter_drake.sampled_world import ActionOutcome
 from dexter_drake.systems.sampled_world import MEMORY_OFFSET
 
 #: Layout of the `report` output read by the explorer.
@@ -53,7 +53,7 @@ class AffordanceMemory(LeafSystem):
             None: both.
 
     Ports:
-        action_outcome (input, abstract Outcome).
+        action_outcome (input, abstract ActionOutcome).
         quiescence (input, `predicate.STATE_SIZE`, optional): the program's
             quiescence-detector state for this model (`ModelExplorer` output
             `quiescence_<i>`); unconnected, no program tests the model and
@@ -80,7 +80,7 @@ class AffordanceMemory(LeafSystem):
         self.layout = memory_layout(model.dim)
         d = model.dim
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
-            Outcome(-1, -1, False, (), ())))
+            ActionOutcome(-1, -1, False, (), ())))
         self._quiescence = self.DeclareVectorInputPort("quiescence", BasicVector(STATE_SIZE))
         self._state = self.DeclareDiscreteState(memory_to_vector(MemoryState(model.copy())))
         ticket = {self.xd_ticket()}
@@ -117,7 +117,7 @@ class AffordanceMemory(LeafSystem):
         return self.layout.scalar(context.get_discrete_state(self._state).get_value(), block)
 
     def _learn(self, context, discrete_state):
-        outcome: Outcome = self._outcome.Eval(context)
+        outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id <= int(self._value(context, "outcome_id")):
             return EventStatus.DidNothing()
         old = self.memory(context)

@@ -8,7 +8,7 @@ amount of simulated time works unchanged:
 * explorer output ``action_request`` (vector 2): ``[request_id, action]``.
   ``request_id`` counts the actions asked for so far (0, 1, 2, ...); ``action``
   indexes the explorer's ``action_names`` (behaviours, then NOOP last).
-* world output ``action_outcome`` (abstract ``dexter_drake.sampled_world.Outcome``):
+* world output ``action_outcome`` (abstract ``dexter_drake.sampled_world.ActionOutcome``):
   ``request_id`` it answers (-1 before the first), ``action``, ``success`` (MMI
   reward came), ``features`` (f measured on sigma immediately before the action
   ran; empty for NOOP or a failed perception), ``defined`` (per behaviour: a
@@ -59,7 +59,7 @@ from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState,
                                       record_layout, record_to_vector)
 from dexter_drake.predicate import STATE_SIZE
 from dexter_drake.qlearning import rng_stream
-from dexter_drake.sampled_world import Outcome
+from dexter_drake.sampled_world import ActionOutcome
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
                                                     REPORT_CONTEXT_P_DEFINED, REPORT_COUNT,
                                                     REPORT_OUTCOME_ID, REPORT_PREDICTED,
@@ -81,7 +81,7 @@ class ModelExplorer(LeafSystem):
             action: reward, predicates, normaliser).
 
     Ports:
-        action_outcome (input, abstract Outcome).
+        action_outcome (input, abstract ActionOutcome).
         model_report_<i> (inputs, 8 each): one per behaviour's memory.
         agent_action (input, 1; only with `agent_action`): the action to request
             next (an index of `action_names`; NaN or out of range: none).
@@ -106,7 +106,7 @@ class ModelExplorer(LeafSystem):
         self._reward = config.make_reward()
         n = len(config.actions)
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
-            Outcome(-1, -1, False, (), ())))
+            ActionOutcome(-1, -1, False, (), ())))
         self._reports = [self.DeclareVectorInputPort(f"model_report_{i}", BasicVector(REPORT_SIZE))
                          for i in range(n)]
         self._models = []
@@ -189,7 +189,7 @@ class ModelExplorer(LeafSystem):
         L = self.program_layout
         v = self._vector(context, self._program)
         step = int(L.scalar(v, "step"))
-        outcome: Outcome = self._outcome.Eval(context)
+        outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id != step:
             return EventStatus.DidNothing()  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]

@@ -5,7 +5,7 @@
 action], starts the chosen schema on the station, reads the features from
 sigma immediately before the start, watches the schema's run state until the
 physics ends it, asks the scenario director for the next scene, and emits
-`action_outcome` (a `dexter_drake.sampled_world.Outcome`, as the sampled world
+`action_outcome` (a `dexter_drake.sampled_world.ActionOutcome`, as the sampled world
 does). The cycle is `dexter_drake.robot_world.world_step`, called in a
 periodic unrestricted update event; its state is abstract state, so a Context
 is the whole truth.
@@ -125,7 +125,7 @@ class RobotWorld(LeafSystem):
         sigma_rows (input, n * ROW): from `SigmaRows`.
         scene_applied (input, 1): the director's last applied scene step.
         <schema>_run_state (inputs, abstract RunState): each top-level schema's.
-        action_outcome (output, abstract Outcome): the last answer.
+        action_outcome (output, abstract ActionOutcome): the last answer.
         <schema>_run (outputs, 1): each top-level schema's `run` command.
         colour_index (output, 1): to `SigmaSelector`.
         scene_request (output, 1): the scene step wanted of the director.

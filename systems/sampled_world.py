@@ -3,7 +3,7 @@
 It implements the world side of the port contract documented in
 `dexter_drake.systems.explorer`: it reads `action_request` = [request_id,
 action] and, at its periodic poll, answers a request it has not answered yet by
-drawing an `Outcome` from `dexter_drake.sampled_world.SampledWorld` (success,
+drawing an `ActionOutcome` from `dexter_drake.sampled_world.SampledWorld` (success,
 features measured before the action, stimuli present and the perceived context
 after it). The outcome lives in abstract state and is exposed as
 `action_outcome`. Every draw comes from rng_stream(seed, trial, step, ...), so
@@ -16,16 +16,16 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from dexter_drake.sampled_world import Outcome, SampledWorld
+from dexter_drake.sampled_world import ActionOutcome, SampledWorld
 
 # Poll offsets within one action period, so that within a period the world
 # answers, then the memories learn, then the explorer decides.
 WORLD_OFFSET, MEMORY_OFFSET, EXPLORER_OFFSET = 0.0, 0.25, 0.5
 
 
-def _no_outcome(world: SampledWorld, seed: int, trial: int) -> Outcome:
+def _no_outcome(world: SampledWorld, seed: int, trial: int) -> ActionOutcome:
     """The outcome before any request: what is perceived before action 0."""
-    return Outcome(-1, -1, False, (), world.defined(0), world.context(0, seed, trial))
+    return ActionOutcome(-1, -1, False, (), world.defined(0), world.context(0, seed, trial))
 
 
 class SampledWorldSystem(LeafSystem):
@@ -40,7 +40,7 @@ class SampledWorldSystem(LeafSystem):
 
     Ports:
         action_request (input, 2): [request_id, action index].
-        action_outcome (output, abstract Outcome): the latest answer.
+        action_outcome (output, abstract ActionOutcome): the latest answer.
     """
 
     def __init__(self, world: SampledWorld, seed: int, trial: int, period: float = 1.0):

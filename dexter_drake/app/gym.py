@@ -42,7 +42,7 @@ from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, StepRecord, ex
 from dexter_drake.intrinsic_reward import reward_names
 from dexter_drake.predicate import Predicate
 from dexter_drake.qlearning import rng_stream
-from dexter_drake.sampled_world import Outcome, load_calibration
+from dexter_drake.sampled_world import ActionOutcome, load_calibration
 from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
                                                     REPORT_CONTEXT_P_DEFINED, REPORT_COUNT,
@@ -63,7 +63,7 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def outcome_record(outcome: Outcome) -> dict:
+def outcome_record(outcome: ActionOutcome) -> dict:
     """The world's outcome as plain data (NaN -> None), as in `physics_outcomes.json`."""
     return {"request_id": int(outcome.request_id), "action": int(outcome.action),
             "success": bool(outcome.success), "features": [float(x) for x in outcome.features],
@@ -77,7 +77,7 @@ class _Step:
     world's outcome, the memories' reports and the simulated time it took (s)."""
 
     record: StepRecord
-    outcome: Outcome
+    outcome: ActionOutcome
     reports: np.ndarray
     sim_seconds: float
 
@@ -98,7 +98,7 @@ class _World:
     def _build(self, seed: int, trial: int):
         raise NotImplementedError
 
-    def _outcome(self) -> Outcome:
+    def _outcome(self) -> ActionOutcome:
         raise NotImplementedError
 
     def reset(self, seed: int, trial: int) -> None:
@@ -125,7 +125,7 @@ class _World:
                             for m in self.built.memories])
         return _Step(record, self._outcome(), reports, sim_seconds)
 
-    def perceived(self) -> Outcome:
+    def perceived(self) -> ActionOutcome:
         """The world's latest outcome (before any action: what it perceives then)."""
         return self._outcome()
 
@@ -146,7 +146,7 @@ class _SampledWorld(_World):
         self._world_context = self.built.world.GetMyContextFromRoot(self.context)
         self.simulator.Initialize()
 
-    def _outcome(self) -> Outcome:
+    def _outcome(self) -> ActionOutcome:
         return self._outcome_port.Eval(self._world_context)
 
     def run(self, action: int) -> _Step:
@@ -196,7 +196,7 @@ class _PhysicsWorld(_World):
             return EventStatus.ReachedTermination(self.built.diagram, "scene change")
         return EventStatus.DidNothing()
 
-    def _outcome(self) -> Outcome:
+    def _outcome(self) -> ActionOutcome:
         return self.built.world.world_state(self._world_context).outcome
 
     def run(self, action: int) -> _Step:
