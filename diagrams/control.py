@@ -314,7 +314,7 @@ def add_limb_layer(builder, config: ArmControl, *, plant, side: str, reach_keys:
             ap = config.approach
             ref = builder.AddSystem(ApproachReference(
                 ap.offset, ap.slope, ap.rise, ap.latch, name=f"{prefix}approach[{side}].{key}",
-                shoulder=shoulder, radius=ap.reach_radius, top=ap.top))
+                shoulder=shoulder, radius=ap.reach_radius, top=ap.top, period=period))
             builder.Connect(arm_kin.GetOutputPort("grasp_pose"), ref.GetInputPort("palm_pose"))
             builder.Connect(ref.GetOutputPort("stereo"), reach.GetInputPort("sigma"))
             approaches[key] = ref

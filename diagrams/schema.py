@@ -109,7 +109,8 @@ def add_searchtrack_schema(builder, station, station_system, sigma, colour: str,
     c_saccade (command 0) and c_track (command 1) and reading their predicates."""
     head = add_station_head_layer(builder, station, station_system, ["track"], colour=colour)
     head.connect_track_sigma(builder, "track", *(sigma.GetOutputPort(p) for p in SIGMA_PORTS))
-    policy = builder.AddSystem(SchemaPolicy(SEARCHTRACK, learner, params, learn=learn, seed=seed, name=name))
+    policy = builder.AddSystem(SchemaPolicy(SEARCHTRACK, learner, params, learn=learn, seed=seed, name=name,
+                                            period=station.info.scenario.control.head.period))
     split = builder.AddNamedSystem(f"{name}_commands", Demultiplexer(2))
     builder.Connect(policy.GetOutputPort("component_commands"), split.get_input_port())
     head.connect_enable(builder, "saccade", split.get_output_port(0))
@@ -138,12 +139,13 @@ def add_reachtouch_schema(builder, station, station_system, sigma, colour: str, 
     component runs `searchtrack` (the caller connects `searchtrack_run`), the other two
     c_reach and c_touch of the arm the ArmBinding chooses."""
     control = station.info.scenario.control.arm
-    policy = builder.AddSystem(SchemaPolicy(REACHTOUCH, learner, params, learn=learn, seed=seed))
+    policy = builder.AddSystem(SchemaPolicy(REACHTOUCH, learner, params, learn=learn, seed=seed,
+                                            period=control.period))
     plant = station.plant
     context = plant.CreateDefaultContext()
     shoulders = {a: plant.GetFrameByName("dh_base", station.info.resources[a].model_instance)
                  .CalcPoseInWorld(context).translation() for a in ARMS}
-    binding = builder.AddSystem(ArmBinding(shoulders, control.approach.reach_radius))
+    binding = builder.AddSystem(ArmBinding(shoulders, control.approach.reach_radius, period=control.period))
     builder.Connect(policy.GetOutputPort("component_commands"), binding.GetInputPort("commands"))
     builder.Connect(sigma.GetOutputPort("stereo"), binding.GetInputPort("stereo"))
     split = builder.AddNamedSystem("REACHTOUCH_commands", Demultiplexer(3))

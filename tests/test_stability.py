@@ -135,6 +135,11 @@ def test_schema_station_and_stability_loops_are_built_alike():
     assert analysed_touch.params.stiffness == limb_loop.contact._k  # the analysis ball is as stiff
     np.testing.assert_array_equal(touch.increment_weights, analysed_touch.increment_weights)
     assert limb.composite.ratio == limb_loop.limb.composite.ratio == 0.1
+    # The schema's decisions and the reach's approach reference tick at the layers' periods.
+    assert ss.policy.period == 0.05 and ss.sub_policies["SEARCHTRACK"].period == 0.1
+    assert _timing(ss.binding)[0] == 0.05
+    for ref in limb.approaches.values():
+        assert _timing(ref)[0] == 0.05
 
 
 def test_changing_the_head_period_changes_the_reported_period_and_eigenvalues():
