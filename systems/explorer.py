@@ -8,7 +8,7 @@ amount of simulated time works unchanged:
 * explorer output ``action_request`` (vector 2): ``[request_id, action]``.
   ``request_id`` counts the actions asked for so far (0, 1, 2, ...); ``action``
   indexes the explorer's ``action_names`` (behaviours, then NOOP last).
-* world output ``action_outcome`` (abstract ``dexter_drake.sampled_world.Outcome``):
+* world output ``action_outcome`` (abstract ``dexter_drake.sampled_world.ActionOutcome``):
   ``request_id`` it answers (-1 before the first), ``action``, ``success`` (MMI
   reward came), ``features`` (f measured on sigma immediately before the action
   ran; empty for NOOP or a failed perception), ``defined`` (per behaviour: a
@@ -20,16 +20,29 @@ amount of simulated time works unchanged:
   last outcome id it processed, its sample count, whether that outcome updated
   it and the change in variance, the change the perceived context would
   cause, and the context's p-value under the model (for "surprise").
-* explorer output ``normaliser`` (vector 1) may feed each memory's
-  ``change_scale`` input, so a memory's own ``predicate`` output agrees with
-  the explorer's normalised test.
+* explorer output ``quiescence_<i>`` (vector `predicate.STATE_SIZE`) feeds
+  memory i's ``quiescence`` input: the one quiescence detector of model i
+  (normalised, filtered, held) lives in the program, and the memory's
+  ``predicate`` output reads it.
 
 The explorer polls every ``period`` seconds (offset after the memories'): when
 the outcome of its pending request has arrived and every memory reports having
 processed it, it runs `dexter_drake.exploration.explore_step` (reward, Q
-update, predicates, next action) in an unrestricted update event and issues the
-next request. The program state (Q table, detectors, normaliser) is abstract
-state, so a Context is the whole truth and a trial reproduces bit for bit.
+update, predicates, next action) in a periodic discrete update event and
+issues the next request. The program (Q table, detectors, normaliser, counts)
+and its last step are numeric discrete state, laid out by
+`dexter_drake.exploration.program_layout` and `record_layout` and exposed on
+the state output ports ``program_state`` and ``step_state``; the random draws
+come from rng_stream(seed, trial, step, ...), so no generator state exists. A
+Context is the whole truth: a copy of it replays the rest of a trial bit for bit.
+
+The one exception: a reward family that reads models (``needs_models``, e.g.
+learning progress) also needs the models seen at the last decision (the
+``before`` of the next update) and each action's history of prediction errors,
+which grows with every update; no fixed vector holds them, so they are
+abstract state, and for those families the decision is an unrestricted update
+event (it writes the same discrete state and that record). The paper's r_aff
+reads no models: its explorer has no abstract state.
 """
 
 from __future__ import annotations
@@ -41,31 +54,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState, StepRecord,
-                                      explore_step, first_action)
+                                      explore_step, first_action, program_from_vector,
+                                      program_layout, program_to_vector, record_from_vector,
+                                      record_layout, record_to_vector)
+from dexter_drake.predicate import STATE_SIZE
 from dexter_drake.qlearning import rng_stream
-from dexter_drake.sampled_world import Outcome
+from dexter_drake.sampled_world import ActionOutcome
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
                                                     REPORT_CONTEXT_P_DEFINED, REPORT_COUNT,
                                                     REPORT_OUTCOME_ID, REPORT_PREDICTED,
                                                     REPORT_PREDICTED_DEFINED, REPORT_SIZE,
                                                     REPORT_UPDATED)
 from dexter_drake.systems.sampled_world import EXPLORER_OFFSET
-
-
-class _ProgramState:
-    """Abstract state of the explorer: the program, the last step's record and, for reward
-    families that read models, the model snapshots seen at the last decision (immutable)."""
-
-    __slots__ = ("program", "record", "models")
-
-    def __init__(self, program: ExplorerState, record: StepRecord | None, models: tuple = ()):
-        self.program = program
-        self.record = record
-        self.models = models
-
-    def __deepcopy__(self, memo) -> "_ProgramState":
-        # Never modified once in a Context (`_decide` builds a new one), so a clone shares it.
-        return self
 
 
 class ModelExplorer(LeafSystem):
@@ -81,7 +81,7 @@ class ModelExplorer(LeafSystem):
             action: reward, predicates, normaliser).
 
     Ports:
-        action_outcome (input, abstract Outcome).
+        action_outcome (input, abstract ActionOutcome).
         model_report_<i> (inputs, 8 each): one per behaviour's memory.
         agent_action (input, 1; only with `agent_action`): the action to request
             next (an index of `action_names`; NaN or out of range: none).
@@ -91,7 +91,11 @@ class ModelExplorer(LeafSystem):
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
         normaliser (output, 1): the running maximum |Sigma-dot| (1 before any).
+        quiescence_<i> (outputs, `predicate.STATE_SIZE` each): model i's
+            quiescence-detector state (for memory i's `predicate`).
         step_record (output, abstract StepRecord or None): the last step.
+        program_state, step_state (state outputs): the discrete state groups,
+            `exploration.program_layout(config)` and `record_layout(n)`.
     """
 
     def __init__(self, config: ExplorerConfig, seed: int, trial: int, period: float = 1.0,
@@ -102,30 +106,45 @@ class ModelExplorer(LeafSystem):
         self._reward = config.make_reward()
         n = len(config.actions)
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
-            Outcome(-1, -1, False, (), ())))
+            ActionOutcome(-1, -1, False, (), ())))
         self._reports = [self.DeclareVectorInputPort(f"model_report_{i}", BasicVector(REPORT_SIZE))
                          for i in range(n)]
         self._models = []
+        self._held = None
         if getattr(self._reward, "needs_models", False):
             self._models = [self.DeclareAbstractInputPort(f"model_{i}", AbstractValue.Make(None))
                             for i in range(n)]
+            self._held = self.DeclareAbstractState(AbstractValue.Make(_ModelRecord((), ((),) * n)))
             self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
-        self._state = self.DeclareAbstractState(AbstractValue.Make(_ProgramState(initial, None)))
-        ticket = {self.abstract_state_ticket(self._state)}
+        self.program_layout, self.record_layout = program_layout(config), record_layout(n)
+        self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
+        self._record = self.DeclareDiscreteState(record_to_vector(None, n))
+        program, record = {self.discrete_state_ticket(self._program)}, \
+            {self.discrete_state_ticket(self._record)}
         self._agent = (self.DeclareVectorInputPort("agent_action", BasicVector(1))
                        if agent_action else None)
-        request_ticket = ticket | ({self._agent.ticket()} if self._agent else set())
+        request_ticket = program | ({self._agent.ticket()} if self._agent else set())
         self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
                                      prerequisites_of_calc=request_ticket)
         self.DeclareVectorOutputPort("predicates", n, self._calc_predicates,
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=ticket)
+                                     prerequisites_of_calc=record)
+        self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=record)
         self.DeclareVectorOutputPort("normaliser", 1, self._calc_normaliser,
-                                     prerequisites_of_calc=ticket)
+                                     prerequisites_of_calc=program)
+        for i in range(n):
+            self.DeclareVectorOutputPort(f"quiescence_{i}", STATE_SIZE,
+                                         lambda context, output, i=i: self._calc_quiescence(
+                                             context, output, i), prerequisites_of_calc=program)
         self.DeclareAbstractOutputPort("step_record", lambda: AbstractValue.Make(None),
-                                       self._calc_step_record, prerequisites_of_calc=ticket)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+                                       self._calc_step_record, prerequisites_of_calc=record)
+        self.DeclareStateOutputPort("program_state", self._program)
+        self.DeclareStateOutputPort("step_state", self._record)
+        if self._models:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+                                                        update=self._decide_with_models)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
                                                     update=self._decide)
 
     @property
@@ -140,28 +159,43 @@ class ModelExplorer(LeafSystem):
         return self._models[i] if self._models else None
 
     def program(self, context) -> ExplorerState:
-        """The program state held in `context` (read-only use)."""
-        return context.get_abstract_state(self._state).get_value().program
+        """The program state held in `context` (a copy, unpacked from the discrete state)."""
+        errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
+        return program_from_vector(self._vector(context, self._program), self._config, errors)
 
     def record(self, context) -> StepRecord | None:
-        return context.get_abstract_state(self._state).get_value().record
+        """The last step held in `context` (None before the first)."""
+        return record_from_vector(self._vector(context, self._record), len(self._config.actions))
+
+    @staticmethod
+    def _vector(context, group) -> np.ndarray:
+        return context.get_discrete_state(group).get_value()
 
     def _hold_models(self, context, state):
         """At initialisation: the memories' initial models, the `before` of their first updates."""
-        held = context.get_abstract_state(self._state).get_value()
+        held = context.get_abstract_state(self._held).get_value()
         models = tuple(port.Eval(context) for port in self._models)
-        state.get_mutable_abstract_state(self._state).set_value(
-            _ProgramState(held.program, held.record, models))
+        state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, held.errors))
         return EventStatus.Succeeded()
 
-    def _decide(self, context, state):
-        program = self.program(context)
-        outcome: Outcome = self._outcome.Eval(context)
-        if outcome.request_id != program.step:
+    def _decide(self, context, discrete_state):
+        return self._step(context, discrete_state, None)
+
+    def _decide_with_models(self, context, state):
+        return self._step(context, state.get_mutable_discrete_state(), state)
+
+    def _step(self, context, discrete_state, state):
+        """One decision: writes the discrete state (and, with models, the model record in `state`)."""
+        L = self.program_layout
+        v = self._vector(context, self._program)
+        step = int(L.scalar(v, "step"))
+        outcome: ActionOutcome = self._outcome.Eval(context)
+        if outcome.request_id != step:
             return EventStatus.DidNothing()  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
-        if any(int(r[REPORT_OUTCOME_ID]) != program.step for r in reports):
+        if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
+        program = self.program(context)
         if self._agent is not None:  # evaluate the action the world ran (the agent's)
             program = dataclasses.replace(program, action=int(outcome.action))
         a = program.action
@@ -179,7 +213,7 @@ class ModelExplorer(LeafSystem):
         rng = rng_stream(self._seed, self._trial, program.step + 1, RNG_CHOICE)
         models, models_kw = (), {}
         if self._models:
-            held = context.get_abstract_state(self._state).get_value().models
+            held = context.get_abstract_state(self._held).get_value().models
             models = tuple(port.Eval(context) for port in self._models)
             if success and held:
                 after = models[a]
@@ -188,12 +222,17 @@ class ModelExplorer(LeafSystem):
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
                                    context_p=context_p, reward_fn=self._reward, **models_kw)
-        state.get_mutable_abstract_state(self._state).set_value(_ProgramState(new, record, models))
+        discrete_state.set_value(self._program, program_to_vector(new, self._config))
+        discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
+        if state is not None:
+            state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
         return EventStatus.Succeeded()
 
     def _calc_action_request(self, context, output):
-        p = self.program(context)
-        output.SetFromVector([p.step, p.action if self._agent is None else self._agent_choice(context)])
+        v = self._vector(context, self._program)
+        action = self.program_layout.scalar(v, "action") if self._agent is None \
+            else self._agent_choice(context)
+        output.SetFromVector([self.program_layout.scalar(v, "step"), action])
 
     def _agent_choice(self, context) -> int:
         """The agent's action (-1: none given, which no world runs)."""
@@ -201,23 +240,44 @@ class ModelExplorer(LeafSystem):
         return int(v) if np.isfinite(v) and 0 <= v <= self._config.noop else -1
 
     def _calc_predicates(self, context, output):
-        rec = self.record(context)
-        if rec is None:
+        v = self._vector(context, self._record)
+        if self.record_layout.scalar(v, "has_record") < 0.5:
             output.SetFromVector(np.full(len(self._config.actions), -2.0))
         else:
-            output.SetFromVector(np.asarray(rec.predicates, float))
+            output.SetFromVector(self.record_layout.get(v, "predicates"))
 
     def _calc_reward(self, context, output):
-        rec = self.record(context)
-        output.SetAtIndex(0, 0.0 if rec is None else rec.reward)
+        v = self._vector(context, self._record)
+        has = self.record_layout.scalar(v, "has_record") > 0.5
+        output.SetAtIndex(0, self.record_layout.scalar(v, "reward") if has else 0.0)
 
     def _calc_normaliser(self, context, output):
         if self._config.quiescence_on == "raw" or self._config.normalisation == "none":
-            output.SetAtIndex(0, 1.0)  # the memories' predicates test the raw change
+            output.SetAtIndex(0, 1.0)  # the program tests the raw change
             return
-        z = self.program(context).normaliser
+        z = self.program_layout.scalar(self._vector(context, self._program), "normaliser")
         output.SetAtIndex(0, z if z > 0.0 else 1.0)
+
+    def _calc_quiescence(self, context, output, i: int):
+        output.SetFromVector(self.program_layout.get(self._vector(context, self._program),
+                                                     "detectors")[i])
 
     def _calc_step_record(self, context, output):
         output.set_value(self.record(context))
 
+
+class _ModelRecord:
+    """Abstract state of an explorer whose reward reads models (variable length, immutable).
+
+    Attributes:
+        models: the memories' models seen at the last decision (the `before` of the next update).
+        errors: per action, the prediction errors of its updates so far (`ExplorerState.errors`).
+    """
+
+    __slots__ = ("models", "errors")
+
+    def __init__(self, models: tuple, errors: tuple):
+        self.models, self.errors = models, errors
+
+    def __deepcopy__(self, memo) -> "_ModelRecord":
+        return self  # never modified once in a Context: a clone shares it
