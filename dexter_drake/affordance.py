@@ -151,6 +151,11 @@ def _covariance(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: n
     return 0.5 * (c + c.T)
 
 
+#: (config, dim, count, regulariser, mean bytes, scatter bytes) -> (C + regulariser I)^-1,
+#: feature scale, mean (read-only): `GaussianAffordanceModel._surprise_factor`'s shared cache.
+_SURPRISE_FACTORS: dict[tuple, tuple] = {}
+
+
 @functools.lru_cache(maxsize=64)
 def _scale_array(feature_scale: tuple[float, ...]) -> np.ndarray:
     """`feature_scale` as a read-only array (made once: scaling runs for every feature vector)."""
@@ -296,10 +301,20 @@ class GaussianAffordanceModel:
 
     def _surprise_factor(self, regulariser: float) -> tuple:
         """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update
-        (the surprise check asks for them at every step), keyed by the model's own arrays."""
-        inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
-        scale = _scale_array(self.config.feature_scale) if self.config.feature_scale else None
-        self._surprise = (self.data_mean, self.scatter, self.count, regulariser, inverse, scale, self.mean())
+        (the surprise check asks for them at every step), keyed by the model's own arrays.
+        A model rebuilt from the same numbers (a Drake state vector read back) finds them in
+        `_SURPRISE_FACTORS`, keyed by those numbers' bytes."""
+        key = (self.config, self.dim, self.count, regulariser, self.data_mean.tobytes(), self.scatter.tobytes())
+        made = _SURPRISE_FACTORS.get(key)
+        if made is None:
+            inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
+            mean = self.mean()
+            inverse.flags.writeable = mean.flags.writeable = False
+            made = (inverse, _scale_array(self.config.feature_scale) if self.config.feature_scale else None, mean)
+            if len(_SURPRISE_FACTORS) >= 256:
+                _SURPRISE_FACTORS.clear()
+            _SURPRISE_FACTORS[key] = made
+        self._surprise = (self.data_mean, self.scatter, self.count, regulariser) + made
         return self._surprise
 
     def copy(self) -> "GaussianAffordanceModel":
