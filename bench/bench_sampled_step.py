@@ -25,7 +25,20 @@ SCENARIO = "three-objects"
 ACTIONS = 100
 
 _MEASURE = r"""
-import json, sys, time
+import json, os, sys, time
+# An editable install maps dexter_drake.systems / .diagrams / .models to the installed
+# tree's folders: point them at the tree measured (the working directory).
+tree = os.getcwd()
+for module in list(sys.modules.values()):
+    mapping = getattr(module, "MAPPING", None)
+    if getattr(module, "__name__", "").startswith("__editable__") and isinstance(mapping, dict):
+        root = os.path.dirname(mapping["dexter_drake"])
+        for table in (mapping, getattr(module, "NAMESPACES", {})):
+            for key, value in table.items():
+                table[key] = ([v.replace(root, tree, 1) for v in value] if isinstance(value, list)
+                              else value.replace(root, tree, 1))
+import dexter_drake.systems, dexter_drake.diagrams
+assert dexter_drake.systems.__file__.startswith(tree), dexter_drake.systems.__file__
 from bench.plain_loop import run_trial_plain
 from dexter_drake.app.run_config import explorer_config
 from dexter_drake.diagrams.sampled_exploration import run_trial
