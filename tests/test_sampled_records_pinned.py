@@ -32,3 +32,18 @@ def test_three_objects_seed0_trial3_records_are_pinned():
     assert r["first_quiescence_step"].tolist() == [42, 33, 35]
     digest = hashlib.sha256(r["reward"].tobytes() + r["change"].tobytes() + r["action"].tobytes()).hexdigest()
     assert digest == DIGEST
+
+
+def test_rng_stream_is_numpys_seed_sequence_across_cached_blocks():
+    """The cached seed words (8 trials x 128 steps a block) give numpy's streams exactly,
+    at block edges and at the ends of the 32-bit key range."""
+    import numpy as np
+
+    from dexter_drake.qlearning import rng_stream
+
+    for seed in (0, 2**32 - 1):
+        for trial in (0, 7, 8, 2**32 - 1):
+            for step in (0, 127, 128, 2**32 - 1):
+                for tail in ((), (1,), (11, 2)):
+                    expected = np.random.default_rng(np.random.SeedSequence([seed, trial, step, *tail]))
+                    assert rng_stream(seed, trial, step, *tail).random(3).tolist() == expected.random(3).tolist()
