@@ -18,17 +18,20 @@ Models save and load as JSON (the robot's memory), written atomically.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+from scipy.special import chdtrc  # the chi-square survival function, as a fast ufunc
 
 from dexter_drake.atomic_io import write_json
 from dexter_drake.bounded_parse import parse_json
 from dexter_drake.errors import ConfigError, read_input_text
 from dexter_drake.scenario import Exploration
+from dexter_drake.state_layout import StateLayout
 
 #: How the "zero mean, unit variance" initialisation enters the estimate.
 #:   "pseudo":  the prior counts as `prior_weight` pseudo-observations with mean 0
@@ -119,15 +122,46 @@ def fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
     Returns None, changing nothing, when the result would not be finite (a sample
     so far out that its square overflows): NaN or inf never enters a model.
     """
-    n = count + 1
     with np.errstate(over="ignore", invalid="ignore"):
-        delta = x - mean
-        new_mean = mean + delta / n
-        new_scatter = scatter + np.outer(delta, x - new_mean)
-        new_scatter = 0.5 * (new_scatter + new_scatter.T)
-    if not (np.all(np.isfinite(new_mean)) and np.all(np.isfinite(new_scatter))):
+        return _fold_in(count, mean, scatter, x)
+
+
+def _fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
+             x: np.ndarray) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """`fold_in` without its floating-point error state (the caller sets it)."""
+    n = count + 1
+    delta = x - mean
+    new_mean = mean + delta / n
+    new_scatter = scatter + np.outer(delta, x - new_mean)
+    new_scatter = 0.5 * (new_scatter + new_scatter.T)
+    if not (np.isfinite(new_mean).all() and np.isfinite(new_scatter).all()):
         return None
     return n, new_mean, new_scatter
+
+
+def _covariance(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: np.ndarray) -> np.ndarray:
+    """The model's covariance from its count, data mean and scatter (see `covariance`)."""
+    if config.prior == "pseudo":
+        w = config.prior_weight
+        c = (w * np.eye(dim) + scatter + (w * n / (w + n)) * np.outer(m, m)) / (w + n)
+    elif n < 2:
+        c = np.eye(dim)
+    else:
+        c = scatter / (n - 1)
+    return 0.5 * (c + c.T)
+
+
+#: (config, dim, count, regulariser, mean bytes, scatter bytes) -> (C + regulariser I)^-1,
+#: feature scale, mean (read-only): `GaussianAffordanceModel._surprise_factor`'s shared cache.
+_SURPRISE_FACTORS: dict[tuple, tuple] = {}
+
+
+@functools.lru_cache(maxsize=64)
+def _scale_array(feature_scale: tuple[float, ...]) -> np.ndarray:
+    """`feature_scale` as a read-only array (made once: scaling runs for every feature vector)."""
+    out = np.asarray(feature_scale, dtype=float)
+    out.flags.writeable = False
+    return out
 
 
 @dataclasses.dataclass
@@ -156,6 +190,7 @@ class GaussianAffordanceModel:
     magnitude: float = float("nan")
     change: float = float("nan")
     rejected_updates: int = 0
+    _surprise: tuple | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.dim < 1:
@@ -185,23 +220,14 @@ class GaussianAffordanceModel:
         covariance of two sample sets (S the data scatter, m the data mean).
         "replace" is I until n >= 2, then the unbiased sample covariance S/(n-1).
         """
-        n = self.count
-        if self.config.prior == "pseudo":
-            w = self.config.prior_weight
-            m = self.data_mean
-            c = (w * np.eye(self.dim) + self.scatter + (w * n / (w + n)) * np.outer(m, m)) / (w + n)
-        elif n < 2:
-            c = np.eye(self.dim)
-        else:
-            c = self.scatter / (n - 1)
-        return 0.5 * (c + c.T)
+        return _covariance(self.config, self.dim, self.count, self.data_mean, self.scatter)
 
     def scale(self, features: Sequence[float]) -> np.ndarray:
         """Features in model units (divided by `config.feature_scale`)."""
         f = np.asarray(features, dtype=float).reshape(-1)
         if f.shape[0] != self.dim:
             raise ValueError(f"expected {self.dim} features, got {f.shape[0]}")
-        return f / np.asarray(self.config.feature_scale) if self.config.feature_scale else f
+        return f / _scale_array(self.config.feature_scale) if self.config.feature_scale else f
 
     # -- learning ---------------------------------------------------------
     def update(self, features: Sequence[float]) -> float:
@@ -215,17 +241,22 @@ class GaussianAffordanceModel:
             ValueError: on a wrong size or a non-finite feature (NaN never enters).
         """
         raw = np.asarray(features, dtype=float).reshape(-1)
-        if not np.all(np.isfinite(raw)):
+        if not np.isfinite(raw).all():
             raise ValueError(f"non-finite features {raw}")
-        with np.errstate(over="ignore"):
-            x = self.scale(raw)
-        folded = fold_in(self.count, self.data_mean, self.scatter, x) if np.all(np.isfinite(x)) else None
+        if raw.shape[0] != self.dim:
+            raise ValueError(f"expected {self.dim} features, got {raw.shape[0]}")
+        with np.errstate(over="ignore", invalid="ignore"):
+            # A scaled feature that overflows makes the folded mean non-finite, so `_fold_in`
+            # rejects it as it rejects any other non-finite result.
+            x = raw / _scale_array(self.config.feature_scale) if self.config.feature_scale else raw
+            folded = _fold_in(self.count, self.data_mean, self.scatter, x)
         if folded is not None:
-            trial = GaussianAffordanceModel(self.dim, self.config, *folded)
-            if math.isfinite(trial.magnitude) and math.isfinite(trial.magnitude - self.magnitude):
-                self.change = trial.magnitude - self.magnitude
+            magnitude = variance_magnitude(_covariance(self.config, self.dim, *folded), self.config.magnitude)
+            if math.isfinite(magnitude) and math.isfinite(magnitude - self.magnitude):
+                self.change = magnitude - self.magnitude
                 self.count, self.data_mean, self.scatter = folded
-                self.magnitude = trial.magnitude
+                self.magnitude = magnitude
+                self._surprise = None
                 return self.change
         self.rejected_updates += 1
         warnings.warn(NON_FINITE_WARNING, RuntimeWarning, stacklevel=2)
@@ -255,19 +286,44 @@ class GaussianAffordanceModel:
         of freedom. NaN when the features are undefined or the model has fewer
         than two samples (it has no estimate to be surprised by).
         """
-        x = np.asarray(features, dtype=float).reshape(-1)
-        if x.shape[0] != self.dim or not np.all(np.isfinite(x)) or self.count < 2:
+        x = features
+        if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64):
+            x = np.asarray(features, dtype=float).reshape(-1)
+        if x.shape[0] != self.dim or self.count < 2 or not np.isfinite(x).all():
             return float("nan")
-        from scipy.special import chdtrc  # the chi-square survival function, as a fast ufunc
+        c = self._surprise
+        if (c is None or c[0] is not self.data_mean or c[1] is not self.scatter or c[2] != self.count
+                or c[3] != regulariser):
+            c = self._surprise_factor(regulariser)
+        inverse, scale, mean = c[4:]
+        r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
+        return float(chdtrc(self.dim, float(r @ (inverse @ r))))
 
-        r = self.scale(x) - self.mean()
-        c = self.covariance() + regulariser * np.eye(self.dim)
-        d2 = float(r @ np.linalg.solve(c, r))
-        return float(chdtrc(self.dim, d2))
+    def _surprise_factor(self, regulariser: float) -> tuple:
+        """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update
+        (the surprise check asks for them at every step), keyed by the model's own arrays.
+        A model rebuilt from the same numbers (a Drake state vector read back) finds them in
+        `_SURPRISE_FACTORS`, keyed by those numbers' bytes."""
+        key = (self.config, self.dim, self.count, regulariser, self.data_mean.tobytes(), self.scatter.tobytes())
+        made = _SURPRISE_FACTORS.get(key)
+        if made is None:
+            inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
+            mean = self.mean()
+            inverse.flags.writeable = mean.flags.writeable = False
+            made = (inverse, _scale_array(self.config.feature_scale) if self.config.feature_scale else None, mean)
+            if len(_SURPRISE_FACTORS) >= 256:
+                _SURPRISE_FACTORS.clear()
+            _SURPRISE_FACTORS[key] = made
+        self._surprise = (self.data_mean, self.scatter, self.count, regulariser) + made
+        return self._surprise
 
     def copy(self) -> "GaussianAffordanceModel":
-        return GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
-                                       self.scatter.copy(), self.magnitude, self.change, self.rejected_updates)
+        out = GaussianAffordanceModel(self.dim, self.config, self.count, self.data_mean.copy(),
+                                      self.scatter.copy(), self.magnitude, self.change, self.rejected_updates)
+        c = self._surprise
+        if c is not None and c[0] is self.data_mean and c[1] is self.scatter and c[2] == self.count:
+            out._surprise = (out.data_mean, out.scatter) + c[2:]  # the same model: its cache holds
+        return out
 
     # -- memory -----------------------------------------------------------
     def to_json(self) -> dict:
@@ -395,3 +451,90 @@ def load_memory(path: str | Path) -> dict[str, GaussianAffordanceModel]:
         raise ConfigError(file, "models", "missing or not a mapping")
     return {name: GaussianAffordanceModel.from_json(m, file, f"models.{name}")
             for name, m in data["models"].items()}
+
+
+# ---------------------------------------------------------------------------
+# A model and its memory as numeric state (the AffordanceMemory's discrete state).
+
+@functools.lru_cache(maxsize=None)
+def memory_layout(dim: int) -> StateLayout:
+    """Layout of a `MemoryState` whose model has `dim` features.
+
+    The model's sufficient statistics: count (n), magnitude (Sigma(M) now),
+    change_defined (0 before the first update), change (Sigma-dot of the last
+    update), rejected_updates (updates refused as non-finite), data_mean (d),
+    scatter (d, d, row-major; Welford). Then what the
+    memory saw last: outcome_id (-1: none), updated (0/1), defined (0/1),
+    predicted_defined (0/1), predicted_change, context_p_defined (0/1),
+    context_p. An undefined value is 0 with its flag 0: no NaN in the state.
+    The model's `ModelConfig` is a parameter of the system, not state.
+    """
+    return StateLayout("AffordanceMemory", (
+        ("count", ()), ("magnitude", ()), ("change_defined", ()), ("change", ()),
+        ("rejected_updates", ()), ("data_mean", (dim,)), ("scatter", (dim, dim)),
+        ("outcome_id", ()), ("updated", ()), ("defined", ()), ("predicted_defined", ()),
+        ("predicted_change", ()), ("context_p_defined", ()), ("context_p", ())))
+
+
+@dataclasses.dataclass
+class MemoryState:
+    """What an affordance memory knows: its model and what it saw last.
+
+    Attributes:
+        model: the Gaussian affordance model.
+        outcome_id: the last outcome request id processed (-1: none).
+        updated: whether that outcome updated the model.
+        defined: whether this action's features are defined now.
+        predicted_change: Sigma-dot the perceived context would cause (NaN: undefined).
+        context_p: p-value of the perceived context under the model (NaN: undefined).
+    """
+
+    model: GaussianAffordanceModel
+    outcome_id: int = -1
+    updated: bool = False
+    defined: bool = True
+    predicted_change: float = float("nan")
+    context_p: float = float("nan")
+
+
+def _optional(layout: StateLayout, v: np.ndarray, flag: str, block: str, value: float) -> None:
+    defined = math.isfinite(value)
+    layout.set(v, flag, float(defined))
+    layout.set(v, block, value if defined else 0.0)
+
+
+def memory_to_vector(memory: MemoryState) -> np.ndarray:
+    """`memory` in `memory_layout(memory.model.dim)`."""
+    m = memory.model
+    layout = memory_layout(m.dim)
+    v = layout.zeros()
+    layout.set(v, "count", m.count)
+    layout.set(v, "magnitude", m.magnitude)
+    _optional(layout, v, "change_defined", "change", m.change)
+    layout.set(v, "rejected_updates", m.rejected_updates)
+    layout.set(v, "data_mean", m.data_mean)
+    layout.set(v, "scatter", m.scatter)
+    layout.set(v, "outcome_id", memory.outcome_id)
+    layout.set(v, "updated", float(memory.updated))
+    layout.set(v, "defined", float(memory.defined))
+    _optional(layout, v, "predicted_defined", "predicted_change", memory.predicted_change)
+    _optional(layout, v, "context_p_defined", "context_p", memory.context_p)
+    return v
+
+
+def memory_from_vector(vector, dim: int, config: ModelConfig) -> MemoryState:
+    """Inverse of `memory_to_vector`, with the model's `config` (the same numbers, bit for bit)."""
+    layout = memory_layout(dim)
+    v = layout.check(vector)
+
+    def optional(flag: str, block: str) -> float:
+        return layout.scalar(v, block) if layout.scalar(v, flag) > 0.5 else float("nan")
+
+    model = GaussianAffordanceModel(dim, config, int(layout.scalar(v, "count")),
+                                    np.array(layout.get(v, "data_mean")),
+                                    np.array(layout.get(v, "scatter")),
+                                    layout.scalar(v, "magnitude"), optional("change_defined", "change"),
+                                    int(layout.scalar(v, "rejected_updates")))
+    return MemoryState(model, int(layout.scalar(v, "outcome_id")), layout.scalar(v, "updated") > 0.5,
+                       layout.scalar(v, "defined") > 0.5, optional("predicted_defined", "predicted_change"),
+                       optional("context_p_defined", "context_p"))

@@ -41,6 +41,20 @@ from dexter_drake.scenario import Scenario
 QUIESCENCE_FIELDS = ("model", "step", "executions", "count", "raw", "relative", "own_change", "by_other")
 
 
+class _PerModel:
+    """Per model, `check(model, its context features)`, computed when read."""
+
+    def __init__(self, models, context: np.ndarray, check):
+        self._models, self._context, self._check = models, context, check
+
+    def __len__(self) -> int:
+        return len(self._models)
+
+    def __getitem__(self, i: int) -> float:
+        m = self._models[i]
+        return self._check(m, self._context[i, :m.dim])
+
+
 def run_trial_plain(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                     model_config: ModelConfig, seed: int, trial: int, actions: int) -> dict[str, np.ndarray]:
     """One trial of `actions` actions; the arrays of a Diagram trial plus `quiescence_events`.
@@ -79,10 +93,11 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             count = models[a].count
             if before is not None:  # a reward family that reads the models (docs/rewards.md)
                 kw = {"before": before, "after": models[a].copy(), "features": models[a].scale(out.features)}
-        # explore_step reads only the surprise test's own input; the other is not computed.
-        predicted = ([m.predicted_change(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        # explore_step reads only the surprise test's own input (the other is not computed),
+        # and only a quiescent model's (computed when read).
+        predicted = (_PerModel(models, out.context, GaussianAffordanceModel.predicted_change)
                      if config.surprise == "change" else None)
-        context_p = ([m.context_p_value(out.context[i, :m.dim]) for i, m in enumerate(models)]
+        context_p = (_PerModel(models, out.context, GaussianAffordanceModel.context_p_value)
                      if config.surprise == "likelihood" else None)
         was_quiet = a < n and state.detectors[a][4] == Predicate.QUIESCENT
         normaliser = state.normaliser

@@ -16,29 +16,35 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Sequence
 
 import numpy as np
+
+from dexter_drake.state_layout import StateLayout, pack_rows, row_blocks, unpack_rows
 
 
 def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     """A generator determined by `seed` and integer `keys` (e.g. trial, step, purpose).
 
     Exactly `np.random.default_rng(np.random.SeedSequence([seed, *keys]))`, bit for
-    bit, but faster: the SeedSequence hash of a run of 64 consecutive values of the
-    second key (the step) is computed at once in numpy (`seed_words`) and cached,
+    bit, but faster: the SeedSequence hashes of 8 consecutive trials (the first key) by
+    128 consecutive steps (the second) are computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
-    entropy = (int(seed), *map(int, keys))
-    if len(entropy) < 3 or not all(0 <= k <= _M32 for k in entropy):
-        return np.random.default_rng(np.random.SeedSequence(list(entropy)))
-    step = entropy[2]
-    block = _seed_block(entropy[:2], step - step % _BLOCK, entropy[3:])
-    return np.random.Generator(np.random.PCG64(_Words(block[step % _BLOCK])))
+    if len(keys) >= 2:
+        trial, step = int(keys[0]), int(keys[1])
+        tail = tuple(map(int, keys[2:]))
+        seed = int(seed)
+        if 0 <= seed <= _M32 and 0 <= trial <= _M32 and 0 <= step <= _M32 and all(0 <= k <= _M32 for k in tail):
+            block = _seed_block(seed, trial - trial % _TRIALS, step - step % _BLOCK, tail)
+            return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
+    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
 
 
 _M32 = 0xFFFFFFFF
-_BLOCK = 64
+_BLOCK = 128  # steps per cached block of seed words (a trial of 100 actions: one block)
+_TRIALS = 8  # trials per cached block (hashing 8 x 128 rows costs about what 64 rows do)
 # numpy's SeedSequence constants (numpy/random/bit_generator.pyx, after M. O'Neill's seed_seq_fe).
 _INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
 _MIX_L, _MIX_R, _POOL = 0xCA01F9DD, 0x4973F715, 4
@@ -98,13 +104,15 @@ def seed_words(entropy: np.ndarray) -> np.ndarray:
     return out.view("<u8").astype(np.uint64)
 
 
-@functools.lru_cache(maxsize=1024)
-def _seed_block(head: tuple[int, ...], first: int, tail: tuple[int, ...]) -> np.ndarray:
-    """seed_words of (*head, first + j, *tail) for j < _BLOCK (read-only)."""
-    steps = np.arange(first, first + _BLOCK, dtype=np.uint64)
-    rows = np.column_stack([np.full(_BLOCK, k, np.uint64) for k in head] + [steps]
-                           + [np.full(_BLOCK, k, np.uint64) for k in tail])
-    words = seed_words(rows)
+@functools.lru_cache(maxsize=256)
+def _seed_block(seed: int, first_trial: int, first_step: int, tail: tuple[int, ...]) -> np.ndarray:
+    """seed_words of (seed, first_trial + i, first_step + j, *tail), (_TRIALS, _BLOCK, 4), read-only."""
+    trials = np.repeat(np.arange(first_trial, first_trial + _TRIALS, dtype=np.uint64), _BLOCK)
+    steps = np.tile(np.arange(first_step, first_step + _BLOCK, dtype=np.uint64), _TRIALS)
+    m = _TRIALS * _BLOCK
+    rows = np.column_stack([np.full(m, seed, np.uint64), trials, steps]
+                           + [np.full(m, k, np.uint64) for k in tail])
+    words = seed_words(rows).reshape(_TRIALS, _BLOCK, 4)
     words.flags.writeable = False
     return words
 
@@ -132,12 +140,25 @@ class QTable:
         return self.actions.index(action)
 
     def update(self, state: str, action: int, reward: float, next_state: str | None,
-               learning_rate: float, discount: float) -> float:
-        """One Q-learning backup in place; `next_state=None` is terminal. Returns the TD error."""
-        if not np.isfinite(reward):
+               learning_rate: float, discount: float, copy_row: bool = False) -> float:
+        """One Q-learning backup in place; `next_state=None` is terminal. Returns the TD error.
+
+        `copy_row`: write a fresh copy of the row (it may be shared with another table's
+        copy, see `ExplorerState.next_state`).
+        """
+        if not math.isfinite(reward):
             raise ValueError(f"non-finite reward {reward} for {state!r}, action {action}")
-        row = self.values.setdefault(state, np.full(len(self.actions), self.initial))
-        bootstrap = 0.0 if next_state is None else discount * float(np.max(self.q(next_state)))
+        row = self.values.get(state)
+        if row is None:
+            row = self.values[state] = np.full(len(self.actions), self.initial)
+        elif copy_row:
+            row = self.values[state] = row.copy()
+        if next_state is None:
+            bootstrap = 0.0
+        else:
+            following = self.values.get(next_state)
+            best = float(self.initial) if following is None else float(following.max())
+            bootstrap = discount * best
         delta = reward + bootstrap - row[action]
         row[action] += learning_rate * delta
         return float(delta)
@@ -172,7 +193,12 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
     """Epsilon-greedy choice: with probability epsilon a uniformly random allowed
     action, otherwise a greedy one (ties broken uniformly at random)."""
     q = np.asarray(q_values, dtype=float)
-    mask = np.ones(q.shape, bool) if allowed is None else np.asarray(allowed, bool)
+    if allowed is None:  # every action allowed: the same draws, fewer array operations
+        if rng.random() < epsilon:
+            return int(rng.choice(np.arange(q.shape[0])))
+        ties = np.flatnonzero(q == q.max())
+        return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+    mask = np.asarray(allowed, bool)
     if not mask.any():
         raise ValueError("no allowed action")
     candidates = np.flatnonzero(mask)
@@ -181,3 +207,73 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
     best = q[candidates].max()
     ties = candidates[q[candidates] == best]
     return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+
+
+# ---------------------------------------------------------------------------
+# A Q table as numeric state (Drake discrete state of the learners).
+#
+# The states of an MDP over n predicates are the 4^n strings over "X-01"; state
+# index = the string read as a base-4 number, first predicate most significant,
+# digits X=0, "-"=1, 0=2, 1=3 (so indices sort like the keys). A table over R
+# state rows (4^n predicate states, or any fixed list of keys) is the blocks
+# `<block>_initial` (scalar: the value of an unvisited entry), `<block>_row`
+# (R presence flags: the state has a row, as `QTable.values` has a key) and
+# `<block>` (R x actions, row-major; absent rows are 0).
+
+_DIGITS = {"X": 0, "-": 1, "0": 2, "1": 3}
+_SYMBOLS = "X-01"
+
+
+def state_count(n_predicates: int) -> int:
+    """Number of predicate states over `n_predicates` predicates (4^n)."""
+    return 4 ** int(n_predicates)
+
+
+def state_index(key: str) -> int:
+    """Index of a state key such as "0X-" in the numeric layout; KeyError on a bad symbol."""
+    index = 0
+    for s in key:
+        index = 4 * index + _DIGITS[s]
+    return index
+
+
+@functools.lru_cache(maxsize=4096)
+def state_of_index(index: int, n_predicates: int) -> str:
+    """Inverse of `state_index` for states of `n_predicates` predicates."""
+    symbols = []
+    for _ in range(n_predicates):
+        index, digit = divmod(int(index), 4)
+        symbols.append(_SYMBOLS[digit])
+    return "".join(reversed(symbols))
+
+
+@functools.lru_cache(maxsize=None)
+def predicate_state_keys(n_predicates: int) -> tuple[str, ...]:
+    """Every state key over `n_predicates` predicates, in index order."""
+    return tuple(state_of_index(i, n_predicates) for i in range(state_count(n_predicates)))
+
+
+def qtable_blocks(rows: int, n_actions: int, block: str = "q") -> tuple:
+    """The layout blocks of a Q table with `rows` state rows and `n_actions` actions."""
+    return ((f"{block}_initial", ()),) + row_blocks(block, rows, n_actions)
+
+
+def pack_qtable(layout: StateLayout, vector: np.ndarray, table: QTable, keys: Sequence[str],
+                block: str = "q") -> None:
+    """Writes `table` into its blocks of `vector` (in place), row i holding state `keys[i]`;
+    KeyError on a state that is not in `keys`."""
+    layout.set(vector, f"{block}_initial", table.initial)
+    index = _key_index(tuple(keys))
+    pack_rows(layout, vector, block, {index[key]: row for key, row in table.values.items()})
+
+
+def unpack_qtable(layout: StateLayout, vector, actions: Sequence[str], keys: Sequence[str],
+                  block: str = "q") -> QTable:
+    """The QTable held in its blocks of `vector` (rows in layout order)."""
+    values = {keys[i]: row for i, row in unpack_rows(layout, vector, block).items()}
+    return QTable(tuple(actions), values, layout.scalar(vector, f"{block}_initial"))
+
+
+@functools.lru_cache(maxsize=64)
+def _key_index(keys: tuple[str, ...]) -> dict[str, int]:
+    return {key: i for i, key in enumerate(keys)}

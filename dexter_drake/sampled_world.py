@@ -55,6 +55,7 @@ RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
 #: Purpose key of a relocation's redraws (rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)).
 RNG_REDRAW = 21
 _MAX_DIM = 7
+_CONTEXT_BLOCK = 8  # steps whose contexts `SampledWorld.context` computes together
 
 
 @functools.lru_cache(maxsize=64)
@@ -285,9 +286,20 @@ class TableTop:
         return c - h, c + h
 
     def contains(self, xy: Sequence[float], radius: float) -> bool:
-        lo, hi = self.usable(radius)
-        p = np.asarray(xy, float)[:2]
-        return bool(np.all(p >= lo) and np.all(p <= hi))
+        try:
+            (x0, y0), (x1, y1) = _usable_bounds(self, float(radius))
+        except TypeError:  # fields given as lists: not hashable, so not cached
+            lo, hi = self.usable(radius)
+            (x0, y0), (x1, y1) = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        x, y = float(xy[0]), float(xy[1])
+        return x0 <= x <= x1 and y0 <= y <= y1
+
+
+@functools.lru_cache(maxsize=64)
+def _usable_bounds(top: TableTop, radius: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """`top.usable(radius)` as floats, made once per ball (every relocation draw is tested)."""
+    lo, hi = top.usable(radius)
+    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
 
 
 def ball_radius(obj: SceneObject) -> float:
@@ -402,7 +414,7 @@ def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
 
 
 @dataclasses.dataclass(frozen=True)
-class Outcome:
+class ActionOutcome:
     """The world's answer to one action request (see systems/explorer.py).
 
     Attributes:
@@ -426,10 +438,10 @@ class Outcome:
     context: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 7)))
 
     # Immutable (its arrays are never written), so a Drake state clone shares it.
-    def __copy__(self) -> "Outcome":
+    def __copy__(self) -> "ActionOutcome":
         return self
 
-    def __deepcopy__(self, memo) -> "Outcome":
+    def __deepcopy__(self, memo) -> "ActionOutcome":
         return self
 
 
@@ -460,6 +472,7 @@ class SampledWorld:
         self._camera = _camera_frame(calibration.camera)
         self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
         self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
+        self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -485,23 +498,34 @@ class SampledWorld:
 
     def features(self, action: int, step: int, seed: int, trial: int) -> np.ndarray:
         """The features action `action` measures before it runs at `step` (NaN if absent)."""
+        out = np.full(self._dims[action], np.nan)
+        self._features_into(out, action, step, seed, trial)
+        return out
+
+    def _features_into(self, out: np.ndarray, action: int, step: int, seed: int, trial: int) -> None:
+        """Writes `features` into `out` (its first dim entries); leaves it alone if absent."""
         schema, _ = self._parsed[action]
         oi = self._objects[action]
         obj = self.scenario.objects[oi]
-        dim = FEATURE_DIMS[schema]
+        dim = self._dims[action]
         if not object_present(obj, step):
-            return np.full(dim, np.nan)
+            return
         p = self._position(oi, step, seed, trial)
         e = self._draws(seed, trial, step)[0][action, :dim] * self._noise[action]
         if schema == "REACHTOUCH":
-            return np.concatenate([p + e[:3], e[3:6], [self._volume[action] * (1.0 + e[6])]])
+            out[:3] = p + e[:3]
+            out[3:6] = e[3:6]
+            out[6] = self._volume[action] * (1.0 + e[6])
+            return
         cam = self.calibration.camera
         c, r = self._camera
         pc = r @ (p - c)
         depth = float(pc[2])
         uv = cam.focal_length * pc[:2] / max(depth, 1e-6) + self._half_image  # = project(cam, p)
         area = visible_area(obj, cam, p, depth)
-        return np.concatenate([uv + e[:2], e[2:4], [area * (1.0 + e[4])]])
+        out[:2] = uv + e[:2]
+        out[2:4] = e[2:4]
+        out[4] = area * (1.0 + e[4])
 
     def success_probability(self, action: int, step: int, seed: int, trial: int) -> float:
         schema, _ = self._parsed[action]
@@ -528,30 +552,70 @@ class SampledWorld:
         """
         key = (int(seed), int(trial), int(step))
         out = self._contexts.get(key)
-        if out is not None:
-            return out
-        out = np.full((len(self.behaviours), 7), np.nan)
-        for i in range(len(self.behaviours)):
-            f = self.features(i, step, seed, trial)
-            out[i, :f.shape[0]] = f
-        out.flags.writeable = False
-        if len(self._contexts) >= 8:
-            self._contexts.clear()
-        self._contexts[key] = out
+        if out is None:
+            self._context_block(key[0], key[1], key[2] - key[2] % _CONTEXT_BLOCK)
+            out = self._contexts[key]
         return out
 
-    def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
+    def _context_block(self, seed: int, trial: int, first: int) -> None:
+        """Computes the contexts of steps first .. first + _CONTEXT_BLOCK - 1 at once.
+
+        Every draw still comes from its own step's stream, and every feature is the same
+        elementwise arithmetic as `features` (so the same bits), but the REACHTOUCH
+        features of a block are computed as arrays over its steps: a step costs a few
+        array operations instead of a few per behaviour. SEARCHTRACK's (a projection per
+        step) are computed step by step as in `features`.
+        """
+        steps = range(first, first + _CONTEXT_BLOCK)
+        nb = len(self.behaviours)
+        block = np.full((_CONTEXT_BLOCK, nb, 7), np.nan)
+        if len(self._contexts) >= 8 * _CONTEXT_BLOCK:
+            self._contexts.clear()
+        present, positions = {}, {}
+        for oi in sorted(set(self._objects)):
+            obj = self.scenario.objects[oi]
+            present[oi] = [object_present(obj, k) for k in steps]
+            pos = np.zeros((_CONTEXT_BLOCK, 3))
+            for j, k in enumerate(steps):
+                if present[oi][j]:
+                    pos[j] = self._position(oi, k, seed, trial)
+            positions[oi] = pos
+        noise = None
+        if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
+            noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
+            for j, k in enumerate(steps):
+                noise[j] = self._draws(seed, trial, k)[0]
+        for a, (schema, _) in enumerate(self._parsed):
+            oi = self._objects[a]
+            if not any(present[oi]):
+                continue
+            if schema == "REACHTOUCH":
+                e = noise[:, a, :7] * self._noise[a]
+                block[:, a, :3] = positions[oi] + e[:, :3]
+                block[:, a, 3:6] = e[:, 3:6]
+                block[:, a, 6] = self._volume[a] * (1.0 + e[:, 6])
+                for j in range(_CONTEXT_BLOCK):
+                    if not present[oi][j]:
+                        block[j, a] = np.nan
+            else:
+                for j, k in enumerate(steps):
+                    self._features_into(block[j, a], a, k, seed, trial)
+        block.flags.writeable = False
+        for j, k in enumerate(steps):
+            self._contexts[(seed, trial, k)] = block[j]
+
+    def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
         step = int(request_id)
         after = (self.defined(step + 1), self.context(step + 1, seed, trial))
         if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
-            return Outcome(step, action, False, (), *after)
-        f = self.context(step, seed, trial)[action, :self.feature_dim(action)]
-        if not np.all(np.isfinite(f)):
-            return Outcome(step, action, False, (), *after)
+            return ActionOutcome(step, action, False, (), *after)
+        f = self.context(step, seed, trial)[action, :self._dims[action]]
+        if not np.isfinite(f).all():
+            return ActionOutcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)
         success = bool(self._draws(seed, trial, step)[1][action] < p)
-        return Outcome(step, action, success, tuple(float(x) for x in f), *after)
+        return ActionOutcome(step, action, success, tuple(f.tolist()), *after)
 
 
 # -- refitting from robot runs --------------------------------------------------

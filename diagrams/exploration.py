@@ -46,7 +46,7 @@ from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import ExplorerConfig, StepRecord
 from dexter_drake.policy_io import load_shipped_policy
 from dexter_drake.robot_world import Behaviours, WorldParams
-from dexter_drake.sampled_world import Calibration, Outcome, OutcomeRecord
+from dexter_drake.sampled_world import Calibration, ActionOutcome, OutcomeRecord
 from dexter_drake.scenario import Scenario, parse_behaviour
 from dexter_drake.schema import get_schema
 from dexter_drake.schema_learning import LearningParams, reference_learner
@@ -193,12 +193,12 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
             model_config, feature_scale=tuple(calibration.behaviour(parse_behaviour(name)[0]).model_scale)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period, config.surprise))
+            i, model, period, config.surprise))
         builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
         if explorer.model_port(i) is not None:  # a reward family that reads models
             builder.Connect(memory.GetOutputPort("model"), explorer.model_port(i))
-        builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
+        builder.Connect(explorer.GetOutputPort(f"quiescence_{i}"), memory.GetInputPort("quiescence"))
         memories.append(memory)
     builder.Connect(world.GetOutputPort("action_outcome"), explorer.GetInputPort("action_outcome"))
     builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))
@@ -225,7 +225,7 @@ class PhysicsTrial:
     """
 
     result: object
-    outcomes: list[Outcome]
+    outcomes: list[ActionOutcome]
     records: list[OutcomeRecord]
     wall_s: float
     sim_s: float
@@ -263,7 +263,7 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     world_context = built.world.GetMyContextFromRoot(context)
     director_context = built.director.GetMyContextFromRoot(context)
     records: list[StepRecord] = []
-    outcomes: list[Outcome] = []
+    outcomes: list[ActionOutcome] = []
     started: dict[int, float] = {}
     durations: list[float] = []
 

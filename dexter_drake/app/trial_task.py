@@ -32,7 +32,7 @@ import numpy as np
 from dexter_drake.app.run_config import RunSpec
 from dexter_drake.exploration_loop import run_trial_plain
 
-KINDS = ("sampled", "physics", "plain")
+KINDS = ("sampled", "plain", "physics")
 
 #: The packages whose every file is part of the code version.
 _CODE_PACKAGES = ("dexter_drake.systems", "dexter_drake.diagrams", "dexter_drake.models")
@@ -46,9 +46,10 @@ class Task:
     """One trial to run.
 
     Attributes:
-        kind: "sampled" (the sampled world's Diagram), "physics" (the simulated robot) or
-            "plain" (the sampled world in the plain loop, `dexter_drake.exploration_loop`:
-            the same step records as "sampled", faster).
+        kind: "sampled" (the sampled world's Drake Diagram), "plain" (the same trial in the
+            library's plain loop, equal to the Diagram step for step and several times
+            faster: tests/test_exploration_loop.py; it also records the quiescence events)
+            or "physics" (the simulated robot).
         spec: everything the trial needs.
         trial: the trial index (a key of every random stream, with the seed).
         record: a physics trial's Meshcat HTML replay goes here (does not change the result).
@@ -115,7 +116,7 @@ def run_task(task: Task, code: str | None = None, on_step: Callable[[int], None]
     if task.kind == "sampled":
         return _sampled(task, report)
     if task.kind == "plain":
-        return _plain(task, report)
+        return _plain(task)
     return _physics(task, report)
 
 
@@ -141,13 +142,9 @@ def _sampled(task: Task, on_action) -> dict[str, np.ndarray]:
     return _arrays(r)
 
 
-def _plain(task: Task, on_action) -> dict[str, np.ndarray]:
-    """The sampled world in the plain loop (no per-action reports: a trial takes a fraction of a second)."""
+def _plain(task: Task) -> dict[str, np.ndarray]:
     s = task.spec
-    out = run_trial_plain(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions)
-    if on_action is not None:
-        on_action(s.actions)
-    return out
+    return run_trial_plain(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions)
 
 
 def _arrays(r) -> dict[str, np.ndarray]:
