@@ -114,8 +114,17 @@ def _exchange(a: Path, b: Path) -> bool:
     return renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
 
 
-def write_folder(folder: str | os.PathLike, files: Mapping[str, bytes]) -> None:
-    """Writes `files` (name -> bytes) as the whole content of `folder`, atomically.
+def scratch_path(folder: str | os.PathLike, name: str) -> Path:
+    """A temporary file path beside `folder` for a file of it written before the folder is
+    (a streamed `trials.npz`); named so that `clean_leftovers` removes it if the writer dies."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    return folder.parent / _mark(f"{folder.name}-{name}")
+
+
+def write_folder(folder: str | os.PathLike, files: Mapping[str, bytes | Path]) -> None:
+    """Writes `files` (name -> bytes, or a `Path` to a file on the same file system, which is
+    moved in) as the whole content of `folder`, atomically.
 
     The files go into a temporary sibling folder, are flushed to disk, and the
     sibling then takes `folder`'s place (an atomic exchange where the system has
@@ -131,6 +140,14 @@ def write_folder(folder: str | os.PathLike, files: Mapping[str, bytes]) -> None:
         for name, data in files.items():
             if Path(name).name != name or name in (".", ".."):
                 raise ValueError(f"write_folder: {name!r} is not a plain file name")
+            if isinstance(data, Path):
+                os.replace(data, tmp / name)
+                fd = os.open(tmp / name, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+                continue
             with open(tmp / name, "wb") as f:
                 f.write(data)
                 f.flush()

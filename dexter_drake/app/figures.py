@@ -20,6 +20,7 @@ import numpy as np
 
 from dexter_drake.app.metrics import HABITUATION_LEVEL
 from dexter_drake.colours import COLOURS
+from dexter_drake.step_curves import bin_steps
 
 #: Colour of what no ball stands for (NOOP, the mean reward), and of the paper's values.
 NEUTRAL = "0.25"
@@ -131,7 +132,9 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
         summary: the run's summary.json dictionary (`metrics.summarise`).
         arrays: the run's per-trial arrays as in trials.npz ("reward": trials x
             actions, "change": trials x actions x programs, "first_quiescence_execution":
-            trials x programs); an array alone is the rewards.
+            trials x programs); an array alone is the rewards. "reward" and "change"
+            are used only where they match the summary's curves (unbinned); else the
+            summary's curves are drawn, without the spread of the change.
         events: the scenario's events to mark (`scenario_events`).
     """
     import matplotlib
@@ -143,11 +146,18 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
         arrays = {"reward": arrays}
     paper = summary.get("paper") or {}
     names = list(summary["action_names"][:-1])
-    steps = _thin(np.arange(1, len(summary["mean_reward"]) + 1))
+    points, width = len(summary["mean_reward"]), int(summary.get("curve_bin", 1))
+    steps = _thin(np.arange(1, points + 1) if width == 1 else bin_steps(int(summary["actions"]), width))
     out = {}
 
-    rewards = np.asarray(arrays["reward"], float)
-    mean, std = _thin(rewards.mean(axis=0)), _thin(rewards.std(axis=0))
+    # Per-step arrays are drawn where they match the summary's curves (an unbinned run);
+    # a binned summary is drawn from its own curves (trials.npz need not be read).
+    rewards = arrays.get("reward")
+    if rewards is not None and np.shape(rewards)[-1] == points:
+        rewards = np.asarray(rewards, float)
+        mean, std = _thin(rewards.mean(axis=0)), _thin(rewards.std(axis=0))
+    else:
+        mean, std = _thin(summary["mean_reward"]), _thin(summary["reward_std"])
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     ax.fill_between(steps, mean - std, mean + std, color=NEUTRAL, alpha=0.2, lw=0, label="±1 std over trials")
     ax.plot(steps, mean, color=NEUTRAL, lw=1.5, label="mean r_aff")
@@ -169,7 +179,7 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
         colour = behaviour_colour(name)
         values = _thin(summary["mean_variance_change"][name])
         ax.plot(steps, values, color=colour, ls=_line_style(name), lw=1.4, label=name)
-        if change is not None:
+        if change is not None and np.shape(change)[1] == points:
             spread = _thin(np.nanstd(np.asarray(change, float)[:, :, i], axis=0))
             ax.fill_between(steps, values - spread, values + spread, color=colour, alpha=0.15, lw=0)
     if "reachtouch_overtakes_searchtrack_after_actions" in paper:

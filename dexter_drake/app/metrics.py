@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from dexter_drake.app.run_config import PAPER
+from dexter_drake.step_curves import StepCurves, step_curves
 
 #: The mean reward below which a program counts as habituated (r_aff units).
 HABITUATION_LEVEL = 0.05
@@ -42,26 +44,21 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
               results: list[dict[str, np.ndarray]], paper: Mapping | None = None) -> dict:
     """The summary.json dictionary of one run (fields of issue 5, plus headline checks)."""
     n = len(names) - 1
-    act = np.stack([r["action"] for r in results])
-    rew = np.stack([r["reward"] for r in results])
-    chg = np.stack([r["change"] for r in results])
+    curves = step_curves(results, n, int(actions), HABITUATION_LEVEL)  # in chunks; binned if long
     fqe = np.stack([r["first_quiescence_execution"] for r in results])
     fqs = np.stack([r["first_quiescence_step"] for r in results])
     sqe = np.stack([r["settled_quiescence_execution"] for r in results])
     exe = np.stack([r["executions"] for r in results])
-    mean_reward = rew.mean(axis=0)
-    mean_change = chg.mean(axis=0)
     summary: dict[str, Any] = {
         "experiment": experiment, "mode": mode, "trials": len(results), "actions": int(actions),
         "seed": int(seed), "action_names": list(names),
-        "mean_reward": [_r(x) for x in mean_reward],
-        "reward_std": [_r(x) for x in rew.std(axis=0)],
-        "mean_variance_change": {names[i]: [_r(x) for x in mean_change[:, i]] for i in range(n)},
-        "selection_rate": {names[i]: [_r(x) for x in (act == i).mean(axis=0)] for i in range(n + 1)},
+        **_curve_fields(curves, names),
         "actions_before_quiescence": {}, "quiescence_step": {}, "quiesced_trials": {},
         "actions_before_settled_quiescence": {}, "mean_executions": {},
-        "habituation_step": habituation_step(mean_reward),
+        "habituation_step": curves.habituation_step,
     }
+    if curves.bin > 1:  # a format field only where the curves are binned (older readers: 1)
+        summary["curve_bin"] = curves.bin
     for i in range(n):
         done = fqe[:, i] >= 0
         summary["quiesced_trials"][names[i]] = int(done.sum())
@@ -72,9 +69,21 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
             _r(sqe[settled, i].mean()) if settled.any() else None)
     for i in range(n + 1):
         summary["mean_executions"][names[i]] = _r(exe[:, i].mean())
-    summary["headline"] = headline(experiment, summary)
+    # The headline reads per-step values: in a binned run, those of the first MAX_CURVE_POINTS actions.
+    per_step = summary if curves.bin == 1 else {**summary, **_curve_fields(
+        dataclasses.replace(curves, **curves.prefix), names)}
+    summary["headline"] = headline(experiment, per_step)
     summary["paper"] = dict(paper if paper is not None else PAPER.get(experiment, {}))
     return summary
+
+
+def _curve_fields(curves: StepCurves, names: Sequence[str]) -> dict[str, Any]:
+    """summary.json's per-step curves (one point per `curves.bin` actions) as JSON lists."""
+    n = len(names) - 1
+    return {"mean_reward": [_r(x) for x in curves.mean_reward],
+            "reward_std": [_r(x) for x in curves.reward_std],
+            "mean_variance_change": {names[i]: [_r(x) for x in curves.mean_change[:, i]] for i in range(n)},
+            "selection_rate": {names[i]: [_r(x) for x in curves.selection[:, i]] for i in range(n + 1)}}
 
 
 def _window(rates: Sequence[float | None], first_action: int, last_action: int) -> float:

@@ -19,6 +19,7 @@ import numpy as np
 
 from dexter_drake.app.figures import FIGURE_NAMES, figures, scenario_events
 from dexter_drake.app.result_folder import SUMMARY, verify_run, write_run
+from dexter_drake.app.run_files import FIGURE_ARRAYS
 from dexter_drake.errors import ConfigError
 from dexter_drake.scenario import SHIPPED, resolve_scenario
 
@@ -47,12 +48,18 @@ def load_run(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
                 "actions_before_quiescence"):
         if key not in summary:
             raise ConfigError(str(summary_path), key, "missing")
+    width = summary.get("curve_bin", 1)
+    if not isinstance(width, int) or isinstance(width, bool) or width < 1:
+        raise ConfigError(str(summary_path), "curve_bin", f"must be a positive integer, got {width!r}")
+    # A binned summary (a long run) is drawn from its own curves: only the small arrays are read.
+    wanted = None if width == 1 else set(FIGURE_ARRAYS[2:])
     try:
         with np.load(trials_path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files if k != "action_names"}
+            has_reward = "reward" in data.files
+            arrays = {k: data[k] for k in data.files if k != "action_names" and (wanted is None or k in wanted)}
     except (OSError, ValueError) as e:
         raise ConfigError(str(trials_path), "", f"unreadable trials: {e}") from None
-    if "reward" not in arrays:
+    if not has_reward:
         raise ConfigError(str(trials_path), "reward", "missing")
     return summary, arrays
 

@@ -24,16 +24,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import numpy as np
-
 from dexter_drake.app import physics_mode
-from dexter_drake.app.figures import figures, scenario_events
+from dexter_drake.app.figures import scenario_events
 from dexter_drake.app.metrics import summarise
-from dexter_drake.app.result_folder import check_output_folder, result_folder, write_run
+from dexter_drake.app.result_folder import check_output_folder, result_folder
 from dexter_drake.app.run_config import (EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size,
                                          prepare)
+from dexter_drake.app.run_files import write_trials_run
 from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
-from dexter_drake.atomic_io import npz_bytes
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
 from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
@@ -58,11 +56,9 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
     check_models_finite(prepared, results)
     summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
                         prepared.names, results)
-    if out is not None:
-        stack = {k: np.stack([r[k] for r in results]) for k in results[0]}
-        files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
-                 **figures(summary, stack, scenario_events(prepared.spec.scenario))}
-        summary = write_run(result_folder(out, prepared.experiment), files, summary)
+    if out is not None:  # trials.npz streamed; nothing of the run's length is stacked in memory
+        summary = write_trials_run(result_folder(out, prepared.experiment), prepared.names, results, summary,
+                                   scenario_events(prepared.spec.scenario))
     return summary
 
 

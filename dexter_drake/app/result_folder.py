@@ -59,12 +59,20 @@ def result_folder(out: str | os.PathLike, name: str, source: str = "name") -> Pa
     return folder
 
 
-def sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
+def sha256(data: bytes | Path) -> str:
+    """The hex sha256 of bytes, or of a file's content (read a MiB at a time)."""
+    if not isinstance(data, Path):
+        return hashlib.sha256(data).hexdigest()
+    digest = hashlib.sha256()
+    with open(data, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
-def write_run(folder: Path, files: Mapping[str, bytes], summary: Mapping[str, Any]) -> dict:
-    """Writes a run's `files` (name -> bytes) and its summary as the whole of `folder`.
+def write_run(folder: Path, files: Mapping[str, bytes | Path], summary: Mapping[str, Any]) -> dict:
+    """Writes a run's `files` (name -> bytes, or a `Path` to a scratch file moved in, e.g.
+    `atomic_io.scratch_path`) and its summary as the whole of `folder`.
 
     Returns the summary as written: `summary` plus `result_format_version` and
     `files` (name -> sha256 of the bytes).
@@ -96,6 +104,6 @@ def verify_run(folder: str | os.PathLike) -> list[str]:
         path = folder / name
         if not path.is_file():
             problems.append(f"{name}: missing")
-        elif sha256(path.read_bytes()) != digest:
+        elif sha256(path) != digest:
             problems.append(f"{name}: sha256 differs from {SUMMARY}'s")
     return problems
