@@ -2,22 +2,24 @@
 
 Each size runs in a fresh process (`python -m bench.bench_memory --child PATH N`),
 so its peak resident set (`ru_maxrss`) is its own. Two figures per size, above the
-process's peak after a 10-action warm-up run (imports, one Diagram built):
+process's peak after a 10-action warm-up run (imports, one Diagram built, one
+folder written):
 
-* `trial`: the trial itself (the simulation and its per-step record, kept as
-  `StepColumns`: a fixed ~65 B per action for three behaviours);
-* `run`: the trial plus what `reproduce` does after it: `summarise` (whose
-  per-step curves are part of summary.json), the `trials.npz` bytes, the figures
-  and the whole result folder written.
+* `trial`: the trial itself (the simulation and its per-step record,
+  `StepColumns`: in memory up to `step_columns.IN_MEMORY_ACTIONS` actions, 65 B an
+  action for three behaviours; streamed to files a chunk at a time above it);
+* `run`: the trial plus what `reproduce` does after it, exactly as `execute` does
+  it: `summarise` (curves in chunks, binned above `step_curves.MAX_CURVE_POINTS`
+  actions), `trials.npz` streamed, the figures and the whole result folder written.
 
 Paths: `diagram` is the Drake Diagram every run uses
 (`diagrams.sampled_exploration.run_trial`, about 1.3 ms per action on an idle
 core); `records` is the fastest faithful path for the sizes the Diagram cannot
 reach on a shared machine: the same record keeping (`StepColumns` fed one
-`StepRecord` per action) and everything after it, with seeded draws in place of
-the simulation, whose own memory does not grow with the actions (compare the
-Diagram's `trial` rows). `plain` (`bench.plain_loop`) is kept for a reader with
-an idle machine. DEFAULT = False: run with `--only memory`.
+`StepRecord` per action, in the folder `trial_pool.columns_folder` gives) and
+everything after it, with seeded draws in place of the simulation, whose own
+memory does not grow with the actions (compare the Diagram's `trial` rows).
+DEFAULT = False: run with `--only memory`.
 """
 
 from __future__ import annotations
@@ -31,23 +33,23 @@ import time
 from pathlib import Path
 
 DEFAULT = False
-SIZES = {"diagram": (10 ** 4, 10 ** 5), "records": (10 ** 4, 10 ** 5, 10 ** 6)}
+SIZES = {"records": (10 ** 4, 10 ** 5, 10 ** 6), "diagram": (10 ** 4, 10 ** 5)}
 
 
 def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _synthetic_trial(actions: int, n: int) -> dict:
+def _synthetic_trial(actions: int, n: int, folder: str | None) -> dict:
     """A trial's result made by the record keeping of `run_trial` (`StepColumns` fed one
-    StepRecord per action) from seeded draws instead of the simulation."""
+    StepRecord per action, streamed to `folder` if given) from seeded draws instead of the simulation."""
     import numpy as np
 
     from dexter_drake.exploration import StepRecord
     from dexter_drake.step_columns import StepColumns
 
     rng = np.random.default_rng(0)
-    cols = StepColumns(actions, n)
+    cols = StepColumns(actions, n, folder)
     for k in range(actions):
         a = int(rng.integers(n + 1))
         cols.append(StepRecord(k, a, bool(a < n), float(rng.random()), rng.random(n),
@@ -58,52 +60,38 @@ def _synthetic_trial(actions: int, n: int) -> dict:
 
 
 def _child(path: str, actions: int) -> dict:
-    import numpy as np
-
-    from dexter_drake.app.figures import figures
+    from dexter_drake.app.figures import scenario_events
     from dexter_drake.app.metrics import summarise
-    from dexter_drake.app.result_folder import write_run
     from dexter_drake.app.run_config import prepare
-    from dexter_drake.app.trial_pool import sampled_trial
-    from dexter_drake.atomic_io import npz_bytes
+    from dexter_drake.app.run_files import steps_scratch, write_trials_run
+    from dexter_drake.app.trial_pool import columns_folder, sampled_trial
     from dexter_drake.scenario import resolve_scenario
 
-    def trial(spec):
+    def trial(spec, steps):
         if path == "diagram":
-            return sampled_trial((spec, 0))
-        if path == "records":
-            return _synthetic_trial(spec.actions, len(spec.config.actions))
-        from bench.plain_loop import run_trial_plain
+            return sampled_trial((spec, 0, steps))
+        return _synthetic_trial(spec.actions, len(spec.config.actions), columns_folder(steps, 0, spec.actions))
 
-        r = run_trial_plain(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0,
-                            spec.actions)
-        n = r["change"].shape[1]
-        return {"action": r["action"], "success": np.zeros(actions, bool), "reward": r["reward"],
-                "change": r["change"], "predicates": np.zeros((actions, n), np.int64),
-                "first_quiescence_execution": r["first_quiescence_execution"],
-                "first_quiescence_step": r["first_quiescence_execution"],
-                "settled_quiescence_execution": r["last_quiescence_execution"],
-                "executions": r["executions"]}
+    def run(p, out, marks):
+        """What `reproduce.execute` does for one trial, with the peak after the trial in `marks`."""
+        folder = Path(out) / "table"
+        with steps_scratch(folder) as steps:
+            start = time.perf_counter()
+            result = trial(p.spec, steps)
+            marks.append((time.perf_counter() - start, _peak_mb()))
+            summary = summarise("table", "sampled", 0, p.spec.actions, p.names, [result])
+            write_trials_run(folder, p.names, [result], summary, scenario_events(p.spec.scenario))
 
-    def after(p, result):
-        summary = summarise("table", "sampled", 0, p.spec.actions, p.names, [result])
-        stack = {k: v[None] for k, v in result.items()}
-        files = {"trials.npz": npz_bytes(action_names=np.array(p.names), **stack),
-                 **figures(summary, stack["reward"])}
-        with tempfile.TemporaryDirectory() as out:
-            write_run(Path(out) / "table", files, summary)
-
-    warm = prepare("table", resolve_scenario("table"), "table", 0, 10)
-    after(warm, trial(warm.spec))  # imports (matplotlib too) and one of everything
-    base = _peak_mb()
-    p = prepare("table", resolve_scenario("table"), "table", 0, actions)
-    start = time.perf_counter()
-    result = trial(p.spec)
-    seconds = time.perf_counter() - start
-    after_trial = _peak_mb()
-    after(p, result)
+    with tempfile.TemporaryDirectory() as out:
+        run(prepare("table", resolve_scenario("table"), "table", 0, 10), out, [])  # warm-up: one of everything
+        base = _peak_mb()
+        marks: list = []
+        run(prepare("table", resolve_scenario("table"), "table", 0, actions), out, marks)
+        npz_mb = (Path(out) / "table" / "trials.npz").stat().st_size / 1e6
+    (seconds, after_trial), = marks
     return {"path": path, "actions": actions, "seconds": round(seconds, 1),
-            "trial_mb": round(after_trial - base, 1), "run_mb": round(_peak_mb() - base, 1)}
+            "trial_mb": round(after_trial - base, 1), "run_mb": round(_peak_mb() - base, 1),
+            "trials_npz_mb": round(npz_mb, 1)}
 
 
 def run(quick: bool) -> list[dict]:
@@ -117,7 +105,9 @@ def run(quick: bool) -> list[dict]:
                 rows.append({"name": f"{path} 10^{len(str(actions)) - 1} actions, {key[:-3]} "
                                      f"({m['seconds']} s)",
                              "value": m[key], "unit": "MB above warm-up peak",
-                             "target": "<< 1.36 kB x actions (before)"})
+                             "target": "flat in the actions (before: 1.36 kB x actions)"})
+            rows.append({"name": f"{path} 10^{len(str(actions)) - 1} actions, trials.npz on disk",
+                         "value": m["trials_npz_mb"], "unit": "MB", "target": "grows: the per-step data"})
             print(json.dumps(m), file=sys.stderr, flush=True)
     return rows
 

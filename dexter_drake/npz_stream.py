@@ -5,8 +5,8 @@
 same deflate stream), but a member given as a sequence of per-trial arrays is
 written trial by trial, `CHUNK_BYTES` at a time, so the stacked array is never
 built: memory stays at one chunk whatever the run's length. Each zip entry carries
-a fixed timestamp (`ZIP_TIME`) instead of the time of writing, so equal arrays give
-equal bytes (numpy's own writer stamps the current time).
+the fixed timestamp numpy's writer gives it (`ZIP_TIME`), so equal arrays give equal
+bytes, and the archive is byte for byte numpy's (`tests/test_memory.py` checks it).
 """
 
 from __future__ import annotations
@@ -44,13 +44,15 @@ def write_npz_stream(path: str | os.PathLike, members: Mapping[str, np.ndarray |
     """
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
         for key, value in members.items():
-            parts = [np.asanyarray(value)] if isinstance(value, np.ndarray) else [np.asanyarray(v) for v in value]
+            # parts: numpy arrays, or anything with shape, dtype and row slices (step_columns.ColumnFile)
+            parts = [value] if isinstance(value, np.ndarray) else [
+                v if hasattr(v, "shape") and hasattr(v, "dtype") else np.asanyarray(v) for v in value]
             if not parts:
                 raise ValueError(f"write_npz_stream: member {key!r} has no arrays")
             if isinstance(value, np.ndarray):
                 shape, dtype = value.shape, value.dtype
             else:
-                shape, dtype = (len(parts),) + parts[0].shape, np.result_type(*parts)
+                shape, dtype = (len(parts),) + tuple(parts[0].shape), np.result_type(*(p.dtype for p in parts))
                 if any(p.shape != parts[0].shape for p in parts):
                     raise ValueError(f"write_npz_stream: member {key!r} has arrays of different shapes")
             if dtype.hasobject:
@@ -60,4 +62,4 @@ def write_npz_stream(path: str | os.PathLike, members: Mapping[str, np.ndarray |
             with archive.open(info, "w", force_zip64=True) as f:
                 npy_format.write_array_header_1_0(f, _header(tuple(shape), dtype))
                 for part in parts:
-                    _write_rows(f, part.reshape(1, -1) if part.ndim == 0 else part, dtype)
+                    _write_rows(f, np.reshape(part, (1, -1)) if len(part.shape) == 0 else part, dtype)

@@ -1,35 +1,91 @@
-"""A trial's per-step record as preallocated columns, filled as the trial runs.
+"""A trial's per-step record as columns, filled as the trial runs: in memory, or streamed to disk.
 
 Keeping every `exploration.StepRecord` object costs about 1.4 kB per action (an
 object, a tuple and a small array each); the summary and `trials.npz` need only
-five numbers per step and model. These columns hold exactly those, allocated
-once for the whole trial: 17 + 16 n bytes per action for n models (65 B for the
-paper's three behaviours), and nothing else grows with the number of actions.
+five numbers per step and model. `StepColumns` holds exactly those: 17 + 16 n
+bytes per action for n models (65 B for the paper's three behaviours),
+allocated once. Given a `folder` (what a trial of more than `IN_MEMORY_ACTIONS`
+actions gets), it holds only `CHUNK_ROWS` steps in memory and appends each full
+chunk to one raw file per column; `arrays()` then returns `ColumnFile`s, which
+read a slice of rows at a time, so nothing of the trial's length stays in memory
+in the process that ran it nor in the one that reads it.
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
+
+#: Trials of at most this many actions keep their columns in memory (65 B an action).
+IN_MEMORY_ACTIONS = 10_000
+#: Steps buffered in memory by a disk-backed StepColumns before they are appended to its files.
+CHUNK_ROWS = 4096
+#: The columns: name -> (dtype, per-model?).
+COLUMNS = {"action": (np.int64, False), "success": (np.bool_, False), "reward": (np.float64, False),
+           "change": (np.float64, True), "predicates": (np.int64, True)}
+
+
+class ColumnFile:
+    """One column of a trial in a raw C-order file: (rows,) or (rows, width) of `dtype`.
+
+    Slicing rows (`c[a:b]`) reads just those rows; `numpy.asarray(c)` reads all of
+    it. Pickles as its path, so a worker process can hand it to the parent.
+    """
+
+    def __init__(self, path: str | os.PathLike, dtype, shape: tuple[int, ...]):
+        self.path, self.dtype, self.shape = str(path), np.dtype(dtype), tuple(int(s) for s in shape)
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, key) -> np.ndarray:
+        if not isinstance(key, slice) or key.step not in (None, 1):
+            raise TypeError("ColumnFile: only row slices a:b can be read")
+        start, stop, _ = key.indices(self.shape[0])
+        stop = max(start, stop)
+        width = int(np.prod(self.shape[1:], dtype=np.int64))
+        data = np.fromfile(self.path, self.dtype, count=(stop - start) * width,
+                           offset=start * width * self.dtype.itemsize)
+        return data.reshape((stop - start,) + self.shape[1:])
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        whole = self[:]
+        return whole if dtype is None else whole.astype(dtype)
 
 
 class StepColumns:
     """Per-step arrays of one trial of `actions` actions and `n` models.
 
     Attributes:
-        action, success, reward: (actions,) per step.
-        change, predicates: (actions, n) per step and model.
+        action, success, reward: (actions,) per step (with a folder: the current chunk).
+        change, predicates: (actions, n) per step and model (likewise).
         count: steps recorded so far.
         last_step: the `step` of the latest record (-1: none).
+        folder: where the columns' files are (None: in memory).
     """
 
-    def __init__(self, actions: int, n: int):
-        self.action = np.zeros(actions, np.int64)
-        self.success = np.zeros(actions, bool)
-        self.reward = np.zeros(actions)
-        self.change = np.zeros((actions, n))
-        self.predicates = np.zeros((actions, n), np.int64)
+    def __init__(self, actions: int, n: int, folder: str | os.PathLike | None = None):
+        self.actions, self.n = actions, n
+        self.folder = None if folder is None else Path(folder)
+        rows = actions if self.folder is None else min(actions, CHUNK_ROWS)
+        for name, (dtype, per_model) in COLUMNS.items():
+            setattr(self, name, np.zeros((rows, n) if per_model else rows, dtype))
         self.count = 0
         self.last_step = -1
+        self._flushed = 0
+        if self.folder is not None:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            for name in COLUMNS:
+                open(self._path(name), "wb").close()
+
+    def _path(self, name: str) -> Path:
+        return self.folder / f"{name}.bin"
 
     def __len__(self) -> int:
         return self.count
@@ -37,18 +93,32 @@ class StepColumns:
     def append(self, record) -> None:
         """Stores a `StepRecord` (step, action, success, reward, change, predicates)."""
         k = self.count
-        if k >= self.action.shape[0]:
-            raise IndexError(f"StepColumns: more than {self.action.shape[0]} steps")
-        self.action[k] = record.action
-        self.success[k] = record.success
-        self.reward[k] = record.reward
-        self.change[k] = record.change
-        self.predicates[k] = record.predicates
+        if k >= self.actions:
+            raise IndexError(f"StepColumns: more than {self.actions} steps")
+        if self.folder is not None and k - self._flushed == self.action.shape[0]:
+            self._flush()
+        i = k - self._flushed
+        self.action[i] = record.action
+        self.success[i] = record.success
+        self.reward[i] = record.reward
+        self.change[i] = record.change
+        self.predicates[i] = record.predicates
         self.count = k + 1
         self.last_step = record.step
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The filled part of each column (views, no copy)."""
+    def _flush(self) -> None:
+        """Appends the buffered steps to the columns' files."""
+        rows = self.count - self._flushed
+        for name in COLUMNS:
+            with open(self._path(name), "ab") as f:
+                f.write(np.ascontiguousarray(getattr(self, name)[:rows]).tobytes())
+        self._flushed = self.count
+
+    def arrays(self) -> dict[str, np.ndarray | ColumnFile]:
+        """The filled part of each column: views (in memory), or `ColumnFile`s (on disk)."""
         k = self.count
-        return {"action": self.action[:k], "success": self.success[:k], "reward": self.reward[:k],
-                "change": self.change[:k], "predicates": self.predicates[:k]}
+        if self.folder is None:
+            return {name: getattr(self, name)[:k] for name in COLUMNS}
+        self._flush()
+        return {name: ColumnFile(self._path(name), dtype, (k, self.n) if per_model else (k,))
+                for name, (dtype, per_model) in COLUMNS.items()}

@@ -133,13 +133,17 @@ def trial_result(built, context, explorer_context, records) -> TrialResult:
 
 
 def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
-              model_config: ModelConfig, seed: int, trial: int, actions: int) -> TrialResult:
-    """Simulates one trial of `actions` actions with a Drake Simulator."""
+              model_config: ModelConfig, seed: int, trial: int, actions: int,
+              columns_folder: str | None = None) -> TrialResult:
+    """Simulates one trial of `actions` actions with a Drake Simulator.
+
+    `columns_folder`: stream the per-step columns to files there (the result's five
+    per-step fields are then `step_columns.ColumnFile`s); None: keep them in memory."""
     built = build_sampled_exploration(scenario, calibration, config, model_config, seed, trial)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     explorer_context = built.explorer.GetMyContextFromRoot(context)
-    records = StepColumns(actions, len(built.memories))  # memory: a fixed ~65 B per action
+    records = StepColumns(actions, len(built.memories), columns_folder)  # 65 B an action, or one chunk
 
     def monitor(root_context):
         rec = built.explorer.record(explorer_context)

@@ -30,7 +30,7 @@ from dexter_drake.app.metrics import summarise
 from dexter_drake.app.result_folder import check_output_folder, result_folder
 from dexter_drake.app.run_config import (EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size,
                                          prepare)
-from dexter_drake.app.run_files import write_trials_run
+from dexter_drake.app.run_files import steps_scratch, write_trials_run
 from dexter_drake.app.trial_pool import ProgressBar, run_trials, worker_pool
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
@@ -50,15 +50,17 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int, out: Path | N
     if mode in ("physics", "paper"):
         return physics_mode.execute(prepared, mode, trials, jobs, out, show_progress, record, physics)
     bar = ProgressBar(trials, f"{prepared.experiment:>15}") if show_progress else None
-    results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None, pool)
-    if bar:
-        bar.close()
-    check_models_finite(prepared, results)
-    summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
-                        prepared.names, results)
-    if out is not None:  # trials.npz streamed; nothing of the run's length is stacked in memory
-        summary = write_trials_run(result_folder(out, prepared.experiment), prepared.names, results, summary,
-                                   scenario_events(prepared.spec.scenario))
+    folder = None if out is None else result_folder(out, prepared.experiment)
+    with steps_scratch(folder) as steps:  # long trials stream their steps here; gone at the end
+        results = run_trials(prepared.spec, trials, jobs, bar.update if bar else None, pool, steps)
+        if bar:
+            bar.close()
+        check_models_finite(prepared, results)
+        summary = summarise(prepared.experiment, mode, prepared.spec.seed, prepared.spec.actions,
+                            prepared.names, results)
+        if folder is not None:  # trials.npz streamed; nothing of the run's length is stacked in memory
+            summary = write_trials_run(folder, prepared.names, results, summary,
+                                       scenario_events(prepared.spec.scenario))
     return summary
 
 

@@ -5,12 +5,16 @@ scratch file beside the folder (`npz_stream`: one chunk in memory at a time), dr
 the figures from what they need (the per-step rewards and changes of an unbinned
 run; a binned summary's own curves otherwise) and hands all of it to
 `result_folder.write_run`, which moves the scratch file in and lists its sha256.
+`steps_scratch` is where the run's long trials stream their per-step columns.
 """
 
 from __future__ import annotations
 
+import contextlib
+import shutil
+import tempfile
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -18,6 +22,20 @@ from dexter_drake.app.figures import Event, figures
 from dexter_drake.app.result_folder import write_run
 from dexter_drake.atomic_io import scratch_path
 from dexter_drake.npz_stream import write_npz_stream
+
+@contextlib.contextmanager
+def steps_scratch(folder: Path | None) -> Iterator[str]:
+    """A scratch folder for the per-step columns of a run's long trials (`trial_pool.columns_folder`):
+    beside the result `folder` (a leftover `clean_leftovers` removes if the run is killed), or a
+    temporary folder when nothing is written; removed with everything in it on exit."""
+    scratch = Path(tempfile.mkdtemp(prefix="dexter-drake-steps-")) if folder is None \
+        else scratch_path(folder, "steps")
+    scratch.mkdir(exist_ok=True)
+    try:
+        yield str(scratch)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
 
 #: The trial arrays the figures read (`figures.draw`).
 FIGURE_ARRAYS = ("reward", "change", "first_quiescence_execution")

@@ -7,20 +7,31 @@ import contextlib
 import multiprocessing
 import sys
 import time
+from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from dexter_drake.app.run_config import RunSpec
+from dexter_drake.step_columns import IN_MEMORY_ACTIONS
 
 
-def sampled_trial(args: tuple[RunSpec, int]) -> dict[str, np.ndarray]:
-    """Worker: one trial in the Drake Diagram; plain arrays back."""
-    spec, trial = args
+def columns_folder(steps_folder: str | None, trial: int, actions: int) -> str | None:
+    """Where a trial streams its per-step columns: under `steps_folder` when it has more than
+    `step_columns.IN_MEMORY_ACTIONS` actions, else None (in memory)."""
+    if steps_folder is None or actions <= IN_MEMORY_ACTIONS:
+        return None
+    return str(Path(steps_folder) / f"trial-{trial:06d}")
+
+
+def sampled_trial(args: tuple) -> dict[str, np.ndarray]:
+    """Worker: one trial in the Drake Diagram; plain arrays back (`(spec, trial)`), or for a
+    long trial with `(spec, trial, steps_folder)` its per-step columns as files there."""
+    spec, trial, steps_folder = (*args, None)[:3]
     from dexter_drake.diagrams.sampled_exploration import run_trial
 
     r = run_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, trial,
-                  spec.actions)
+                  spec.actions, columns_folder(steps_folder, trial, spec.actions))
     return {"action": r.action, "success": r.success, "reward": r.reward, "change": r.change,
             "predicates": r.predicates, "first_quiescence_execution": r.first_quiescence_execution,
             "first_quiescence_step": r.first_quiescence_step,
@@ -75,16 +86,18 @@ def worker_pool(jobs: int) -> Iterator[Any]:
 
 
 def run_trials(spec: RunSpec, trials: int, jobs: int = 1, progress: Callable[[], None] | None = None,
-               pool: Any = None) -> list[dict[str, np.ndarray]]:
+               pool: Any = None, steps_folder: str | None = None) -> list[dict[str, np.ndarray]]:
     """Runs trials 0..trials-1, serially or in spawned processes; results in trial order.
 
     Args:
         pool: a `worker_pool` to use (else one is made when `jobs` > 1).
+        steps_folder: a scratch folder where long trials stream their per-step columns
+            (`columns_folder`); the caller removes it once the results are written.
     """
     if pool is None and jobs > 1 and trials > 1:
         with worker_pool(min(jobs, trials)) as own:
-            return run_trials(spec, trials, jobs, progress, own)
-    tasks = ((spec, t) for t in range(trials))  # lazily: nothing is built per trial before it runs
+            return run_trials(spec, trials, jobs, progress, own, steps_folder)
+    tasks = ((spec, t, steps_folder) for t in range(trials))  # lazily: nothing is built per trial before it runs
     results = []
     if pool is None:
         for task in tasks:

@@ -1,0 +1,147 @@
+"""Bounded runs (issue 19, point 6): step records streamed to disk, summary curves in chunks and
+binned for long runs, trials.npz streamed; short runs' bytes as before."""
+
+import io
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+from dexter_drake import npz_stream, step_curves, step_columns
+from dexter_drake.app import plot, reproduce, trial_pool
+from dexter_drake.app.metrics import habituation_step, summarise
+from dexter_drake.app.result_folder import verify_run
+from dexter_drake.app.run_config import prepare
+from dexter_drake.atomic_io import json_bytes
+from dexter_drake.exploration import StepRecord
+from dexter_drake.scenario import resolve_scenario
+
+NAMES = ("SEARCHTRACK(green)", "REACHTOUCH(green)", "NOOP")
+
+
+def _trials(count: int, actions: int, seed: int = 0) -> list[dict]:
+    """Trial results of the shapes `sampled_trial` returns, from seeded draws; rewards decay
+    so that the run habituates part way through."""
+    rng = np.random.default_rng(seed)
+    decay = np.exp(-np.arange(actions) / max(1.0, actions / 5))
+    return [{"action": rng.integers(0, 3, actions), "success": rng.random(actions) < 0.5,
+             "reward": rng.random(actions) * decay, "change": rng.random((actions, 2)) * decay[:, None],
+             "predicates": rng.integers(0, 2, (actions, 2)),
+             "first_quiescence_execution": np.array([3, -1]), "first_quiescence_step": np.array([5, -1]),
+             "settled_quiescence_execution": np.array([3, -1]), "executions": np.array([4, 5, 6]),
+             "rejected_updates": np.zeros(2, np.int64)} for _ in range(count)]
+
+
+def _as_today(results, actions):
+    """The curves as summarise computed them before this change: whole stacked arrays."""
+    rew = np.stack([r["reward"] for r in results])
+    chg = np.stack([r["change"] for r in results])
+    act = np.stack([r["action"] for r in results])
+    rnd = lambda xs: [None if not np.isfinite(x) else round(float(x), 6) for x in xs]  # noqa: E731
+    return {"mean_reward": rnd(rew.mean(axis=0)), "reward_std": rnd(rew.std(axis=0)),
+            "mean_variance_change": {NAMES[i]: rnd(chg.mean(axis=0)[:, i]) for i in range(2)},
+            "selection_rate": {NAMES[i]: rnd((act == i).mean(axis=0)) for i in range(3)},
+            "habituation_step": habituation_step(rew.mean(axis=0))}
+
+
+def test_an_unbinned_summary_is_todays_whatever_the_chunks(monkeypatch):
+    results = _trials(7, 300)
+    whole = summarise("table", "sampled", 0, 300, NAMES, results)
+    monkeypatch.setattr(step_curves, "CHUNK_CELLS", 7 * 13)  # 13 actions a chunk: 24 chunks
+    chunked = summarise("table", "sampled", 0, 300, NAMES, results)
+    assert json_bytes(chunked) == json_bytes(whole)
+    assert "curve_bin" not in whole
+    for key, value in _as_today(results, 300).items():
+        assert whole[key] == value, key
+
+
+def test_a_long_runs_summary_is_binned_and_bounded():
+    sizes = {}
+    for actions in (10 ** 5, 4 * 10 ** 5):
+        results = _trials(2, actions, seed=1)
+        s = summarise("table", "sampled", 0, actions, NAMES, results)
+        width = -(-actions // step_curves.MAX_CURVE_POINTS)
+        assert s["curve_bin"] == width and len(s["mean_reward"]) == -(-actions // width)
+        assert all(len(v) == len(s["mean_reward"]) for v in s["selection_rate"].values())
+        per_step = np.stack([r["reward"] for r in results]).mean(axis=0)
+        assert s["mean_reward"][1] == pytest.approx(per_step[width:2 * width].mean(), abs=1e-6)
+        assert s["mean_reward"][-1] == pytest.approx(per_step[(len(s["mean_reward"]) - 1) * width:].mean(), abs=1e-6)
+        assert s["habituation_step"] == habituation_step(per_step)  # exact, not binned
+        sizes[actions] = len(json_bytes(s))
+    assert sizes[4 * 10 ** 5] < 1.1 * sizes[10 ** 5] < 1.5e6
+
+
+def test_the_npz_stream_is_numpys_archive_byte_for_byte(monkeypatch, tmp_path):
+    monkeypatch.setattr(npz_stream, "CHUNK_BYTES", 1000)  # many chunks per member
+    results = _trials(3, 2000)
+    members = {"action_names": np.array(NAMES), **{k: [r[k] for r in results] for k in results[0]}}
+    npz_stream.write_npz_stream(tmp_path / "a.npz", members)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, action_names=np.array(NAMES),
+                        **{k: np.stack([r[k] for r in results]) for k in results[0]})
+    assert (tmp_path / "a.npz").read_bytes() == buffer.getvalue()
+
+
+def _records(actions, seed=0):
+    rng = np.random.default_rng(seed)
+    for k in range(actions):
+        a = int(rng.integers(3))
+        yield StepRecord(k, a, bool(a < 2), float(rng.random()), rng.random(2),
+                         tuple(int(x) for x in rng.integers(0, 2, 2)), 0)
+
+
+def test_step_columns_on_disk_hold_what_memory_holds(monkeypatch, tmp_path):
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 64)  # 1000 steps: 15 full chunks and a part
+    memory, disk = step_columns.StepColumns(1000, 2), step_columns.StepColumns(1000, 2, tmp_path / "t")
+    assert disk.action.shape == (64,)  # only a chunk is held
+    for record in _records(1000):
+        memory.append(record)
+        disk.append(record)
+    files = pickle.loads(pickle.dumps(disk.arrays()))  # as a worker hands them back
+    for name, values in memory.arrays().items():
+        column = files[name]
+        assert isinstance(column, step_columns.ColumnFile) and column.shape == values.shape
+        assert column.dtype == values.dtype and np.array_equal(np.asarray(column), values)
+        assert np.array_equal(column[130:517], values[130:517]) and column[990:2000].shape[0] == 10
+    with pytest.raises(IndexError):
+        disk.append(next(_records(1)))
+
+
+def _run(tmp_path, name, actions, trials=2):
+    p = prepare("table", resolve_scenario("table"), "table", 0, actions)
+    return reproduce.execute(p, "sampled", trials, 1, tmp_path / name, show_progress=False)
+
+
+def test_streamed_trials_give_the_same_folder_as_in_memory_ones(monkeypatch, tmp_path):
+    _run(tmp_path, "memory", 40)
+    seen = []
+    real = step_columns.StepColumns.__init__
+
+    def spy(self, actions, n, folder=None):
+        seen.append(folder)
+        real(self, actions, n, folder)
+
+    monkeypatch.setattr(trial_pool, "IN_MEMORY_ACTIONS", 10)  # 40 actions: streamed to disk
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)
+    monkeypatch.setattr(step_columns.StepColumns, "__init__", spy)
+    _run(tmp_path, "disk", 40)
+    assert len(seen) == 2 and all(f is not None for f in seen)
+    for file in ("summary.json", "trials.npz", "fig_reward.png", "fig_variance_change.png", "fig_quiescence.png"):
+        assert (tmp_path / "disk" / "table" / file).read_bytes() == \
+            (tmp_path / "memory" / "table" / file).read_bytes(), file
+    assert sorted(p.name for p in (tmp_path / "disk").iterdir()) == ["table"]  # no scratch left
+
+
+def test_plot_redraws_a_binned_run(monkeypatch, tmp_path):
+    monkeypatch.setattr(step_curves, "MAX_CURVE_POINTS", 20)  # 50 actions: bins of 3, 17 points
+    monkeypatch.setattr(trial_pool, "IN_MEMORY_ACTIONS", 10)
+    summary = _run(tmp_path, "run", 50)
+    assert summary["curve_bin"] == 3 and len(summary["mean_reward"]) == 17
+    folder = tmp_path / "run" / "table"
+    before = json.loads((folder / "summary.json").read_text())
+    assert verify_run(folder) == []
+    (folder / "fig_reward.png").unlink()
+    written = plot.redraw(tmp_path / "run")
+    assert {p.name for p in written} == {"fig_reward.png", "fig_variance_change.png", "fig_quiescence.png"}
+    assert verify_run(folder) == [] and json.loads((folder / "summary.json").read_text()) == before
