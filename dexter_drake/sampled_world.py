@@ -48,10 +48,6 @@ from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scen
 from dexter_drake.typed_yaml import load_typed
 
 FEATURE_DIMS = {"SEARCHTRACK": 5, "REACHTOUCH": 7}
-FEATURE_NAMES = {
-    "SEARCHTRACK": ("u", "v", "u_dot", "v_dot", "area"),
-    "REACHTOUCH": ("x", "y", "z", "x_dot", "y_dot", "z_dot", "volume"),
-}
 
 # Purposes of the random streams (the fourth key of rng_stream).
 RNG_RELOCATE, RNG_SUCCESS, RNG_NOISE = 11, 12, 13
@@ -61,6 +57,14 @@ _MAX_DIM = 7
 @functools.lru_cache(maxsize=64)
 def _relocation(seed: int, trial: int, step: int, index: int, variance: float) -> np.ndarray:
     out = rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0.0, math.sqrt(variance), 2)
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _uniform_relocation(seed: int, trial: int, step: int, index: int,
+                        extent: tuple[float, float]) -> np.ndarray:
+    out = rng_stream(seed, trial, step, RNG_RELOCATE, index).uniform(-1.0, 1.0, 2) * np.asarray(extent)
     out.flags.writeable = False
     return out
 
@@ -234,9 +238,16 @@ def object_present(obj: SceneObject, step: int) -> bool:
     return step >= obj.appears_after
 
 
+def relocates(obj: SceneObject) -> bool:
+    """Whether the object is moved afresh before every action."""
+    return obj.relocation_law == "uniform" or relocation_variance_m2(obj) > 0.0
+
+
 def nominal_position(obj: SceneObject, step: int) -> np.ndarray:
-    """The object's nominal position at step k: position plus the displacements due by then."""
+    """The object's nominal position at step k: position plus k drifts plus the displacements due by then."""
     p = np.array(obj.position, dtype=float)
+    if obj.drift:
+        p += step * np.asarray(obj.drift, dtype=float)
     for d in obj.displacements:
         if step >= d.after:
             p += np.asarray(d.offset, dtype=float)
@@ -247,9 +258,14 @@ def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: i
     """Where the object is before action `step`: nominal plus a fresh relocation in x, y.
 
     The relocation is rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0,
-    sqrt(variance), 2): the law the physics scenario director shares.
+    sqrt(variance), 2), or with the "uniform" law (...).uniform(-1, 1, 2) times
+    the extent: the law the physics scenario director shares.
     """
     p = nominal_position(obj, step)
+    if obj.relocation_law == "uniform":
+        p[:2] += _uniform_relocation(int(seed), int(trial), int(step), int(index),
+                                     tuple(float(e) for e in obj.relocation_extent))
+        return p
     variance = relocation_variance_m2(obj)
     if variance > 0.0:
         p[:2] += _relocation(int(seed), int(trial), int(step), int(index), variance)
@@ -344,6 +360,12 @@ class SampledWorld:
             if idx is None:
                 raise ConfigError(scenario.name, "behaviours", f"no object of colour {colour!r}")
             self._objects.append(idx)
+        # Per behaviour, what `features` needs, computed once (same arithmetic as before).
+        self._noise = [np.asarray(calibration.behaviour(sc).noise, float) for sc, _ in self._parsed]
+        self._volume = [object_volume(scenario.objects[i]) for i in self._objects]
+        self._camera = _camera_frame(calibration.camera)
+        self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
+        self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -370,13 +392,14 @@ class SampledWorld:
         if not object_present(obj, step):
             return np.full(dim, np.nan)
         p = self._position(oi, step, seed, trial)
-        noise = np.asarray(self.calibration.behaviour(schema).noise, float)
-        e = self._draws(seed, trial, step)[0][action, :dim] * noise
+        e = self._draws(seed, trial, step)[0][action, :dim] * self._noise[action]
         if schema == "REACHTOUCH":
-            vol = object_volume(obj)
-            return np.concatenate([p + e[:3], e[3:6], [vol * (1.0 + e[6])]])
+            return np.concatenate([p + e[:3], e[3:6], [self._volume[action] * (1.0 + e[6])]])
         cam = self.calibration.camera
-        uv, depth = project(cam, p)
+        c, r = self._camera
+        pc = r @ (p - c)
+        depth = float(pc[2])
+        uv = cam.focal_length * pc[:2] / max(depth, 1e-6) + self._half_image  # = project(cam, p)
         area = visible_area(obj, cam, p, depth)
         return np.concatenate([uv + e[:2], e[2:4], [area * (1.0 + e[4])]])
 
@@ -398,11 +421,23 @@ class SampledWorld:
         return b.success_in_range if reach else b.success_out_of_range
 
     def context(self, step: int, seed: int, trial: int) -> np.ndarray:
-        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded)."""
+        """(n, 7): the features each behaviour would measure before action `step` (NaN-padded).
+
+        Read-only and cached for the last few steps: an outcome asks for the
+        context after its action, and the next outcome runs in that context.
+        """
+        key = (int(seed), int(trial), int(step))
+        out = self._contexts.get(key)
+        if out is not None:
+            return out
         out = np.full((len(self.behaviours), 7), np.nan)
         for i in range(len(self.behaviours)):
             f = self.features(i, step, seed, trial)
             out[i, :f.shape[0]] = f
+        out.flags.writeable = False
+        if len(self._contexts) >= 8:
+            self._contexts.clear()
+        self._contexts[key] = out
         return out
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> Outcome:
@@ -411,7 +446,7 @@ class SampledWorld:
         after = (self.defined(step + 1), self.context(step + 1, seed, trial))
         if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
             return Outcome(step, action, False, (), *after)
-        f = self.features(action, step, seed, trial)
+        f = self.context(step, seed, trial)[action, :self.feature_dim(action)]
         if not np.all(np.isfinite(f)):
             return Outcome(step, action, False, (), *after)
         p = self.success_probability(action, step, seed, trial)
