@@ -79,10 +79,11 @@ def _bin_means(values: np.ndarray, bin_width: int) -> np.ndarray:
     return sums / counts.reshape((-1,) + (1,) * (values.ndim - 1))
 
 
-def step_curves(results: Sequence[Mapping[str, np.ndarray]], n: int, actions: int, level: float) -> StepCurves:
+def step_curves(results: Sequence[Mapping[str, np.ndarray]], n: int, level: float) -> StepCurves:
     """The curves of trials' "reward" (actions,), "change" (actions, n) and "action" (actions,)
-    arrays, read in chunks; `level`: the habituation level (r_aff units)."""
-    trials = len(results)
+    arrays (numpy arrays or `step_columns.ColumnFile`s), read in chunks; `level`: the
+    habituation level (r_aff units)."""
+    trials, actions = len(results), len(results[0]["reward"])
     width = curve_bin(actions)
     step = chunk_steps(trials, width)
     keep = min(actions, MAX_CURVE_POINTS)

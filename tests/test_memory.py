@@ -14,6 +14,7 @@ from dexter_drake.app.metrics import habituation_step, summarise
 from dexter_drake.app.result_folder import verify_run
 from dexter_drake.app.run_config import prepare
 from dexter_drake.atomic_io import json_bytes
+from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import StepRecord
 from dexter_drake.scenario import resolve_scenario
 
@@ -145,3 +146,26 @@ def test_plot_redraws_a_binned_run(monkeypatch, tmp_path):
     written = plot.redraw(tmp_path / "run")
     assert {p.name for p in written} == {"fig_reward.png", "fig_variance_change.png", "fig_quiescence.png"}
     assert verify_run(folder) == [] and json.loads((folder / "summary.json").read_text()) == before
+
+
+def test_habituation_is_exact_per_step_in_a_binned_run():
+    results = _trials(2, 30_001, seed=2)
+    for r in results:
+        r["reward"] = np.full(30_001, 0.01)
+    results[0]["reward"][20_000] = 1.0  # one step above the level, inside a bin of 4
+    s = summarise("table", "sampled", 0, 30_001, NAMES, results)
+    assert s["curve_bin"] == 4 and s["habituation_step"] == 20_001
+    results[1]["reward"][-1] = 1.0  # the last step above: never habituated
+    assert summarise("table", "sampled", 0, 30_001, NAMES, results)["habituation_step"] is None
+
+
+def test_plot_refuses_a_binned_summary_that_does_not_fit(monkeypatch, tmp_path):
+    monkeypatch.setattr(step_curves, "MAX_CURVE_POINTS", 20)
+    _run(tmp_path, "run", 50)
+    path = tmp_path / "run" / "table" / "summary.json"
+    summary = json.loads(path.read_text())
+    for bad in ({"curve_bin": 0}, {"curve_bin": "3"}, {"curve_bin": 2}):
+        path.write_text(json.dumps({**summary, **bad}))
+        with pytest.raises(ConfigError) as e:
+            plot.load_run(path.parent)
+        assert "summary.json" in str(e.value) and ("curve_bin" in str(e.value) or "mean_reward" in str(e.value))

@@ -44,7 +44,7 @@ def summarise(experiment: str, mode: str, seed: int, actions: int, names: Sequen
               results: list[dict[str, np.ndarray]], paper: Mapping | None = None) -> dict:
     """The summary.json dictionary of one run (fields of issue 5, plus headline checks)."""
     n = len(names) - 1
-    curves = step_curves(results, n, int(actions), HABITUATION_LEVEL)  # in chunks; binned if long
+    curves = step_curves(results, n, HABITUATION_LEVEL)  # in chunks; binned if long
     fqe = np.stack([r["first_quiescence_execution"] for r in results])
     fqs = np.stack([r["first_quiescence_step"] for r in results])
     sqe = np.stack([r["settled_quiescence_execution"] for r in results])

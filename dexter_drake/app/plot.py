@@ -51,6 +51,9 @@ def load_run(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
     width = summary.get("curve_bin", 1)
     if not isinstance(width, int) or isinstance(width, bool) or width < 1:
         raise ConfigError(str(summary_path), "curve_bin", f"must be a positive integer, got {width!r}")
+    if width > 1 and (not isinstance(summary.get("actions"), int)
+                      or len(summary["mean_reward"]) != -(-summary["actions"] // width)):
+        raise ConfigError(str(summary_path), "mean_reward", f"does not hold one point per {width} actions")
     # A binned summary (a long run) is drawn from its own curves: only the small arrays are read.
     wanted = None if width == 1 else set(FIGURE_ARRAYS[2:])
     try:
