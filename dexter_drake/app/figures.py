@@ -175,18 +175,20 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
 
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     change = arrays.get("change")
+    banded = change is not None and np.shape(change)[1] == points  # per-step changes of an unbinned run
     for i, name in enumerate(names):
         colour = behaviour_colour(name)
         values = _thin(summary["mean_variance_change"][name])
         ax.plot(steps, values, color=colour, ls=_line_style(name), lw=1.4, label=name)
-        if change is not None and np.shape(change)[1] == points:
+        if banded:
             spread = _thin(np.nanstd(np.asarray(change, float)[:, :, i], axis=0))
             ax.fill_between(steps, values - spread, values + spread, color=colour, alpha=0.15, lw=0)
     if "reachtouch_overtakes_searchtrack_after_actions" in paper:
         _paper_span(ax, paper["reachtouch_overtakes_searchtrack_after_actions"],
                     "Hart (2009): REACHTOUCH overtakes")
     _mark_events(ax, events)
-    ax.set(xlabel="action", ylabel="normalised |ΔΣ| (band: ±1 std)",
+    what = " (band: ±1 std)" if banded else f" (means of {width} actions)" if width > 1 else ""
+    ax.set(xlabel="action", ylabel="normalised |ΔΣ|" + what,
            title=_title(summary, "change in model variance"))
     ax.title.set_fontsize(9)
     ax.legend(fontsize=7)
