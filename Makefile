@@ -26,7 +26,7 @@ all: test
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PIP_QUIET) $(PY) -m pip install --quiet -e ".[test,notebook]"
+	$(PIP_QUIET) $(PY) -m pip install --quiet -e ".[test,notebook,gym]"
 	@touch $(STAMP)
 
 venv: $(STAMP)
