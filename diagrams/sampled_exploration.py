@@ -89,7 +89,8 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
 
 @dataclasses.dataclass
 class TrialResult:
-    """Per-step arrays of one trial.
+    """Per-step arrays of one trial (the five per-step fields are `step_columns.ColumnFile`s
+    when the trial streamed them to disk: `run_trial`'s `columns_folder`).
 
     Attributes:
         action: (steps,) action index per step.
