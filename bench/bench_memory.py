@@ -1,22 +1,23 @@
 """Memory of one sampled-world run against its number of actions (issue 19, point 6).
 
 Each size runs in a fresh process (`python -m bench.bench_memory --child PATH N`),
-so its peak resident set (`ru_maxrss`) is its own. Two figures per size, above the
+so its peak resident set (`ru_maxrss`) is its own. Three figures per size, above the
 process's peak after a 10-action warm-up run (imports, one Diagram built, one
 folder written):
 
 * `trial`: the trial itself (the simulation and its per-step record,
-  `StepColumns`: in memory up to `step_columns.IN_MEMORY_ACTIONS` actions, 65 B an
-  action for three behaviours; streamed to files a chunk at a time above it);
-* `run`: the trial plus what `reproduce` does after it, exactly as `execute` does
-  it: `summarise` (curves in chunks, binned above `step_curves.MAX_CURVE_POINTS`
-  actions), `trials.npz` streamed, the figures and the whole result folder written.
+  `StepColumns`: 65 B an action for three behaviours);
+* `store`: the trial plus its entry in the trial store (`trial_store`: encoded
+  and read back, as the runner does with every result);
+* `run`: all of that plus what `reproduce._finish` does after it: `summarise`
+  (curves in chunks, binned above `step_curves.MAX_CURVE_POINTS` actions),
+  `trials.npz` streamed, the figures and the whole result folder written.
 
 Paths: `diagram` is the Drake Diagram every run uses
 (`diagrams.sampled_exploration.run_trial`, about 1.3 ms per action on an idle
 core); `records` is the fastest faithful path for the sizes the Diagram cannot
 reach on a shared machine: the same record keeping (`StepColumns` fed one
-`StepRecord` per action, in the folder `trial_pool.columns_folder` gives) and
+`StepRecord` per action) and
 everything after it, with seeded draws in place of the simulation, whose own
 memory does not grow with the actions (compare the Diagram's `trial` rows).
 DEFAULT = False: run with `--only memory`.
@@ -40,16 +41,16 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _synthetic_trial(actions: int, n: int, folder: str | None) -> dict:
+def _synthetic_trial(actions: int, n: int) -> dict:
     """A trial's result made by the record keeping of `run_trial` (`StepColumns` fed one
-    StepRecord per action, streamed to `folder` if given) from seeded draws instead of the simulation."""
+    StepRecord per action) from seeded draws instead of the simulation."""
     import numpy as np
 
     from dexter_drake.exploration import StepRecord
     from dexter_drake.step_columns import StepColumns
 
     rng = np.random.default_rng(0)
-    cols = StepColumns(actions, n, folder)
+    cols = StepColumns(actions, n)
     for k in range(actions):
         a = int(rng.integers(n + 1))
         cols.append(StepRecord(k, a, bool(a < n), float(rng.random()), rng.random(n),
@@ -60,27 +61,22 @@ def _synthetic_trial(actions: int, n: int, folder: str | None) -> dict:
 
 
 def _child(path: str, actions: int) -> dict:
-    from dexter_drake.app.figures import scenario_events
-    from dexter_drake.app.metrics import summarise
+    from dexter_drake.app.reproduce import _finish
     from dexter_drake.app.run_config import prepare
-    from dexter_drake.app.run_files import steps_scratch, write_trials_run
-    from dexter_drake.app.trial_pool import columns_folder, sampled_trial
+    from dexter_drake.app.trial_store import TrialStore
+    from dexter_drake.app.trial_task import Task, run_task
     from dexter_drake.scenario import resolve_scenario
 
-    def trial(spec, steps):
-        if path == "diagram":
-            return sampled_trial((spec, 0, steps))
-        return _synthetic_trial(spec.actions, len(spec.config.actions), columns_folder(steps, 0, spec.actions))
-
     def run(p, out, marks):
-        """What `reproduce.execute` does for one trial, with the peak after the trial in `marks`."""
-        folder = Path(out) / "table"
-        with steps_scratch(folder) as steps:
-            start = time.perf_counter()
-            result = trial(p.spec, steps)
-            marks.append((time.perf_counter() - start, _peak_mb()))
-            summary = summarise("table", "sampled", 0, p.spec.actions, p.names, [result])
-            write_trials_run(folder, p.names, [result], summary, scenario_events(p.spec.scenario))
+        """What `reproduce` does for one sampled trial with --out: the trial, its trial-store
+        entry (read back as the runner does), `_finish` (summary, trials.npz, figures, folder)."""
+        task = Task("sampled", p.spec, 0)
+        start = time.perf_counter()
+        result = run_task(task) if path == "diagram" else _synthetic_trial(p.spec.actions, len(p.spec.config.actions))
+        marks.append((time.perf_counter() - start, _peak_mb()))
+        result = TrialStore.under(out).put(task.key(), result, task.description())
+        marks.append((0.0, _peak_mb()))
+        _finish(p, "sampled", [], [result], None, Path(out))
 
     with tempfile.TemporaryDirectory() as out:
         run(prepare("table", resolve_scenario("table"), "table", 0, 10), out, [])  # warm-up: one of everything
@@ -88,10 +84,10 @@ def _child(path: str, actions: int) -> dict:
         marks: list = []
         run(prepare("table", resolve_scenario("table"), "table", 0, actions), out, marks)
         npz_mb = (Path(out) / "table" / "trials.npz").stat().st_size / 1e6
-    (seconds, after_trial), = marks
+    (seconds, after_trial), (_, after_store) = marks
     return {"path": path, "actions": actions, "seconds": round(seconds, 1),
-            "trial_mb": round(after_trial - base, 1), "run_mb": round(_peak_mb() - base, 1),
-            "trials_npz_mb": round(npz_mb, 1)}
+            "trial_mb": round(after_trial - base, 1), "store_mb": round(after_store - base, 1),
+            "run_mb": round(_peak_mb() - base, 1), "trials_npz_mb": round(npz_mb, 1)}
 
 
 def run(quick: bool) -> list[dict]:
@@ -101,7 +97,7 @@ def run(quick: bool) -> list[dict]:
             out = subprocess.run([sys.executable, "-m", "bench.bench_memory", "--child", path, str(actions)],
                                  capture_output=True, text=True, check=True)
             m = json.loads(out.stdout.strip().splitlines()[-1])
-            for key in ("trial_mb", "run_mb"):
+            for key in ("trial_mb", "store_mb", "run_mb"):
                 rows.append({"name": f"{path} 10^{len(str(actions)) - 1} actions, {key[:-3]} "
                                      f"({m['seconds']} s)",
                              "value": m[key], "unit": "MB above warm-up peak",

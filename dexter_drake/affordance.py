@@ -28,6 +28,7 @@ import numpy as np
 from dexter_drake.atomic_io import write_json
 from dexter_drake.bounded_parse import parse_json
 from dexter_drake.errors import ConfigError, read_input_text
+from dexter_drake.scenario import Exploration
 
 #: How the "zero mean, unit variance" initialisation enters the estimate.
 #:   "pseudo":  the prior counts as `prior_weight` pseudo-observations with mean 0
@@ -43,7 +44,11 @@ PRIORS = ("pseudo", "replace")
 #:   "geometric": det(C)^(1/d), the geometric mean of the eigenvalues.
 #:   "frobenius": the Frobenius norm of C.
 #:   "std_sum":   sum of the per-dimension standard deviations sqrt(C_ii).
-MAGNITUDES = ("trace", "geometric", "frobenius", "std_sum")
+#:   "log_trace": the logarithm of the trace, so that Sigma-dot is the relative
+#:                change log(tr C_n / tr C_{n-1}): scale-free, each model's
+#:                change measured against its own variance (a reading of the
+#:                mechanism, docs/interpretation.md).
+MAGNITUDES = ("trace", "geometric", "frobenius", "std_sum", "log_trace")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,9 +66,9 @@ class ModelConfig:
             units are comparable. Empty: no scaling.
     """
 
-    prior: str = "replace"
+    prior: str = Exploration.prior  # the one default: the scenario's `exploration:` block
     prior_weight: float = 1.0
-    magnitude: str = "trace"
+    magnitude: str = Exploration.magnitude
     feature_scale: tuple[float, ...] = ()
 
     def __post_init__(self):
@@ -87,6 +92,9 @@ def variance_magnitude(covariance: np.ndarray, kind: str = "trace") -> float:
     c = np.asarray(covariance, dtype=float)
     if kind == "trace":
         return float(np.trace(c))
+    if kind == "log_trace":
+        t = float(np.trace(c))
+        return math.log(t) if t > 0.0 else math.log(np.finfo(float).tiny)
     if kind == "frobenius":
         return float(np.linalg.norm(c))
     if kind == "std_sum":

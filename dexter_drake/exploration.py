@@ -33,6 +33,7 @@ from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_rew
 from dexter_drake.predicate import (Predicate, QuiescenceConfig, initial_state, predicate_of,
                                     quiescence_step, state_symbol)
 from dexter_drake.qlearning import QTable, epsilon_greedy
+from dexter_drake.scenario import Exploration
 
 NOOP = "NOOP"
 
@@ -41,8 +42,11 @@ NOOP = "NOOP"
 #:   "running_max_data": the same, but the change from the prior to the first
 #:       data estimate (a model's first `min_samples` updates) does not enter
 #:       the maximum (it is capped at 1).
+#:   "per_model": each model's change over its own largest change so far (a
+#:       reading of the mechanism: a model's quiescence follows its own variance,
+#:       never another model's maximum; docs/interpretation.md).
 #:   "none": no normalisation (raw model units).
-NORMALISATIONS = ("running_max", "running_max_data", "none")
+NORMALISATIONS = ("running_max", "running_max_data", "per_model", "none")
 
 #: How the perceived context can turn a quiescent model's predicate back to 0
 #: (paper: the robot is "surprised" when the red ball's "location varies from
@@ -63,10 +67,16 @@ Q_FORMS = ("joint", "factored")
 RNG_CHOICE = 1
 _P_INDEX = 4  # the predicate's slot in a quiescence-detector state (predicate.py layout)
 
+#: The one set of defaults: the scenario's `exploration:` block (`scenario.Exploration`).
+_DEFAULTS = Exploration()
+
 
 @dataclasses.dataclass(frozen=True)
 class ExplorerConfig:
     """Parameters of a model exploration program.
+
+    Every default but `min_samples` is the scenario's (`scenario.Exploration`, the
+    one place they are set and documented); the notes below say what each means.
 
     Attributes:
         actions: behaviour names; NOOP is appended by `action_names`.
@@ -81,12 +91,12 @@ class ExplorerConfig:
             paper's single test between successive executions).
         reward: name of the intrinsic reward (`intrinsic_reward.make_reward`).
         reward_options: the reward's options, as (name, value) pairs.
-        q_initial: value of an unvisited (state, action).
+        q_initial: value of an unvisited (state, action) (optimistic initial values).
         min_samples: samples a model needs before it can be quiescent.
         filter_time_constant: time constant of the low-pass filter on the
-            normalised change before the epsilon_m test, in executions (0, the
-            default: no filter, the paper's test between successive executions;
-            1: the filtered rate moves halfway to each new change).
+            normalised change before the epsilon_m test, in executions (0: no
+            filter, the paper's test between successive executions; 1: the
+            filtered rate moves halfway to each new change).
         surprise: how a perceived context turns a quiescent predicate back
             to 0 (one of `SURPRISES`; see `explore_step`).
         surprise_alpha: the "likelihood" test's significance level.
@@ -96,22 +106,22 @@ class ExplorerConfig:
     """
 
     actions: tuple[str, ...]
-    epsilon: float = 0.05
-    rho: float = 0.05
-    epsilon_m: float = 0.1
-    learning_rate: float = 0.5
-    discount: float = 0.0
-    normalisation: str = "running_max"
-    hold: int = 1
-    reward: str = "r_aff"
-    reward_options: tuple[tuple[str, float], ...] = ()
-    q_initial: float = 0.0
+    epsilon: float = _DEFAULTS.epsilon
+    rho: float = _DEFAULTS.rho
+    epsilon_m: float = _DEFAULTS.epsilon_m
+    learning_rate: float = _DEFAULTS.learning_rate
+    discount: float = _DEFAULTS.discount
+    normalisation: str = _DEFAULTS.normalisation
+    hold: int = _DEFAULTS.hold
+    reward: str = _DEFAULTS.reward
+    reward_options: tuple[tuple[str, float], ...] = ()  # the scenario's {} as pairs
+    q_initial: float = _DEFAULTS.q_initial
     min_samples: int = 2
-    surprise: str = "likelihood"
-    surprise_alpha: float = 1e-4
-    filter_time_constant: float = 0.0
-    quiescence_on: str = "normalised"
-    q_form: str = "joint"
+    surprise: str = _DEFAULTS.surprise
+    surprise_alpha: float = _DEFAULTS.surprise_alpha
+    filter_time_constant: float = _DEFAULTS.filter_time_constant
+    quiescence_on: str = _DEFAULTS.quiescence_on
+    q_form: str = _DEFAULTS.q_form
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:
@@ -162,6 +172,8 @@ class ExplorerState:
         last_quiescence_execution: per model, executions of its action at its
             latest transition to 1 (-1: none yet). If the model is quiescent
             at the end of a trial, this counts the executions it took to settle.
+        model_normaliser: per model, its own running max |raw Sigma-dot| (the
+            "per_model" normalisation; zeros: none yet).
         reward_scale: running max of the reward family's |interest| (0: none
             yet), what a normalising family divides by.
         errors: per action, the prediction errors of its updates so far
@@ -180,12 +192,18 @@ class ExplorerState:
     last_quiescence_execution: np.ndarray
     reward_scale: float = 0.0
     errors: tuple[tuple[float, ...], ...] = ()
+    model_normaliser: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.model_normaliser is None:
+            self.model_normaliser = np.zeros(self.detectors.shape[0])
 
     def copy(self) -> "ExplorerState":
         return ExplorerState(self.q.copy(), self.detectors.copy(), self.normaliser, self.step,
                              self.state_key, self.action, self.executions.copy(),
                              self.first_quiescence_execution.copy(), self.first_quiescence_step.copy(),
-                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors)
+                             self.last_quiescence_execution.copy(), self.reward_scale, self.errors,
+                             self.model_normaliser.copy())
 
     def predicates(self, defined: Sequence[bool] | None = None) -> list[Predicate]:
         return _predicates(self.detectors, defined)
@@ -324,6 +342,10 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         if model_count > config.min_samples:
             new.normaliser = max(new.normaliser, raw)
         change = min(raw / new.normaliser, 1.0) if new.normaliser > 0.0 else 1.0
+    elif updated and config.normalisation == "per_model":
+        new.normaliser = max(new.normaliser, raw)
+        new.model_normaliser[a] = max(new.model_normaliser[a], raw)
+        change = raw / new.model_normaliser[a] if new.model_normaliser[a] > 0.0 else 0.0
     else:
         change = raw
     changes = np.zeros(n)
@@ -373,10 +395,11 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     if not math.isfinite(reward):
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
-    scale = 1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else new.normaliser
     for i, p in enumerate(preds):
         if p != Predicate.QUIESCENT:
             continue
+        scale = (1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else
+                 new.model_normaliser[i] if config.normalisation == "per_model" else new.normaliser)
         if config.surprise == "change" and predicted is not None and scale > 0.0:
             c = float(predicted[i])
             if math.isfinite(c) and abs(c) / scale > config.epsilon_m:

@@ -1,20 +1,16 @@
-"""A sampled run's result folder written from its trials without building it in memory.
+"""A run's result folder written from its trials without building it in memory.
 
 `write_trials_run` streams `trials.npz` from the trials' per-step arrays into a
 scratch file beside the folder (`npz_stream`: one chunk in memory at a time), draws
 the figures from what they need (the per-step rewards and changes of an unbinned
 run; a binned summary's own curves otherwise) and hands all of it to
 `result_folder.write_run`, which moves the scratch file in and lists its sha256.
-`steps_scratch` is where the run's long trials stream their per-step columns.
 """
 
 from __future__ import annotations
 
-import contextlib
-import shutil
-import tempfile
 from pathlib import Path
-from typing import Iterator, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -22,20 +18,6 @@ from dexter_drake.app.figures import Event, figures
 from dexter_drake.app.result_folder import write_run
 from dexter_drake.atomic_io import scratch_path
 from dexter_drake.npz_stream import write_npz_stream
-
-@contextlib.contextmanager
-def steps_scratch(folder: Path | None) -> Iterator[str]:
-    """A scratch folder for the per-step columns of a run's long trials (`trial_pool.columns_folder`):
-    beside the result `folder` (a leftover `clean_leftovers` removes if the run is killed), or a
-    temporary folder when nothing is written; removed with everything in it on exit."""
-    scratch = Path(tempfile.mkdtemp(prefix="dexter-drake-steps-")) if folder is None \
-        else scratch_path(folder, "steps")
-    scratch.mkdir(exist_ok=True)
-    try:
-        yield str(scratch)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-
 
 #: The trial arrays the figures read (`figures.draw`).
 FIGURE_ARRAYS = ("reward", "change", "first_quiescence_execution")
@@ -49,14 +31,15 @@ def figure_arrays(summary: Mapping, results: Sequence[Mapping[str, np.ndarray]])
 
 
 def write_trials_run(folder: Path, names: Sequence[str], results: Sequence[Mapping[str, np.ndarray]],
-                     summary: Mapping, events: Sequence[Event] = ()) -> dict:
+                     summary: Mapping, events: Sequence[Event] = (), other: Mapping[str, bytes] | None = None) -> dict:
     """Writes `folder` whole: trials.npz (per-trial arrays stacked, action_names first),
-    the figures and summary.json; returns the summary as written."""
+    the figures, `other` files (name -> bytes) and summary.json; returns the summary as written."""
     scratch = scratch_path(folder, "trials.npz")
     try:
         write_npz_stream(scratch, {"action_names": np.array(names), **{k: [r[k] for r in results]
                                                                        for k in results[0]}})
-        files = {"trials.npz": scratch, **figures(summary, figure_arrays(summary, results), events)}
+        files = {"trials.npz": scratch, **figures(summary, figure_arrays(summary, results), events),
+                 **(other or {})}
         return write_run(folder, files, summary)
     finally:
         scratch.unlink(missing_ok=True)
