@@ -4,11 +4,12 @@ Keeping every `exploration.StepRecord` object costs about 1.4 kB per action (an
 object, a tuple and a small array each); the summary and `trials.npz` need only
 five numbers per step and model. `StepColumns` holds exactly those: 17 + 16 n
 bytes per action for n models (65 B for the paper's three behaviours),
-allocated once. Given a `folder` (what a trial of more than `IN_MEMORY_ACTIONS`
-actions gets), it holds only `CHUNK_ROWS` steps in memory and appends each full
-chunk to one raw file per column; `arrays()` then returns `ColumnFile`s, which
-read a slice of rows at a time, so nothing of the trial's length stays in memory
-in the process that ran it nor in the one that reads it.
+allocated once. Given a `folder` (`run_trial`'s `columns_folder`), it holds only
+`CHUNK_ROWS` steps in memory and appends each full chunk to one raw file per
+column; `arrays()` then returns `ColumnFile`s, which read a slice of rows at a
+time, so nothing of the trial's length stays in memory in the process that ran
+it nor in the one that reads it. Runs do not stream yet: the trial store encodes
+every trial's arrays whole (docs/reliability.md, "Bounded runs").
 """
 
 from __future__ import annotations
@@ -18,8 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-#: Trials of at most this many actions keep their columns in memory (65 B an action).
-IN_MEMORY_ACTIONS = 10_000
 #: Steps buffered in memory by a disk-backed StepColumns before they are appended to its files.
 CHUNK_ROWS = 4096
 #: The columns: name -> (dtype, per-model?).

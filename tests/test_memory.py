@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dexter_drake import npz_stream, step_curves, step_columns
-from dexter_drake.app import plot, reproduce, trial_pool
+from dexter_drake.app import plot, reproduce
 from dexter_drake.app.metrics import habituation_step, summarise
 from dexter_drake.app.result_folder import verify_run
 from dexter_drake.app.run_config import prepare
@@ -114,29 +114,31 @@ def _run(tmp_path, name, actions, trials=2):
     return reproduce.execute(p, "sampled", trials, 1, tmp_path / name, show_progress=False)
 
 
-def test_streamed_trials_give_the_same_folder_as_in_memory_ones(monkeypatch, tmp_path):
-    _run(tmp_path, "memory", 40)
-    seen = []
-    real = step_columns.StepColumns.__init__
+def test_a_trial_streamed_to_disk_records_what_one_in_memory_does(monkeypatch, tmp_path):
+    from dexter_drake.app.run_files import write_trials_run
+    from dexter_drake.app.trial_task import _arrays
+    from dexter_drake.diagrams.sampled_exploration import run_trial
 
-    def spy(self, actions, n, folder=None):
-        seen.append(folder)
-        real(self, actions, n, folder)
-
-    monkeypatch.setattr(trial_pool, "IN_MEMORY_ACTIONS", 10)  # 40 actions: streamed to disk
-    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)
-    monkeypatch.setattr(step_columns.StepColumns, "__init__", spy)
-    _run(tmp_path, "disk", 40)
-    assert len(seen) == 2 and all(f is not None for f in seen)
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)  # 40 actions: two full chunks and a part
+    s = prepare("table", resolve_scenario("table"), "table", 0, 40).spec
+    args = (s.scenario, s.calibration, s.config, s.model_config, s.seed, 1, 40)
+    memory, disk = run_trial(*args), run_trial(*args, columns_folder=str(tmp_path / "steps"))
+    assert isinstance(disk.reward, step_columns.ColumnFile)
+    names = ("SEARCHTRACK(green)", "REACHTOUCH(green)", "NOOP")
+    folders = {}
+    for label, r in (("memory", memory), ("disk", disk)):
+        result = _arrays(r) if label == "memory" else {**_arrays(disk), **{
+            k: getattr(disk, k) for k in step_columns.COLUMNS}}  # the five columns read from their files
+        summary = summarise("table", "sampled", 0, 40, names, [result])
+        write_trials_run(tmp_path / label / "table", names, [result], summary)
+        folders[label] = tmp_path / label / "table"
     for file in ("summary.json", "trials.npz", "fig_reward.png", "fig_variance_change.png", "fig_quiescence.png"):
-        assert (tmp_path / "disk" / "table" / file).read_bytes() == \
-            (tmp_path / "memory" / "table" / file).read_bytes(), file
-    assert sorted(p.name for p in (tmp_path / "disk").iterdir()) == ["table"]  # no scratch left
+        assert (folders["disk"] / file).read_bytes() == (folders["memory"] / file).read_bytes(), file
+    assert sorted(p.name for p in (tmp_path / "disk").iterdir()) == ["table"]  # no scratch file left
 
 
 def test_plot_redraws_a_binned_run(monkeypatch, tmp_path):
     monkeypatch.setattr(step_curves, "MAX_CURVE_POINTS", 20)  # 50 actions: bins of 3, 17 points
-    monkeypatch.setattr(trial_pool, "IN_MEMORY_ACTIONS", 10)
     summary = _run(tmp_path, "run", 50)
     assert summary["curve_bin"] == 3 and len(summary["mean_reward"]) == 17
     folder = tmp_path / "run" / "table"

@@ -115,7 +115,7 @@ def execute(prepared: Prepared, mode: str, trials: int, jobs: int = 1, out: Path
     OUT's trial store); writes OUT/<experiment>/ if `out` is given."""
     if runner is None:
         with Runner(RunnerOptions(jobs=jobs, quiet=not show_progress), out) as own:
-            return execute(prepared, mode, trials, jobs, out, show_progress, record, own)
+            return run_prepared([prepared], mode, trials, own, out, record)[prepared.experiment]
     return run_prepared([prepared], mode, trials, runner, out, record)[prepared.experiment]
 
 

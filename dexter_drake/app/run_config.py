@@ -113,9 +113,8 @@ class RunSpec:
     actions: int
 
 
-#: Most step records one run may hold (trials x actions): 65 B a step for three behaviours,
-#: in memory for trials of at most step_columns.IN_MEMORY_ACTIONS actions and on disk above
-#: (docs/reliability.md, "Bounded runs"), so this bounds a run's per-step data near 1.6 GB.
+#: Most step records one run may hold (trials x actions): its trials' records take 65 B a
+#: step (three behaviours), so this bounds a run's per-step data near 1.6 GB.
 MAX_RUN_STEPS = 25 * 10 ** 6
 
 
