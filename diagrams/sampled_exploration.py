@@ -2,7 +2,7 @@
 
     world.action_outcome --> memory_i.action_outcome, explorer.action_outcome
     memory_i.report ------> explorer.model_report_i
-    explorer.normaliser --> memory_i.change_scale
+    explorer.quiescence_i --> memory_i.quiescence
     explorer.action_request --> world.action_request
 
 Every learner lives in the Diagram's Context; `run_trial` advances a Drake
@@ -17,6 +17,7 @@ import dataclasses
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
 from dexter_drake.exploration import ExplorerConfig
@@ -37,12 +38,14 @@ class ExplorationDiagram:
     memories: list[AffordanceMemory]
     explorer: ModelExplorer
     period: float
+    loggers: dict[str, VectorLogSink] = dataclasses.field(default_factory=dict)
 
 
 def build_sampled_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                               model_config: ModelConfig, seed: int, trial: int,
                               period: float = 1.0,
                               models: list[GaussianAffordanceModel] | None = None,
+                              log_learners: bool = False,
                               agent_action: bool = False) -> ExplorationDiagram:
     """Builds world + one memory per behaviour + explorer.
 
@@ -55,6 +58,9 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         seed, trial: random-stream keys.
         period: seconds per action.
         models: initial models (e.g. a loaded memory); default: fresh priors.
+        log_learners: add a VectorLogSink, sampled once per action period, on
+            the explorer's `program_state` ("explorer") and each memory's
+            `memory_state` (its system name): the learning, recorded.
         agent_action: the actions come from the diagram's `agent_action` input
             (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
@@ -73,18 +79,24 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, config.epsilon_m, config.min_samples, period, config.surprise))
+            i, model, period, config.surprise))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
         if explorer.model_port(i) is not None:  # a reward family that reads models
             builder.Connect(memory.GetOutputPort("model"), explorer.model_port(i))
-        builder.Connect(explorer.GetOutputPort("normaliser"), memory.GetInputPort("change_scale"))
+        builder.Connect(explorer.GetOutputPort(f"quiescence_{i}"), memory.GetInputPort("quiescence"))
         memories.append(memory)
     builder.Connect(world.get_output_port(), explorer.GetInputPort("action_outcome"))
     builder.Connect(explorer.GetOutputPort("action_request"), world.GetInputPort("action_request"))
+    loggers = {}
+    if log_learners:
+        loggers["explorer"] = LogVectorOutput(explorer.GetOutputPort("program_state"), builder, period)
+        for memory in memories:
+            loggers[memory.get_name()] = LogVectorOutput(memory.GetOutputPort("memory_state"), builder,
+                                                         period)
     diagram = builder.Build()
     diagram.set_name(f"exploration_{scenario.name}")
-    return ExplorationDiagram(diagram, world, memories, explorer, period)
+    return ExplorationDiagram(diagram, world, memories, explorer, period, loggers)
 
 
 @dataclasses.dataclass
