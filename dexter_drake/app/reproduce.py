@@ -127,12 +127,7 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
 
     `options` (executor, jobs, scheduler, fresh, quiet) replaces `jobs` and `show_progress`.
     """
-    check_mode(mode)
-    check_run_size(trials, actions)
-    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
-    options.check()
-    if out is not None:
-        check_output_folder(out)
+    options = _checked_options(mode, trials, actions, out, options, jobs, show_progress)
     cal = load_calibration(calibration) if calibration else None
     prepared = []
     for name in experiments:
@@ -142,6 +137,19 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
                                 actions, cal, overrides))
     with Runner(options, out) as runner:
         return run_prepared(prepared, mode, trials, runner, out, record)
+
+
+def _checked_options(mode: str, trials: int, actions: int, out: Path | None, options: RunnerOptions | None,
+                     jobs: int, show_progress: bool) -> RunnerOptions:
+    """A run's checks before any work (mode, size, runner options, output folder); the
+    runner options (`options`, else a local pool of `jobs` workers)."""
+    check_mode(mode)
+    check_run_size(trials, actions)
+    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
+    options.check()
+    if out is not None:
+        check_output_folder(out)
+    return options
 
 
 def _record_path(record: str | None, experiment: str, count: int) -> str | None:
@@ -157,12 +165,7 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
             record: str | None = None, options: RunnerOptions | None = None) -> dict:
     """Runs a user's scenario file (or a shipped scenario by name); output folder named after
     the scenario."""
-    check_mode(mode)
-    check_run_size(trials, actions)
-    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
-    options.check()
-    if out is not None:
-        check_output_folder(out)
+    options = _checked_options(mode, trials, actions, out, options, jobs, show_progress)
     scenario = resolve_scenario(scenario_file)  # a file, or a shipped name
     file = str(shipped_scenario_path(scenario_file)) if scenario_file in SHIPPED else str(scenario_file)
     cal = load_calibration(calibration) if calibration else None
