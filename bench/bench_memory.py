@@ -1,23 +1,26 @@
 """Memory of one sampled-world run against its number of actions (issue 19, point 6).
 
 Each size runs in a fresh process (`python -m bench.bench_memory --child PATH N`),
-so its peak resident set (`ru_maxrss`) is its own. Two figures per size, above the
-process's peak after a 10-action warm-up run (imports, one Diagram built):
+so its peak resident set (`ru_maxrss`) is its own. Three figures per size, above the
+process's peak after a 10-action warm-up run (imports, one Diagram built, one
+folder written):
 
-* `trial`: the trial itself (the simulation and its per-step record, kept as
-  `StepColumns`: a fixed ~65 B per action for three behaviours);
-* `run`: the trial plus what `reproduce` does after it: `summarise` (whose
-  per-step curves are part of summary.json), the `trials.npz` bytes, the figures
-  and the whole result folder written.
+* `trial`: the trial itself (the simulation and its per-step record,
+  `StepColumns`: 65 B an action for three behaviours);
+* `store`: the trial plus its entry in the trial store (`trial_store`: encoded
+  and read back, as the runner does with every result);
+* `run`: all of that plus what `reproduce._finish` does after it: `summarise`
+  (curves in chunks, binned above `step_curves.MAX_CURVE_POINTS` actions),
+  `trials.npz` streamed, the figures and the whole result folder written.
 
 Paths: `diagram` is the Drake Diagram every run uses
 (`diagrams.sampled_exploration.run_trial`, about 1.3 ms per action on an idle
 core); `records` is the fastest faithful path for the sizes the Diagram cannot
 reach on a shared machine: the same record keeping (`StepColumns` fed one
-`StepRecord` per action) and everything after it, with seeded draws in place of
-the simulation, whose own memory does not grow with the actions (compare the
-Diagram's `trial` rows). `plain` (`bench.plain_loop`) is kept for a reader with
-an idle machine. DEFAULT = False: run with `--only memory`.
+`StepRecord` per action) and
+everything after it, with seeded draws in place of the simulation, whose own
+memory does not grow with the actions (compare the Diagram's `trial` rows).
+DEFAULT = False: run with `--only memory`.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import time
 from pathlib import Path
 
 DEFAULT = False
-SIZES = {"diagram": (10 ** 4, 10 ** 5), "records": (10 ** 4, 10 ** 5, 10 ** 6)}
+SIZES = {"records": (10 ** 4, 10 ** 5, 10 ** 6), "diagram": (10 ** 4, 10 ** 5)}
 
 
 def _peak_mb() -> float:
@@ -58,52 +61,33 @@ def _synthetic_trial(actions: int, n: int) -> dict:
 
 
 def _child(path: str, actions: int) -> dict:
-    import numpy as np
-
-    from dexter_drake.app.figures import figures
-    from dexter_drake.app.metrics import summarise
-    from dexter_drake.app.result_folder import write_run
+    from dexter_drake.app.reproduce import _finish
     from dexter_drake.app.run_config import prepare
+    from dexter_drake.app.trial_store import TrialStore
     from dexter_drake.app.trial_task import Task, run_task
-    from dexter_drake.atomic_io import npz_bytes
     from dexter_drake.scenario import resolve_scenario
 
-    def trial(spec):
-        if path == "diagram":
-            return run_task(Task("sampled", spec, 0))
-        if path == "records":
-            return _synthetic_trial(spec.actions, len(spec.config.actions))
-        from bench.plain_loop import run_trial_plain
+    def run(p, out, marks):
+        """What `reproduce` does for one sampled trial with --out: the trial, its trial-store
+        entry (read back as the runner does), `_finish` (summary, trials.npz, figures, folder)."""
+        task = Task("sampled", p.spec, 0)
+        start = time.perf_counter()
+        result = run_task(task) if path == "diagram" else _synthetic_trial(p.spec.actions, len(p.spec.config.actions))
+        marks.append((time.perf_counter() - start, _peak_mb()))
+        result = TrialStore.under(out).put(task.key(), result, task.description())
+        marks.append((0.0, _peak_mb()))
+        _finish(p, "sampled", [], [result], None, Path(out))
 
-        r = run_trial_plain(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0,
-                            spec.actions)
-        n = r["change"].shape[1]
-        return {"action": r["action"], "success": np.zeros(actions, bool), "reward": r["reward"],
-                "change": r["change"], "predicates": np.zeros((actions, n), np.int64),
-                "first_quiescence_execution": r["first_quiescence_execution"],
-                "first_quiescence_step": r["first_quiescence_execution"],
-                "settled_quiescence_execution": r["last_quiescence_execution"],
-                "executions": r["executions"]}
-
-    def after(p, result):
-        summary = summarise("table", "sampled", 0, p.spec.actions, p.names, [result])
-        stack = {k: v[None] for k, v in result.items()}
-        files = {"trials.npz": npz_bytes(action_names=np.array(p.names), **stack),
-                 **figures(summary, stack["reward"])}
-        with tempfile.TemporaryDirectory() as out:
-            write_run(Path(out) / "table", files, summary)
-
-    warm = prepare("table", resolve_scenario("table"), "table", 0, 10)
-    after(warm, trial(warm.spec))  # imports (matplotlib too) and one of everything
-    base = _peak_mb()
-    p = prepare("table", resolve_scenario("table"), "table", 0, actions)
-    start = time.perf_counter()
-    result = trial(p.spec)
-    seconds = time.perf_counter() - start
-    after_trial = _peak_mb()
-    after(p, result)
+    with tempfile.TemporaryDirectory() as out:
+        run(prepare("table", resolve_scenario("table"), "table", 0, 10), out, [])  # warm-up: one of everything
+        base = _peak_mb()
+        marks: list = []
+        run(prepare("table", resolve_scenario("table"), "table", 0, actions), out, marks)
+        npz_mb = (Path(out) / "table" / "trials.npz").stat().st_size / 1e6
+    (seconds, after_trial), (_, after_store) = marks
     return {"path": path, "actions": actions, "seconds": round(seconds, 1),
-            "trial_mb": round(after_trial - base, 1), "run_mb": round(_peak_mb() - base, 1)}
+            "trial_mb": round(after_trial - base, 1), "store_mb": round(after_store - base, 1),
+            "run_mb": round(_peak_mb() - base, 1), "trials_npz_mb": round(npz_mb, 1)}
 
 
 def run(quick: bool) -> list[dict]:
@@ -113,11 +97,13 @@ def run(quick: bool) -> list[dict]:
             out = subprocess.run([sys.executable, "-m", "bench.bench_memory", "--child", path, str(actions)],
                                  capture_output=True, text=True, check=True)
             m = json.loads(out.stdout.strip().splitlines()[-1])
-            for key in ("trial_mb", "run_mb"):
+            for key in ("trial_mb", "store_mb", "run_mb"):
                 rows.append({"name": f"{path} 10^{len(str(actions)) - 1} actions, {key[:-3]} "
                                      f"({m['seconds']} s)",
                              "value": m[key], "unit": "MB above warm-up peak",
-                             "target": "<< 1.36 kB x actions (before)"})
+                             "target": "flat in the actions (before: 1.36 kB x actions)"})
+            rows.append({"name": f"{path} 10^{len(str(actions)) - 1} actions, trials.npz on disk",
+                         "value": m["trials_npz_mb"], "unit": "MB", "target": "grows: the per-step data"})
             print(json.dumps(m), file=sys.stderr, flush=True)
     return rows
 

@@ -27,17 +27,16 @@ import dataclasses
 from pathlib import Path
 from typing import Mapping, Sequence
 
-import numpy as np
-
 from dexter_drake.app import physics_mode
-from dexter_drake.app.figures import figures, scenario_events
+from dexter_drake.app.figures import scenario_events
 from dexter_drake.app.metrics import summarise
-from dexter_drake.app.result_folder import check_output_folder, result_folder, write_run
+from dexter_drake.app.result_folder import check_output_folder, result_folder
 from dexter_drake.app.run_config import (EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size,
                                          prepare)
+from dexter_drake.app.run_files import write_trials_run
 from dexter_drake.app.runner import Runner, RunnerOptions
 from dexter_drake.app.trial_task import Task
-from dexter_drake.atomic_io import json_bytes, npz_bytes
+from dexter_drake.atomic_io import json_bytes
 from dexter_drake.errors import ConfigError
 from dexter_drake.sampled_world import load_calibration
 from dexter_drake.scenario import SHIPPED, resolve_scenario, shipped_scenario_path
@@ -98,16 +97,15 @@ def _finish(prepared: Prepared, mode: str, robot: list[dict], sampled: list[dict
         summary["physics"] = physics_mode.physics_summary([r["physics"] for r in robot], prepared.names)
     if fitted is not None:
         summary["fitted_calibration"] = dataclasses.asdict(fitted)
-    if out is not None:
-        stack = {k: np.stack([r[k] for r in arrays]) for k in arrays[0]}
-        files = {"trials.npz": npz_bytes(action_names=np.array(prepared.names), **stack),
-                 **figures(summary, stack, scenario_events(spec.scenario))}
+    if out is not None:  # trials.npz streamed, figures from what they need: nothing stacked whole
+        files = {}
         if robot:
             files["physics_outcomes.json"] = json_bytes(
                 [{k: v for k, v in r["physics"].items() if k != "records"} for r in robot])
         if fitted is not None:
             files["calibration_fitted.yaml"] = physics_mode.calibration_yaml(fitted).encode("utf-8")
-        summary = write_run(result_folder(out, prepared.experiment), files, summary)
+        summary = write_trials_run(result_folder(out, prepared.experiment), prepared.names, arrays, summary,
+                                   scenario_events(spec.scenario), files)
     return summary
 
 
@@ -129,12 +127,7 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
 
     `options` (executor, jobs, scheduler, fresh, quiet) replaces `jobs` and `show_progress`.
     """
-    check_mode(mode)
-    check_run_size(trials, actions)
-    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
-    options.check()
-    if out is not None:
-        check_output_folder(out)
+    options = _checked_options(mode, trials, actions, out, options, jobs, show_progress)
     cal = load_calibration(calibration) if calibration else None
     prepared = []
     for name in experiments:
@@ -144,6 +137,19 @@ def reproduce(experiments: Sequence[str], mode: str = "sampled", trials: int = 2
                                 actions, cal, overrides))
     with Runner(options, out) as runner:
         return run_prepared(prepared, mode, trials, runner, out, record)
+
+
+def _checked_options(mode: str, trials: int, actions: int, out: Path | None, options: RunnerOptions | None,
+                     jobs: int, show_progress: bool) -> RunnerOptions:
+    """A run's checks before any work (mode, size, runner options, output folder); the
+    runner options (`options`, else a local pool of `jobs` workers)."""
+    check_mode(mode)
+    check_run_size(trials, actions)
+    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
+    options.check()
+    if out is not None:
+        check_output_folder(out)
+    return options
 
 
 def _record_path(record: str | None, experiment: str, count: int) -> str | None:
@@ -159,12 +165,7 @@ def explore(scenario_file: str, mode: str = "sampled", trials: int = 25, actions
             record: str | None = None, options: RunnerOptions | None = None) -> dict:
     """Runs a user's scenario file (or a shipped scenario by name); output folder named after
     the scenario."""
-    check_mode(mode)
-    check_run_size(trials, actions)
-    options = options or RunnerOptions(jobs=jobs, quiet=not show_progress)
-    options.check()
-    if out is not None:
-        check_output_folder(out)
+    options = _checked_options(mode, trials, actions, out, options, jobs, show_progress)
     scenario = resolve_scenario(scenario_file)  # a file, or a shipped name
     file = str(shipped_scenario_path(scenario_file)) if scenario_file in SHIPPED else str(scenario_file)
     cal = load_calibration(calibration) if calibration else None
