@@ -51,8 +51,12 @@ system-deps:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
 
+# Two pytest workers (pytest-xdist), one per core of the CI machine; a test file stays on one
+# worker (--dist loadfile), so module fixtures such as the claims run are computed once.
+TEST_WORKERS ?= 2
+
 test: system-deps venv-check
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 DEMO_MODE ?= paper
 CLI := $(PY) -m dexter_drake.app.cli
