@@ -169,6 +169,7 @@ class AffordanceReward(_Family):
     def interest(self, x: RewardInput) -> float:
         return abs(x.change) if x.success and math.isfinite(x.change) else 0.0
 
+
 @dataclasses.dataclass(frozen=True)
 class EntropyChange(_Family):
     """|d (1/2) log det Sigma(M(a))|: the change in the model's differential entropy, nats.
@@ -188,6 +189,7 @@ class EntropyChange(_Family):
             return 0.0
         return abs(gaussian_entropy_change(x.before, x.after, self.regulariser))
 
+
 @dataclasses.dataclass(frozen=True)
 class InformationGain(_Family):
     """KL(M_after(a) || M_before(a)), nats: Bayesian surprise (Itti & Baldi, NIPS 2005)."""
@@ -201,6 +203,7 @@ class InformationGain(_Family):
         if not _updated(x) or x.before is None or x.after is None:
             return 0.0
         return gaussian_kl(x.after, x.before, self.regulariser)
+
 
 @dataclasses.dataclass(frozen=True)
 class LearningProgress(_Family):
@@ -222,6 +225,7 @@ class LearningProgress(_Family):
             return 0.0
         return windowed_progress(tuple(x.errors) + (x.error,), self.window)
 
+
 @dataclasses.dataclass(frozen=True)
 class PredictionError(_Family):
     """|f - mean(M_before(a))|^2 in resolution units^2: a forward model's error (ICM style).
@@ -240,6 +244,7 @@ class PredictionError(_Family):
         if not _updated(x) or not math.isfinite(x.error):
             return 0.0
         return float(x.error)
+
 
 @dataclasses.dataclass(frozen=True)
 class CountBonus(_Family):
