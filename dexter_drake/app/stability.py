@@ -335,6 +335,18 @@ def analyse_saccade(scenario: Scenario | None = None, gains: Gains | None = None
         eigenvalues=_eig_list(modes), details={"sos_proved": proved, "spectral_radius": rho})
 
 
+
+def _lyapunov_result(name: str, motor, controller, modes, rho: float, ok: bool, worst: float,
+                     region: str) -> StabilityResult:
+    """The report row of a loop certified by Linearize + sampled Lyapunov decrease."""
+    verdict = _verdict(rho, ok)
+    period, offset = _timing(motor, controller)
+    return StabilityResult(
+        name=name, controller=controller.controller_name, period_s=period, offset_s=offset,
+        gains=_gains_of({name: controller}), method="Linearize + sampled Lyapunov", stable=verdict == "stable",
+        verdict=verdict, margin=1.0 - rho, region=region,
+        eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
+
 def analyse_track(scenario: Scenario | None = None, gains: Gains | None = None,
                   samples: int = DEFAULT_SAMPLES, seed: int = 0) -> StabilityResult:
     """track(sigma=left_image+right_image, tau=head): Linearize + sampled Lyapunov."""
@@ -344,16 +356,9 @@ def analyse_track(scenario: Scenario | None = None, gains: Gains | None = None,
     rho = float(np.max(np.abs(modes)))
     ok, worst, used = _sampled(lambda t: L.head_loop(head, plant, camera, t, enabled=("track",), closed=False).diagram,
                                _head_samples(plant, camera, samples, seed), 1e-3)
-    verdict = _verdict(rho, ok)
-    track = loop.head.tracks["track"]
-    period, offset = _timing(loop.motor, track)
-    return StabilityResult(
-        name="track", controller=track.controller_name, period_s=period, offset_s=offset,
-        gains=_gains_of({"track": track}), method="Linearize + sampled Lyapunov", stable=verdict == "stable",
-        verdict=verdict, margin=1.0 - rho,
-        region=f"{used} random (head pose, target) pairs: pan, tilt and both vergences within limits, "
-               f"target 0.5-1.6 m, in both images",
-        eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
+    return _lyapunov_result("track", loop.motor, loop.head.tracks["track"], modes, rho, ok, worst,
+                            f"{used} random (head pose, target) pairs: pan, tilt and both vergences within "
+                            f"limits, target 0.5-1.6 m, in both images")
 
 
 def analyse_searchtrack(scenario: Scenario | None = None, samples: int = DEFAULT_SAMPLES // 4,
@@ -464,15 +469,8 @@ def analyse_reach(scenario: Scenario | None = None, gains: Gains | None = None,
     rho = float(np.max(np.abs(modes)))
     ok, worst, used = _sampled(lambda t: L.limb_loop(arm, plant, t, FAR_AWAY, enabled=("reach",), closed=False).diagram,
                                _arm_samples(plant, samples, seed), 1e-8)
-    verdict = _verdict(rho, ok)
-    reach = loop.limb.reaches["reach"]
-    period, offset = _timing(loop.motor, reach)
-    return StabilityResult(
-        name="reach", controller=reach.controller_name, period_s=period, offset_s=offset,
-        gains=_gains_of({"reach": reach}), method="Linearize + sampled Lyapunov", stable=verdict == "stable",
-        verdict=verdict, margin=1.0 - rho,
-        region=f"{used} random (arm pose, reachable grasp point) pairs over the joint limits",
-        eigenvalues=_eig_list(modes), details={"worst_relative_dphi": worst, "spectral_radius": rho})
+    return _lyapunov_result("reach", loop.motor, loop.limb.reaches["reach"], modes, rho, ok, worst,
+                            f"{used} random (arm pose, reachable grasp point) pairs over the joint limits")
 
 
 def _analyse_grip(scenario, enabled: Sequence[str], name: str, samples: int, seed: int,
