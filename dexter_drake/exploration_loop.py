@@ -27,6 +27,7 @@ from dexter_drake.predicate import Predicate
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Calibration, SampledWorld
 from dexter_drake.scenario import Scenario
+from dexter_drake.step_columns import StepColumns
 
 #: Columns of a trial's `quiescence_events` array, one row per event:
 #:   model: the model's index; step: the step index of the execution;
@@ -56,8 +57,12 @@ class _PerModel:
 
 
 def run_trial_plain(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
-                    model_config: ModelConfig, seed: int, trial: int, actions: int) -> dict[str, np.ndarray]:
+                    model_config: ModelConfig, seed: int, trial: int, actions: int,
+                    columns_folder: str | None = None, chunk_rows: int | None = None) -> dict[str, np.ndarray]:
     """One trial of `actions` actions; the arrays of a Diagram trial plus `quiescence_events`.
+
+    `columns_folder`, `chunk_rows`: stream the five per-step arrays to files there, as the
+    Diagram's `run_trial` does (they are then `step_columns.ColumnFile`s); None: in memory.
 
     Returns:
         action, success, reward (steps,); change, predicates (steps, n);
@@ -73,11 +78,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
               for i in range(n)]
     state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
     reward_fn = config.make_reward()
-    act = np.zeros(actions, np.int64)
-    suc = np.zeros(actions, bool)
-    rew = np.zeros(actions)
-    chg = np.zeros((actions, n))
-    pred = np.zeros((actions, n), np.int64)
+    columns = StepColumns(actions, n, columns_folder, chunk_rows)
     own_max = np.zeros(n)
     owner = -1  # the model that set the shared normaliser (-1: none, or no shared normaliser)
     shared = config.normalisation in ("running_max", "running_max_data")
@@ -105,7 +106,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
                                   model_count=count, predicted=predicted, context_p=context_p,
                                   reward_fn=reward_fn, **kw)
-        act[k], suc[k], rew[k], chg[k], pred[k] = rec.action, rec.success, rec.reward, rec.change, rec.predicates
+        columns.append(rec)
         if rec.success:
             r = abs(raw)
             if shared and state.normaliser > normaliser:
@@ -116,7 +117,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                 rel = r / abs(sigma_before) if sigma_before != 0 else math.inf
                 events.append((a, k, state.executions[a], count, r, rel, own,
                                float(0 <= owner != a and own > config.epsilon_m)))
-    return {"action": act, "success": suc, "reward": rew, "change": chg, "predicates": pred,
+    return {**columns.arrays(),
             "first_quiescence_execution": state.first_quiescence_execution.copy(),
             "first_quiescence_step": state.first_quiescence_step.copy(),
             "settled_quiescence_execution": np.where(

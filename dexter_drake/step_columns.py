@@ -8,8 +8,10 @@ allocated once. Given a `folder` (`run_trial`'s `columns_folder`), it holds only
 `CHUNK_ROWS` steps in memory and appends each full chunk to one raw file per
 column; `arrays()` then returns `ColumnFile`s, which read a slice of rows at a
 time, so nothing of the trial's length stays in memory in the process that ran
-it nor in the one that reads it. Runs do not stream yet: the trial store encodes
-every trial's arrays whole (docs/reliability.md, "Bounded runs").
+it nor in the one that reads it. A run streams every trial longer than a chunk
+(`trial_task.Task.scratch`); the trial store copies the files into its entry and
+gives them back as `ColumnFile`s at their offsets in it (docs/reliability.md,
+"Bounded runs").
 """
 
 from __future__ import annotations
@@ -27,14 +29,16 @@ COLUMNS = {"action": (np.int64, False), "success": (np.bool_, False), "reward": 
 
 
 class ColumnFile:
-    """One column of a trial in a raw C-order file: (rows,) or (rows, width) of `dtype`.
+    """One column of a trial in a raw C-order file: (rows,) or (rows, width) of `dtype`,
+    from byte `offset` on.
 
     Slicing rows (`c[a:b]`) reads just those rows; `numpy.asarray(c)` reads all of
     it. Pickles as its path, so a worker process can hand it to the parent.
     """
 
-    def __init__(self, path: str | os.PathLike, dtype, shape: tuple[int, ...]):
+    def __init__(self, path: str | os.PathLike, dtype, shape: tuple[int, ...], offset: int = 0):
         self.path, self.dtype, self.shape = str(path), np.dtype(dtype), tuple(int(s) for s in shape)
+        self.offset = int(offset)  # bytes before row 0 (a member of an uncompressed .npz)
 
     @property
     def ndim(self) -> int:
@@ -50,7 +54,7 @@ class ColumnFile:
         stop = max(start, stop)
         width = int(np.prod(self.shape[1:], dtype=np.int64))
         data = np.fromfile(self.path, self.dtype, count=(stop - start) * width,
-                           offset=start * width * self.dtype.itemsize)
+                           offset=self.offset + start * width * self.dtype.itemsize)
         return data.reshape((stop - start,) + self.shape[1:])
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
@@ -67,12 +71,14 @@ class StepColumns:
         count: steps recorded so far.
         last_step: the `step` of the latest record (-1: none).
         folder: where the columns' files are (None: in memory).
+        chunk_rows: steps held in memory with a folder (default CHUNK_ROWS).
     """
 
-    def __init__(self, actions: int, n: int, folder: str | os.PathLike | None = None):
+    def __init__(self, actions: int, n: int, folder: str | os.PathLike | None = None,
+                 chunk_rows: int | None = None):
         self.actions, self.n = actions, n
         self.folder = None if folder is None else Path(folder)
-        rows = actions if self.folder is None else min(actions, CHUNK_ROWS)
+        rows = actions if self.folder is None else min(actions, chunk_rows or CHUNK_ROWS)
         for name, (dtype, per_model) in COLUMNS.items():
             setattr(self, name, np.zeros((rows, n) if per_model else rows, dtype))
         self.count = 0
@@ -121,3 +127,19 @@ class StepColumns:
         self._flush()
         return {name: ColumnFile(self._path(name), dtype, (k, self.n) if per_model else (k,))
                 for name, (dtype, per_model) in COLUMNS.items()}
+
+
+def discard(result: dict) -> None:
+    """Removes the files StepColumns wrote behind `result`'s `ColumnFile`s (`<column>.bin`),
+    and their folder once empty: a trial's streamed columns, after the trial store has
+    copied them into its entry. Any other file (a store entry's) is left alone."""
+    folders = set()
+    for value in result.values():
+        if isinstance(value, ColumnFile) and Path(value.path).name in {f"{c}.bin" for c in COLUMNS}:
+            Path(value.path).unlink(missing_ok=True)
+            folders.add(Path(value.path).parent)
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty (another column's file, not ours) or gone
+            pass

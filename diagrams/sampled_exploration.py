@@ -155,18 +155,19 @@ def trial_result(built, context, explorer_context, records) -> TrialResult:
 
 def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
               model_config: ModelConfig, seed: int, trial: int, actions: int,
-              on_action=None, columns_folder: str | None = None) -> TrialResult:
+              on_action=None, columns_folder: str | None = None, chunk_rows: int | None = None) -> TrialResult:
     """Simulates one trial of `actions` actions with a Drake Simulator.
 
     `on_action`, if given, is called with (step, StepRecord) after each step (progress).
-    `columns_folder`: stream the per-step columns to files there (the result's five
-    per-step fields are then `step_columns.ColumnFile`s); None: keep them in memory.
+    `columns_folder`: stream the per-step columns to files there, `chunk_rows` steps
+    (default `step_columns.CHUNK_ROWS`) at a time (the result's five per-step fields are
+    then `step_columns.ColumnFile`s); None: keep them in memory.
     """
     built = build_sampled_exploration(scenario, calibration, config, model_config, seed, trial)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     explorer_context = built.explorer.GetMyContextFromRoot(context)
-    records = StepColumns(actions, len(built.memories), columns_folder)  # 65 B an action, or one chunk
+    records = StepColumns(actions, len(built.memories), columns_folder, chunk_rows)  # 65 B an action, or a chunk
 
     def monitor(root_context):
         rec = built.explorer.record(explorer_context)

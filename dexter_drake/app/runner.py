@@ -22,7 +22,13 @@ Executors (`RunnerOptions.executor`):
 
 With an output folder, each finished trial goes to its trial store
 (`OUT/trial_store/`, `trial_store.py`) before the next result is taken, and tasks
-already there are not run again (unless `fresh`). Robot trials report each action
+already there are not run again (unless `fresh`). A trial longer than
+`step_columns.CHUNK_ROWS` actions streams its per-step columns into the store's
+folder (`Task.scratch`; without an output folder, into a temporary store the runner
+removes when it closes), the store copies them into the trial's entry and hands them
+back as `ColumnFile`s read a chunk at a time: memory stays flat with the number of
+actions (docs/reliability.md, "Bounded runs"). Results holding `ColumnFile`s are
+readable while their store exists (a temporary store: until the runner closes). Robot trials report each action
 to the one progress display (`progress.py`), from pool and cluster workers too.
 
 Commands add the runner's options with `add_arguments(parser)` and read them with
@@ -37,12 +43,15 @@ import importlib
 import multiprocessing
 import os
 import queue as queue_module
+import shutil
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Protocol, Sequence
 
+from dexter_drake import step_columns
 from dexter_drake.app.progress import Progress
 from dexter_drake.app.trial_store import TrialStore, round_trip
 from dexter_drake.app.trial_task import Task, code_version, run_task, warm_up
@@ -84,7 +93,10 @@ class RunnerOptions:
 
 
 class Executor(Protocol):
-    """Runs tasks somewhere; reports each robot action and each result as it arrives."""
+    """Runs tasks somewhere; reports each robot action and each result as it arrives.
+    `shares_files`: its workers write files the client can read (long trials then stream)."""
+
+    shares_files: bool
 
     def run(self, tasks: Sequence[Task], code: str, on_step: OnStep, on_done: OnDone) -> None: ...
 
@@ -93,6 +105,8 @@ class Executor(Protocol):
 
 class LocalExecutor:
     """In this process (`jobs` 1), or a spawn pool of `jobs` workers kept for the runner's life."""
+
+    shares_files = True  # the workers' files are this machine's
 
     def __init__(self, jobs: int = 1):
         self.jobs = jobs
@@ -209,6 +223,7 @@ class Runner:
         self.code = code_version()
         self.stats: list[RunStats] = []
         self._executor: Executor | None = None
+        self._temporary: TrialStore | None = None  # a temporary trial store (no `out`)
 
     def __enter__(self) -> "Runner":
         return self
@@ -220,6 +235,27 @@ class Runner:
         if self._executor is not None:
             self._executor.close()
             self._executor = None
+        if self._temporary is not None:
+            shutil.rmtree(self._temporary.folder, ignore_errors=True)
+            self._temporary = None
+
+    def _store_for(self, task: Task) -> TrialStore | None:
+        """Where task's result goes: the output folder's store; without one, a temporary
+        store for a trial that streams (longer than CHUNK_ROWS), None (in memory) otherwise."""
+        if self.store is not None or task.actions <= step_columns.CHUNK_ROWS:
+            return self.store
+        if self._temporary is None:
+            self._temporary = TrialStore(tempfile.mkdtemp(prefix="dexter-drake-trials-"))
+        return self._temporary
+
+    def _streaming(self, task: Task) -> Task:
+        """`task` as a worker runs it: streaming its columns into its store's folder when
+        the executor's workers share this machine's files (`Task.scratch`)."""
+        store = self._store_for(task)
+        if store is None or not self.executor().shares_files:
+            return task
+        return dataclasses.replace(task, scratch=str(store.folder.absolute()),
+                                   chunk_rows=step_columns.CHUNK_ROWS)
 
     def executor(self) -> Executor:
         if self._executor is None:
@@ -248,15 +284,17 @@ class Runner:
         def on_done(j: int, result: dict) -> None:
             i = pending[j]
             description = tasks[i].description()
-            if self.store is not None:
-                results[i] = self.store.put(keys[i], result, description)
+            store = self._store_for(tasks[i])
+            if store is not None:
+                results[i] = store.put(keys[i], result, description)
             else:
                 results[i] = round_trip(keys[i], result, description)
+            step_columns.discard(result)  # the streamed columns, now in the entry
             bar.done(i)
 
         try:
             if pending:
-                self.executor().run([tasks[i] for i in pending], self.code, on_step, on_done)
+                self.executor().run([self._streaming(tasks[i]) for i in pending], self.code, on_step, on_done)
         finally:
             bar.close()
         missing = [i for i, r in enumerate(results) if r is None]

@@ -31,6 +31,7 @@ class DaskExecutor:
     """Runs tasks on a Dask scheduler (at `scheduler`, else a LocalCluster of `jobs` workers)."""
 
     def __init__(self, scheduler: str | None = None, jobs: int = 1):
+        self.shares_files = scheduler is None  # a LocalCluster's workers are on this machine
         self.cluster = None
         if scheduler is None:
             self.cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",

@@ -30,7 +30,9 @@ from typing import Any, Callable
 import numpy as np
 
 from dexter_drake.app.run_config import RunSpec
+from dexter_drake.atomic_io import scratch_path
 from dexter_drake.exploration_loop import run_trial_plain
+from dexter_drake.step_columns import ColumnFile
 
 KINDS = ("sampled", "plain", "physics")
 
@@ -53,12 +55,21 @@ class Task:
         spec: everything the trial needs.
         trial: the trial index (a key of every random stream, with the seed).
         record: a physics trial's Meshcat HTML replay goes here (does not change the result).
+        scratch: a folder the worker can write and the client read (the trial store's): a
+            sampled or plain trial of more than `chunk_rows` actions streams its per-step
+            columns into a hidden folder there (`step_columns.StepColumns`) and hands back
+            `ColumnFile`s, so its memory is one chunk whatever its length. None: in memory.
+            Does not change the result (the runner sets it: `runner.Runner.run`).
+        chunk_rows: steps a streaming trial holds in memory (the client's
+            `step_columns.CHUNK_ROWS`); does not change the result.
     """
 
     kind: str
     spec: RunSpec
     trial: int
     record: str | None = None
+    scratch: str | None = None
+    chunk_rows: int = 4096
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -133,24 +144,35 @@ def _every(on_step: Callable[[int], None], actions: int, interval: float = STEP_
     return hook
 
 
+def columns_folder(task: Task) -> str | None:
+    """Where the trial streams its per-step columns: a new hidden folder in `task.scratch`
+    (named so that `atomic_io.clean_leftovers` removes it once this process is gone) for a
+    trial longer than `task.chunk_rows` actions; None (in memory) otherwise."""
+    if task.scratch is None or task.actions <= task.chunk_rows:
+        return None
+    return str(scratch_path(Path(task.scratch) / "columns", f"trial{int(task.trial)}"))
+
+
 def _sampled(task: Task, on_action) -> dict[str, np.ndarray]:
     from dexter_drake.diagrams.sampled_exploration import run_trial
 
     s = task.spec
     r = run_trial(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions,
-                  on_action=on_action)
+                  on_action=on_action, columns_folder=columns_folder(task), chunk_rows=task.chunk_rows)
     return _arrays(r)
 
 
 def _plain(task: Task) -> dict[str, np.ndarray]:
     s = task.spec
-    return run_trial_plain(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions)
+    return run_trial_plain(s.scenario, s.calibration, s.config, s.model_config, s.seed, task.trial, s.actions,
+                           columns_folder=columns_folder(task), chunk_rows=task.chunk_rows)
 
 
 def _arrays(r) -> dict[str, np.ndarray]:
-    """A TrialResult's per-trial arrays (all its fields but the models), and each final
-    model's count of rejected (non-finite) updates."""
-    out = {f.name: np.asarray(getattr(r, f.name)) for f in dataclasses.fields(r) if f.name != "models"}
+    """A TrialResult's per-trial arrays (all its fields but the models; streamed columns
+    stay `ColumnFile`s), and each final model's count of rejected (non-finite) updates."""
+    out = {f.name: v if isinstance(v := getattr(r, f.name), ColumnFile) else np.asarray(v)
+           for f in dataclasses.fields(r) if f.name != "models"}
     out["rejected_updates"] = np.array([m.rejected_updates for m in r.models], np.int64)
     return out
 
