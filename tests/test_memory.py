@@ -4,6 +4,7 @@ binned for long runs, trials.npz streamed; short runs' bytes as before."""
 import io
 import json
 import pickle
+import zipfile
 
 import numpy as np
 import pytest
@@ -171,3 +172,137 @@ def test_plot_refuses_a_binned_summary_that_does_not_fit(monkeypatch, tmp_path):
         with pytest.raises(ConfigError) as e:
             plot.load_run(path.parent)
         assert "summary.json" in str(e.value) and ("curve_bin" in str(e.value) or "mean_reward" in str(e.value))
+
+
+# -- runs that stream: every trial longer than CHUNK_ROWS actions ---------------------------------
+
+RESULT_FILES = ("summary.json", "trials.npz", "fig_reward.png", "fig_variance_change.png", "fig_quiescence.png")
+
+
+def _folder_bytes(out, name="table"):
+    return {f: (out / name / f).read_bytes() for f in RESULT_FILES}
+
+
+def _in_memory_bytes(result) -> int:
+    """Bytes of the numpy arrays a result holds in memory (its ColumnFiles hold none)."""
+    return sum(v.nbytes for v in result.values() if isinstance(v, np.ndarray))
+
+
+def test_a_streamed_run_writes_the_in_memory_runs_bytes_serial_and_parallel(monkeypatch, tmp_path):
+    from dexter_drake.app.trial_store import FOLDER
+
+    reference = _run(tmp_path, "memory", 40, trials=3)  # 40 <= CHUNK_ROWS: in memory, as before
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)  # 40 actions: two full chunks and a part
+    for jobs in (1, 2):
+        p = prepare("table", resolve_scenario("table"), "table", 0, 40)
+        out = tmp_path / f"streamed-{jobs}"
+        assert reproduce.execute(p, "sampled", 3, jobs, out, show_progress=False) == reference
+        assert _folder_bytes(out) == _folder_bytes(tmp_path / "memory"), jobs
+        assert verify_run(out / "table") == []
+        entries = sorted((out / FOLDER).iterdir())
+        assert len(entries) == 3 and not [e for e in entries if e.name.startswith(".")]  # no scratch left
+        with zipfile.ZipFile(entries[0]) as z:  # the long columns stored, the rest compressed
+            kinds = {i.filename[:-4]: i.compress_type for i in z.infolist()}
+        assert {k for k, c in kinds.items() if c == zipfile.ZIP_STORED} == set(step_columns.COLUMNS)
+
+
+def test_a_streamed_trials_result_is_read_from_its_entry_and_does_not_grow(monkeypatch, tmp_path):
+    from dexter_drake.app.runner import Runner, RunnerOptions
+    from dexter_drake.app.trial_store import TrialStore
+    from dexter_drake.app.trial_task import Task
+
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)
+    held, whole = {}, {}
+    for actions in (40, 200):
+        p = prepare("table", resolve_scenario("table"), "table", 0, actions)
+        task = Task("sampled", p.spec, 1)
+        with Runner(RunnerOptions(quiet=True), tmp_path / f"out{actions}") as runner:
+            (result,) = runner.run([task])
+        entry = TrialStore.under(tmp_path / f"out{actions}").path(task.key())
+        for name in step_columns.COLUMNS:
+            column = result[name]
+            assert isinstance(column, step_columns.ColumnFile) and column.path == str(entry)
+            assert len(column) == actions and column.offset > 0
+        with np.load(entry) as z:  # numpy reads the entry; the columns read in place say the same
+            for name in step_columns.COLUMNS:
+                assert np.array_equal(z[name], np.asarray(result[name]))
+                assert np.array_equal(z[name][10:35], result[name][10:35])
+        held[actions] = _in_memory_bytes(result)
+        whole[actions] = sum(np.asarray(result[k]).nbytes for k in step_columns.COLUMNS)
+    assert held[40] == held[200] < 200  # what the result holds in memory does not grow with the actions
+    assert whole[200] == 5 * whole[40]  # (the columns themselves do)
+
+
+def test_a_stored_column_torn_or_flipped_is_no_entry_and_is_recomputed(monkeypatch, tmp_path):
+    from dexter_drake.app.runner import Runner, RunnerOptions
+    from dexter_drake.app.trial_store import TrialStore
+    from dexter_drake.app.trial_task import Task
+
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)
+    p = prepare("table", resolve_scenario("table"), "table", 0, 40)
+    reference = _run(tmp_path, "whole", 40, trials=3)
+    out = tmp_path / "damaged"
+    _run(tmp_path, "damaged", 40, trials=3)
+    store = TrialStore.under(out)
+    keys = [Task("sampled", p.spec, t).key() for t in range(3)]
+    flipped = bytearray(store.path(keys[0]).read_bytes())
+    offset = next(iter(npz_stream.stored_members(store.path(keys[0])).values()))[0]
+    flipped[offset + 3] ^= 0xFF  # one byte of a stored column: the zip is whole, its CRC is not
+    store.path(keys[0]).write_bytes(bytes(flipped))
+    torn = store.path(keys[1])
+    torn.write_bytes(torn.read_bytes()[: torn.stat().st_size // 2])
+    assert store.get(keys[0]) is None and store.get(keys[1]) is None and store.get(keys[2]) is not None
+    with Runner(RunnerOptions(quiet=True), out) as runner:
+        summary = reproduce.run_prepared([p], "sampled", 3, runner, out)["table"]
+    assert (runner.stats[0].stored, runner.stats[0].computed) == (1, 2)
+    assert summary == reference and _folder_bytes(out) == _folder_bytes(tmp_path / "whole")
+
+
+def test_a_killed_workers_streamed_columns_are_removed_when_the_store_opens(tmp_path):
+    import subprocess
+    import sys
+
+    from dexter_drake.app.trial_store import TrialStore
+    from dexter_drake.app.trial_task import Task, columns_folder
+
+    p = prepare("table", resolve_scenario("table"), "table", 0, 40)
+    folder = tmp_path / "trial_store"
+    mine = columns_folder(Task("sampled", p.spec, 0, scratch=str(folder), chunk_rows=16))
+    assert mine is not None and columns_folder(Task("sampled", p.spec, 0, scratch=str(folder))) is None
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    theirs = folder / f".columns-trial0.partial-{dead.pid}-0a1b2c3d"
+    for path in (theirs, mine):
+        step_columns.StepColumns(40, 2, path, chunk_rows=16).append(next(_records(1)))
+    assert TrialStore(folder).removed_leftovers == 1
+    assert not theirs.exists() and (tmp_path / "trial_store" / mine.split("/")[-1] / "action.bin").exists()
+
+
+def test_without_an_output_folder_a_long_trial_streams_into_a_store_removed_at_close(monkeypatch):
+    from dexter_drake.app.runner import Runner, RunnerOptions
+    from dexter_drake.app.trial_task import Task
+    from dexter_drake.exploration_loop import run_trial_plain
+
+    s = prepare("table", resolve_scenario("table"), "table", 0, 40).spec
+    memory = run_trial_plain(s.scenario, s.calibration, s.config, s.model_config, s.seed, 2, 40)
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)
+    with Runner(RunnerOptions(quiet=True)) as runner:
+        (result,) = runner.run([Task("plain", s, 2)])
+        folder = runner._temporary.folder
+        assert [p.suffix for p in folder.iterdir()] == [".npz"]  # the entry; the trial's scratch is gone
+        assert isinstance(result["reward"], step_columns.ColumnFile)
+        for name, values in memory.items():
+            assert np.array_equal(np.asarray(result[name]), values), name
+    assert not folder.exists()
+
+
+def test_dask_streamed_run_gives_the_serial_in_memory_bytes(monkeypatch, tmp_path):
+    pytest.importorskip("distributed", reason="the optional extra [cluster] (dask distributed) is not installed")
+    from dexter_drake.app.runner import Runner, RunnerOptions
+
+    reference = _run(tmp_path, "memory", 40, trials=2)
+    monkeypatch.setattr(step_columns, "CHUNK_ROWS", 16)
+    p = prepare("table", resolve_scenario("table"), "table", 0, 40)
+    with Runner(RunnerOptions(executor="dask", jobs=2, quiet=True), tmp_path / "dask") as runner:
+        assert reproduce.run_prepared([p], "sampled", 2, runner, tmp_path / "dask")["table"] == reference
+    assert _folder_bytes(tmp_path / "dask") == _folder_bytes(tmp_path / "memory")
