@@ -214,6 +214,18 @@ def commands(behaviours: Behaviours, s: WorldState) -> Commands:
     return Commands(tuple(run), colour, s.scene_step)
 
 
+def perception_needed(phase: Phase, latched: bool) -> bool:
+    """Whether anything reads perception's output in this phase.
+
+    The world reads it at SETTLE (the context every behaviour would perceive)
+    and IDLE (the features, when a request comes); a running schema reads it
+    unless REACHTOUCH's reach has latched its target (the approach reference
+    then holds it and the touch reads the load cells; SEARCHTRACK never
+    latches). During NOOP and SCENE the robot is at rest and nothing reads it.
+    """
+    return phase in (Phase.SETTLE, Phase.IDLE) or (phase == Phase.RUNNING and not latched)
+
+
 @dataclasses.dataclass(frozen=True)
 class RunView:
     """What the world reads of a top-level schema's run state."""

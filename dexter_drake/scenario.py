@@ -153,6 +153,11 @@ class Cameras:
             images (true), or render them only when a consumer reads them
             (false: saves a render per camera frame when nothing uses depth;
             the paper's perception uses colour only).
+        render_on_demand: in the exploration diagram, render the colour
+            images only when perception reads them, and let perception read
+            them only while its output is used (`robot_world.perception_needed`);
+            false samples both cameras at `rate` throughout, as the schema
+            station does (docs/closing_the_loop.md, "A robot trial in minutes").
     """
 
     width: int = 320
@@ -162,6 +167,7 @@ class Cameras:
     near: float = 0.05
     far: float = 5.0
     sample_depth: bool = True
+    render_on_demand: bool = True
 
 
 @dataclasses.dataclass

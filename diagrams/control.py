@@ -406,13 +406,14 @@ def add_station_limb_layer(builder, station, station_system, side: str, reach_ke
 
 
 def add_perception(builder, station, station_system, colours: Sequence[str], kinematics, *,
-                   depth: bool = True) -> StereoPerception:
+                   depth: bool = True, gated: bool = False) -> StereoPerception:
     """One StereoPerception of the head cameras for `colours`, at the camera rate and the
-    config's `head.perception_offset`, its camera poses from the head layer's kinematics."""
+    config's `head.perception_offset`, its camera poses from the head layer's kinematics
+    (`gated`: with an `active` input, left to the caller to connect)."""
     perception = builder.AddSystem(StereoPerception(
         [colour_class(c) for c in colours], camera_model(station),
         period=1.0 / station.info.cameras["left_camera"].rate,
-        offset=station.info.scenario.control.head.perception_offset, depth=depth))
+        offset=station.info.scenario.control.head.perception_offset, depth=depth, gated=gated))
     connect_perception(builder, perception, station_system, kinematics)
     return perception
 

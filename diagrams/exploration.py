@@ -45,7 +45,7 @@ from dexter_drake.director import rest_posture
 from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import ExplorerConfig, StepRecord
 from dexter_drake.policy_io import load_shipped_policy
-from dexter_drake.robot_world import Behaviours, WorldParams
+from dexter_drake.robot_world import Behaviours, Phase, WorldParams
 from dexter_drake.sampled_world import Calibration, ActionOutcome, OutcomeRecord
 from dexter_drake.scenario import Scenario, parse_behaviour
 from dexter_drake.schema import get_schema
@@ -53,6 +53,7 @@ from dexter_drake.schema_learning import LearningParams, reference_learner
 from dexter_drake.systems.affordance_memory import AffordanceMemory
 from dexter_drake.systems.explorer import ModelExplorer
 from dexter_drake.systems.perception import SIGMA_PORTS
+from dexter_drake.systems.perception_demand import PerceptionDemand
 from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
 from dexter_drake.systems.scenario_director import ScenarioDirector
 
@@ -125,9 +126,11 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     learners, source = schema_learners(learners)
     # Perception segments colour (paper, Sec. IV-A); it reads depth only for
     # extended blobs (surfaces), so depth is rendered on demand, never at the
-    # camera rate.
+    # camera rate. With `cameras.render_on_demand` colour is too, and only while
+    # perception's output is used (systems/perception_demand.py).
+    on_demand = scenario.cameras.render_on_demand
     station = make_station(dataclasses.replace(scenario, cameras=dataclasses.replace(
-        scenario.cameras, sample_depth=False)), meshcat)
+        scenario.cameras, sample_depth=False)), meshcat, sample_colour=not on_demand)
     builder = DiagramBuilder()
     sd = builder.AddNamedSystem("station", station.diagram)
     selector = builder.AddNamedSystem("sigma_selector", SigmaSelector(behaviours.colours))
@@ -136,7 +139,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     # The control basis and the schemas, on the selected sigma.
     st = add_searchtrack_schema(builder, station, sd, selector, "selected", learners["SEARCHTRACK"], None,
                                 learn=False, seed=seed)
-    seen = add_perception(builder, station, sd, behaviours.colours, st.head.kinematics)
+    seen = add_perception(builder, station, sd, behaviours.colours, st.head.kinematics, gated=on_demand)
     for c in behaviours.colours:
         for name in SIGMA_PORTS:
             builder.Connect(seen.sigma_port(c, name), selector.GetInputPort(f"{c}_{name}"))
@@ -145,6 +148,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     policies = {"SEARCHTRACK": st.policy}
     references = {"head": st.head.reference}
     st_run_sources = []
+    latches = []
     if "REACHTOUCH" in behaviours.schemas:
         rt = add_reachtouch_schema(builder, station, sd, selector, "selected", st, learners["REACHTOUCH"], None,
                                    learn=False, seed=seed)
@@ -152,6 +156,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         st_run_sources.append(rt.searchtrack_run)
         for limb in rt.limbs.values():
             references.update(limb.references)
+            latches += [ap.GetOutputPort("latched") for ap in limb.approaches.values()]
     else:
         hold_limbs(builder, station, sd)
 
@@ -161,6 +166,12 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         world_params = WorldParams(limits=tuple((s, lp.limit(get_schema(s))) for s in behaviours.schemas))
     world = builder.AddNamedSystem("robot_world", RobotWorld(behaviours, world_params))
     builder.Connect(world.GetOutputPort("colour_index"), selector.GetInputPort("colour_index"))
+    if on_demand:
+        demand = builder.AddSystem(PerceptionDemand(len(latches)))
+        builder.Connect(world.GetOutputPort("phase"), demand.GetInputPort("world_phase"))
+        for k, latched in enumerate(latches):
+            builder.Connect(latched, demand.GetInputPort(f"latched_{k}"))
+        builder.Connect(demand.GetOutputPort("active"), seen.GetInputPort("active"))
     builder.Connect(rows.GetOutputPort("sigma_rows"), world.GetInputPort("sigma_rows"))
     for schema, policy in policies.items():
         if schema in behaviours.schemas:
@@ -274,14 +285,16 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
         if s.outcome.request_id >= 0 and (not outcomes or outcomes[-1].request_id != s.outcome.request_id):
             outcomes.append(s.outcome)
             durations.append(root_context.get_time() - started.get(s.outcome.request_id, 0.0))
-        rec = built.explorer.record(explorer_context)
-        if rec is not None and (not records or rec.step != records[-1].step):
+        step = built.explorer.record_step(explorer_context)  # one element: the full record only when new
+        if step >= 0 and (not records or step != records[-1].step):
+            rec = built.explorer.record(explorer_context)
             records.append(rec)
             if on_action is not None:
                 on_action(len(records), rec)
         if len(records) >= actions:
             return EventStatus.ReachedTermination(built.diagram, "trial done")
-        if built.director.pending_in(director_context) is not None:
+        # The world asks for a scene only by entering SCENE, and leaves SCENE only once it is applied.
+        if s.phase == Phase.SCENE and built.director.pending_in(director_context) is not None:
             return EventStatus.ReachedTermination(built.diagram, "scene change")
         return EventStatus.DidNothing()
 

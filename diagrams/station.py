@@ -206,10 +206,11 @@ def camera_models(scenario: Scenario) -> dict[str, StationCamera]:
             for name in CAMERA_NAMES}
 
 
-def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth: bool = True):
-    """One head camera as a small Diagram: an RgbdSensor whose colour (and, with
-    `sample_depth`, depth) images are sampled by zero-order holds at the camera
-    rate; without `sample_depth` the depth image is rendered when read.
+def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth: bool = True,
+                 sample_colour: bool = True):
+    """One head camera as a small Diagram: an RgbdSensor whose colour (with
+    `sample_colour`) and depth (with `sample_depth`) images are sampled by
+    zero-order holds at the camera rate; an image not sampled is rendered when read.
 
     (Drake's RgbdSensorDiscrete also samples a 16-bit depth image, a third
     render per frame that nobody here reads; docs/robot_model.md.)
@@ -221,11 +222,14 @@ def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth:
         parent_id, X_PB, ColorRenderCamera(core, False),
         DepthRenderCamera(core, DepthRange(model.near, model.far))))
     period = 1.0 / model.rate
-    colour = builder.AddNamedSystem("rgb_sample", ZeroOrderHold(
-        period, AbstractValue.Make(ImageRgba8U(model.width, model.height))))
-    builder.Connect(sensor.color_image_output_port(), colour.get_input_port())
     builder.ExportInput(sensor.query_object_input_port(), "query_object")
-    builder.ExportOutput(colour.get_output_port(), "rgb_image")
+    if sample_colour:
+        colour = builder.AddNamedSystem("rgb_sample", ZeroOrderHold(
+            period, AbstractValue.Make(ImageRgba8U(model.width, model.height))))
+        builder.Connect(sensor.color_image_output_port(), colour.get_input_port())
+        builder.ExportOutput(colour.get_output_port(), "rgb_image")
+    else:
+        builder.ExportOutput(sensor.color_image_output_port(), "rgb_image")
     if sample_depth:
         depth = builder.AddNamedSystem("depth_sample", ZeroOrderHold(
             period, AbstractValue.Make(ImageDepth32F(model.width, model.height))))
@@ -239,7 +243,8 @@ def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth:
     return diagram
 
 
-def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, StationCamera]:
+def _add_cameras(builder, plant, scene_graph, scenario: Scenario,
+                 sample_colour: bool = True) -> dict[str, StationCamera]:
     # Mesa's software rasteriser (llvmpipe) otherwise starts a thread per core;
     # for 320 x 240 images one thread is as fast and leaves the cores to the
     # simulation (and to parallel trials). An explicit setting wins.
@@ -252,7 +257,7 @@ def _add_cameras(builder, plant, scene_graph, scenario: Scenario) -> dict[str, S
         frame = plant.GetFrameByName(model.frame, head)
         unit = builder.AddSystem(_camera_unit(
             name, model, body_frames[int(frame.body().index())], frame.GetFixedPoseInBodyFrame(),
-            sample_depth=scenario.cameras.sample_depth))
+            sample_depth=scenario.cameras.sample_depth, sample_colour=sample_colour))
         builder.Connect(camera_scene.get_query_output_port(), unit.GetInputPort("query_object"))
         for port in ("rgb_image", "depth_image", "pose"):
             builder.ExportOutput(unit.GetOutputPort(port), f"{name}.{port}")
@@ -285,7 +290,7 @@ def frame_from_front(meshcat, scenario: Scenario) -> None:
 
 def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
                  cameras: bool = True, contact_visualizer: bool = False,
-                 reference_bandwidth: float | None = None) -> Station:
+                 reference_bandwidth: float | None = None, sample_colour: bool = True) -> Station:
     """Builds the Dexter station Diagram for a scenario.
 
     Args:
@@ -298,6 +303,9 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
         contact_visualizer: with `meshcat`, also draw contact forces.
         reference_bandwidth: the motor units' reference filter bandwidth,
             rad/s (default systems.motor_units.DEFAULT_REFERENCE_BANDWIDTH).
+        sample_colour: sample the colour images at the camera rate (false:
+            `{c}.rgb_image` renders when read, for a consumer that reads it
+            only when it needs it).
 
     Returns:
         A Station (diagram, plant, scene_graph, info).
@@ -345,7 +353,7 @@ def make_station(scenario: Scenario, meshcat=None, *, motor_units: bool = True,
     builder.Connect(plant.get_body_poses_output_port(), truth.get_input_port())
     builder.ExportOutput(truth.get_output_port(), "object_poses")
 
-    models = _add_cameras(builder, plant, scene_graph, scenario) if cameras else {}
+    models = _add_cameras(builder, plant, scene_graph, scenario, sample_colour) if cameras else {}
 
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")

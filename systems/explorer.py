@@ -118,6 +118,7 @@ class ModelExplorer(LeafSystem):
             self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
+        self._record_has, self._record_step = (self.record_layout.offset(b) for b in ("has_record", "step"))
         self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
         self._record = self.DeclareDiscreteState(record_to_vector(None, n))
         program, record = {self.discrete_state_ticket(self._program)}, \
@@ -166,6 +167,12 @@ class ModelExplorer(LeafSystem):
     def record(self, context) -> StepRecord | None:
         """The last step held in `context` (None before the first)."""
         return record_from_vector(self._vector(context, self._record), len(self._config.actions))
+
+    def record_step(self, context) -> int:
+        """The `step` of the last record held in `context` (-1 before the first), read without
+        unpacking the record (a trial's monitor asks after every plant step)."""
+        v = self._vector(context, self._record)
+        return int(v[self._record_step]) if v[self._record_has] > 0.5 else -1
 
     @staticmethod
     def _vector(context, group) -> np.ndarray:

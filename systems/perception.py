@@ -68,11 +68,15 @@ class StereoPerception(LeafSystem):
         depth: declare the depth inputs (they must then be connected). They
             are evaluated only when an extended blob is seen (never merely
             checked: `HasValue` on a port fed by a camera would render it).
+        gated: declare an `active` input (1): while it is below 0.5 no image is
+            read (a camera that renders on demand renders nothing), the
+            features hold their last values and the velocity filters reset,
+            so the first frame after the gap measures no velocity across it.
     """
 
     def __init__(self, colours: Sequence[ColourClass], camera: P.CameraModel, period: float = 0.1,
                  min_area: float = 12.0, velocity_time_constant: float = 0.1, max_gap: float = 0.05,
-                 offset: float = 0.0, depth: bool = True):
+                 offset: float = 0.0, depth: bool = True, gated: bool = False):
         super().__init__()
         self.set_name("perception")
         self._colours = tuple(colours)
@@ -87,6 +91,7 @@ class StereoPerception(LeafSystem):
         self._depths = ({s: self.DeclareAbstractInputPort(f"{s}_depth", depth_value) for s in SIDES}
                         if depth else {})
         self._poses = {s: self.DeclareVectorInputPort(f"{s}_camera_pose", 12) for s in SIDES}
+        self._active = self.DeclareVectorInputPort("active", 1) if gated else None
         n = len(self._colours)
         self._features = self.DeclareDiscreteState(n * _FEATURES)
         self._filters = self.DeclareDiscreteState(n * _FILTERS)
@@ -141,6 +146,9 @@ class StereoPerception(LeafSystem):
         return X
 
     def _update(self, context, discrete_state):
+        if self._active is not None and not self._active.Eval(context)[0] > 0.5:
+            discrete_state.set_value(self._filters, np.zeros(len(self._colours) * _FILTERS))
+            return
         filters = np.array(context.get_discrete_state(self._filters).get_value())
         features = np.zeros(len(self._colours) * _FEATURES)
         blobs = {}

@@ -65,9 +65,11 @@ class PredicateEvaluator(LeafSystem):
         return predicate.predicate_of(context.get_discrete_state(self._state).get_value())
 
     def _update(self, context, discrete_state):
+        # phi is read only when the detector uses it: an idle controller's phi (its
+        # kinematics and pseudo-inverse) is not computed at all.
         running = (not self._enable.HasValue(context)) or self._enable.Eval(context)[0] > 0.5
-        defined = self._defined.HasValue(context) and self._defined.Eval(context)[0] > 0.5
-        phi = float(self._phi.Eval(context)[0]) if self._phi.HasValue(context) else math.nan
+        defined = running and self._defined.HasValue(context) and self._defined.Eval(context)[0] > 0.5
+        phi = float(self._phi.Eval(context)[0]) if defined and self._phi.HasValue(context) else math.nan
         state = context.get_discrete_state(self._state).get_value()
         new = predicate.quiescence_step(state, phi, self._period, self._config,
                                         running=running, defined=defined)

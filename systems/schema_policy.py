@@ -351,8 +351,9 @@ class ApproachReference(LeafSystem):
 
     Inputs: `stereo` (the target's stereo sigma), `palm_pose` (12, the grasp
     point), `enable` (1: the reach runs; when it does not, the latch is released).
-    Output: `stereo` (same layout, x replaced by the reference; unchanged when
-    not found). State: discrete [latched, x (3), gamma_x]: the latch holds the
+    Outputs: `stereo` (same layout, x replaced by the reference; unchanged when
+    not found); `latched` (1: the target is held, so the reach reads no new
+    image). State: discrete [latched, x (3), gamma_x]: the latch holds the
     object's position, and the reference above it still follows h(d), so the
     hand keeps coming down as it centres over the object.
 
@@ -394,6 +395,9 @@ class ApproachReference(LeafSystem):
         self._state = self.DeclareDiscreteState(np.zeros(5))
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
         self.DeclareVectorOutputPort("stereo", perception.STEREO_SIZE, self._calc_stereo)
+        self.DeclareVectorOutputPort("latched", 1, lambda c, o: o.SetAtIndex(
+            0, float(c.get_discrete_state(self._state).get_value()[0] > 0.5)),
+            prerequisites_of_calc={self.xd_ticket()})
 
     def raised(self, target: np.ndarray, palm: np.ndarray, volume: float = 0.0) -> np.ndarray:
         """x raised by h(d), and with `top` by the object's radius (m, world)."""
