@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from dexter_drake import step_columns
 from dexter_drake.app.run_config import RunSpec
 from dexter_drake.atomic_io import scratch_path
 from dexter_drake.exploration_loop import run_trial_plain
@@ -60,8 +61,8 @@ class Task:
             columns into a hidden folder there (`step_columns.StepColumns`) and hands back
             `ColumnFile`s, so its memory is one chunk whatever its length. None: in memory.
             Does not change the result (the runner sets it: `runner.Runner.run`).
-        chunk_rows: steps a streaming trial holds in memory (the client's
-            `step_columns.CHUNK_ROWS`); does not change the result.
+        chunk_rows: steps a streaming trial holds in memory (None: this process's
+            `step_columns.CHUNK_ROWS`; the runner sends the client's); does not change the result.
     """
 
     kind: str
@@ -69,7 +70,7 @@ class Task:
     trial: int
     record: str | None = None
     scratch: str | None = None
-    chunk_rows: int = 4096
+    chunk_rows: int | None = None
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -148,7 +149,7 @@ def columns_folder(task: Task) -> str | None:
     """Where the trial streams its per-step columns: a new hidden folder in `task.scratch`
     (named so that `atomic_io.clean_leftovers` removes it once this process is gone) for a
     trial longer than `task.chunk_rows` actions; None (in memory) otherwise."""
-    if task.scratch is None or task.actions <= task.chunk_rows:
+    if task.scratch is None or task.actions <= (task.chunk_rows or step_columns.CHUNK_ROWS):
         return None
     return str(scratch_path(Path(task.scratch) / "columns", f"trial{int(task.trial)}"))
 
