@@ -28,8 +28,9 @@ folder (`Task.scratch`; without an output folder, into a temporary store the run
 removes when it closes), the store copies them into the trial's entry and hands them
 back as `ColumnFile`s read a chunk at a time: memory stays flat with the number of
 actions (docs/reliability.md, "Bounded runs"). Results holding `ColumnFile`s are
-readable while their store exists (a temporary store: until the runner closes). Robot trials report each action
-to the one progress display (`progress.py`), from pool and cluster workers too.
+readable while their store exists (a temporary store: until the runner closes).
+Robot trials report each action to the one progress display (`progress.py`), from
+pool and cluster workers too.
 
 Commands add the runner's options with `add_arguments(parser)` and read them with
 `options_from_args(args)`.
