@@ -306,3 +306,40 @@ def test_dask_streamed_run_gives_the_serial_in_memory_bytes(monkeypatch, tmp_pat
     with Runner(RunnerOptions(executor="dask", jobs=2, quiet=True), tmp_path / "dask") as runner:
         assert reproduce.run_prepared([p], "sampled", 2, runner, tmp_path / "dask")["table"] == reference
     assert _folder_bytes(tmp_path / "dask") == _folder_bytes(tmp_path / "memory")
+
+
+def test_sigkill_while_a_trial_streams_leaves_nothing_the_rerun_does_not_clean(tmp_path):
+    """A real SIGKILL of `reproduce` while a trial's columns are streaming; the rerun removes
+    them, finishes the rest and writes the bytes of an unbroken run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from dexter_drake.app.trial_store import FOLDER
+
+    root = Path(__file__).resolve().parents[1]
+    code = ("import sys; from dexter_drake import step_columns; step_columns.CHUNK_ROWS = 16; "
+            "from dexter_drake.app import cli; sys.exit(cli.main(sys.argv[1:]))")
+    argv = [sys.executable, "-c", code, "reproduce", "--experiment", "table", "--trials", "8", "--actions", "60",
+            "--seed", "5", "--quiet"]
+    out, whole = tmp_path / "killed", tmp_path / "whole"
+    proc = subprocess.Popen(argv + ["--out", str(out)], cwd=root)
+    deadline, caught = time.monotonic() + 120, False
+    while time.monotonic() < deadline and proc.poll() is None and not caught:
+        store = out / FOLDER
+        caught = store.is_dir() and any(p.name.startswith(".columns-") and (p / "action.bin").exists()
+                                        for p in store.iterdir())
+        time.sleep(0.002)
+    assert caught and proc.poll() is None, "no trial was caught streaming"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert [p for p in (out / FOLDER).iterdir() if p.name.startswith(".columns-")]  # the killed trial's
+    done = subprocess.run(argv + ["--out", str(out)], cwd=root, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
+    assert not [p for p in (out / FOLDER).iterdir() if p.name.startswith(".")]
+    assert len(list((out / FOLDER).iterdir())) == 8
+    p = prepare("table", resolve_scenario("table"), "table", 5, 60)  # unbroken, in memory
+    reproduce.execute(p, "sampled", 8, 1, whole, show_progress=False)
+    assert _folder_bytes(out) == _folder_bytes(whole) and verify_run(out / "table") == []
