@@ -30,6 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
+from dexter_drake.change_noise import effective_dimension, log_trace_change_spread
 from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward, prediction_error
 from dexter_drake.predicate import (STATE_SIZE, Predicate, QuiescenceConfig, initial_state,
                                     parse_state, predicate_of, quiescence_step, state_symbol)
@@ -65,6 +66,16 @@ SURPRISES = ("likelihood", "change", "none")
 #:       component moved by 1/n of the TD error (a linear Q over one-hot predicates), so
 #:       with n models it learns over 4n entries per action instead of 4^n.
 Q_FORMS = ("joint", "factored")
+
+#: How a model's (filtered) change is judged quiescent:
+#:   "threshold": |Sigma-dot| <= epsilon_m (the paper's test);
+#:   "sampling_noise": |Sigma-dot| + noise_z * s_n <= epsilon_m, s_n the spread a
+#:       stationary model's log-trace change has at its sample count n
+#:       (`change_noise.log_trace_change_spread`): the change is below epsilon_m
+#:       even allowing for the estimate's own sampling noise (a reading of the
+#:       mechanism, docs/interpretation.md). Needs magnitude "log_trace",
+#:       normalisation "none" and prior "replace" (what s_n is derived for).
+QUIESCENCE_TESTS = ("threshold", "sampling_noise")
 
 # Purposes of the random streams drawn by the explorer (see qlearning.rng_stream).
 RNG_CHOICE = 1
@@ -106,6 +117,9 @@ class ExplorerConfig:
         quiescence_on: what epsilon_m is compared with: the "normalised"
             change (the one r_aff uses) or the "raw" change in model units.
         q_form: one of `Q_FORMS`.
+        quiescence_test: one of `QUIESCENCE_TESTS`.
+        noise_z: the "sampling_noise" test's multiple of the spread s_n (1.645:
+            the change is below epsilon_m at one-sided 95 % confidence).
     """
 
     actions: tuple[str, ...]
@@ -125,6 +139,8 @@ class ExplorerConfig:
     filter_time_constant: float = _DEFAULTS.filter_time_constant
     quiescence_on: str = _DEFAULTS.quiescence_on
     q_form: str = _DEFAULTS.q_form
+    quiescence_test: str = _DEFAULTS.quiescence_test
+    noise_z: float = _DEFAULTS.noise_z
 
     def __post_init__(self):
         if self.normalisation not in NORMALISATIONS:
@@ -137,6 +153,15 @@ class ExplorerConfig:
             raise ValueError(f"hold must be >= 1, got {self.hold}")
         if self.q_form not in Q_FORMS:
             raise ValueError(f"q_form must be one of {Q_FORMS}, got {self.q_form!r}")
+        if self.quiescence_test not in QUIESCENCE_TESTS:
+            raise ValueError(f"quiescence_test must be one of {QUIESCENCE_TESTS}, got {self.quiescence_test!r}")
+        if not (math.isfinite(self.noise_z) and self.noise_z >= 0.0):
+            raise ValueError(f"noise_z must be finite and >= 0, got {self.noise_z}")
+        if self.quiescence_test == "sampling_noise" and (self.normalisation != "none"
+                                                         or self.quiescence_on != "normalised"):
+            raise ValueError("quiescence_test 'sampling_noise' needs normalisation 'none' and quiescence_on "
+                             "'normalised' (its spread is that of the unnormalised log-trace change), got "
+                             f"{self.normalisation!r} and {self.quiescence_on!r}")
 
     def make_reward(self) -> IntrinsicReward:
         """The configured intrinsic reward with its options."""
@@ -150,6 +175,18 @@ class ExplorerConfig:
     @property
     def noop(self) -> int:
         return len(self.actions)
+
+    def quiescence_at(self, count: int, covariance: np.ndarray | None) -> QuiescenceConfig:
+        """The detector's parameters for an update that left its model with `count` samples
+        and `covariance` (model units): `quiescence()`, or for the "sampling_noise" test the
+        threshold epsilon_m - noise_z * s_n (0 when the noise alone exceeds epsilon_m)."""
+        if self.quiescence_test == "threshold":
+            return self.quiescence()
+        if covariance is None:
+            raise ValueError("quiescence_test 'sampling_noise' needs the model after the update (after=)")
+        spread = log_trace_change_spread(count, effective_dimension(covariance))
+        return QuiescenceConfig(epsilon=max(self.epsilon_m - self.noise_z * spread, 0.0), hold=float(self.hold),
+                                filter_time_constant=self.filter_time_constant)
 
     def quiescence(self) -> QuiescenceConfig:
         # One sample per execution (dt = 1); `hold` quiet samples give 1. Made once per
@@ -259,6 +296,13 @@ def _predicates(detectors: np.ndarray, defined: Sequence[bool] | None) -> list[P
     return out
 
 
+def needs_models(config: ExplorerConfig, reward_fn: IntrinsicReward | None = None) -> bool:
+    """Whether `explore_step` reads the action's model before and after its update (`before`,
+    `after`, `features`): for a reward family that reads models, or the "sampling_noise" test."""
+    reward_fn = reward_fn or config.make_reward()
+    return bool(getattr(reward_fn, "needs_models", False)) or config.quiescence_test == "sampling_noise"
+
+
 def initial_explorer_state(config: ExplorerConfig) -> ExplorerState:
     """The program before any experience: every model X, an empty Q table."""
     n = len(config.actions)
@@ -338,7 +382,8 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             (`GaussianAffordanceModel.scale`); with `before`, they give the
             update's prediction error.
         before, after: the action's model before and after the update, for
-            the reward families that read models (`reward_fn.needs_models`).
+            the reward families that read models (`reward_fn.needs_models`) and
+            the "sampling_noise" quiescence test (`needs_models`).
 
     Returns:
         The new state and a record of the step.
@@ -376,8 +421,9 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
             new.detectors[a][_P_INDEX] = Predicate.TRANSIENT
         else:
             rate = raw if config.quiescence_on == "raw" else change
-            new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, config.quiescence(),
-                                               rate=rate)
+            detector = (config.quiescence() if config.quiescence_test == "threshold" else
+                        config.quiescence_at(model_count, None if after is None else after.covariance()))
+            new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, detector, rate=rate)
         now_quiet = predicate_of(new.detectors[a]) == Predicate.QUIESCENT
         if now_quiet and new.first_quiescence_execution[a] < 0:
             new.first_quiescence_execution[a] = new.executions[a]

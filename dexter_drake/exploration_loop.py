@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
-from dexter_drake.exploration import RNG_CHOICE, ExplorerConfig, explore_step, first_action
+from dexter_drake.exploration import RNG_CHOICE, ExplorerConfig, explore_step, first_action, needs_models
 from dexter_drake.predicate import Predicate
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Calibration, SampledWorld
@@ -73,6 +73,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
               for i in range(n)]
     state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
     reward_fn = config.make_reward()
+    reads_models = needs_models(config, reward_fn)
     act = np.zeros(actions, np.int64)
     suc = np.zeros(actions, bool)
     rew = np.zeros(actions)
@@ -88,10 +89,10 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
         raw, count, sigma_before, kw = math.nan, 0, math.nan, {}
         if out.success:
             sigma_before = models[a].magnitude
-            before = models[a].copy() if reward_fn.needs_models else None
+            before = models[a].copy() if reads_models else None
             raw = models[a].update(out.features)
             count = models[a].count
-            if before is not None:  # a reward family that reads the models (docs/rewards.md)
+            if before is not None:  # a reward family or a quiescence test that reads the models
                 kw = {"before": before, "after": models[a].copy(), "features": models[a].scale(out.features)}
         # explore_step reads only the surprise test's own input (the other is not computed),
         # and only a quiescent model's (computed when read).

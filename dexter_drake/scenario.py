@@ -41,6 +41,7 @@ MAX_IMAGE_PX = 8192
 MAX_RATE_HZ = 1000.0
 MAX_COUNT = 10 ** 9  # action counts (appears_after, after, hold)
 MAX_TIME_CONSTANT = 1e6  # executions
+MAX_NOISE_Z = 10.0  # standard deviations (a one-sided p of 1e-23: beyond it nothing is ever quiescent)
 
 
 def check_name(name: str, source: str, field: str = "name") -> str:
@@ -206,6 +207,14 @@ class Exploration:
         q_form: the program's action values: "joint" (one Q table over the
             predicate state, the paper's) or "factored" (one per model's
             predicate, summed; dexter_drake.exploration).
+        quiescence_test: how the filtered change is judged quiescent:
+            "threshold" (|Sigma-dot| <= epsilon_m, the paper's) or
+            "sampling_noise" (|Sigma-dot| + noise_z s_n <= epsilon_m, s_n the
+            spread of a stationary model's log-trace change at its sample count
+            n; needs magnitude "log_trace", normalisation "none", prior
+            "replace"; dexter_drake.change_noise, docs/interpretation.md).
+        noise_z: the "sampling_noise" test's multiple of s_n (1.645: one-sided
+            95 %).
     """
 
     epsilon: float = 0.05
@@ -225,6 +234,8 @@ class Exploration:
     prior: str = "replace"
     magnitude: str = "log_trace"
     q_form: str = "joint"
+    quiescence_test: str = "threshold"
+    noise_z: float = 1.645
 
 
 @dataclasses.dataclass
@@ -367,6 +378,7 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
     within("exploration.hold", ex.hold, 1, MAX_COUNT)
     within("exploration.filter_time_constant", ex.filter_time_constant, 0.0, MAX_TIME_CONSTANT)
     within("exploration.q_initial", ex.q_initial, 0.0, 1.0)
+    within("exploration.noise_z", ex.noise_z, 0.0, MAX_NOISE_Z)
     if not (math.isfinite(ex.surprise_alpha) and 0.0 < ex.surprise_alpha < 1.0):
         fail("exploration.surprise_alpha", f"must be in (0, 1), got {ex.surprise_alpha}")
     validate_control(scenario.control, file)

@@ -54,7 +54,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState, StepRecord,
-                                      explore_step, first_action, program_from_vector,
+                                      explore_step, first_action, needs_models, program_from_vector,
                                       program_layout, program_to_vector, record_from_vector,
                                       record_layout, record_to_vector)
 from dexter_drake.predicate import STATE_SIZE
@@ -86,7 +86,8 @@ class ModelExplorer(LeafSystem):
         agent_action (input, 1; only with `agent_action`): the action to request
             next (an index of `action_names`; NaN or out of range: none).
         model_<i> (inputs, abstract GaussianAffordanceModel; only when the
-            reward family reads models): each memory's `model` output.
+            reward family or the quiescence test reads models,
+            `exploration.needs_models`): each memory's `model` output.
         action_request (output, 2): [request_id, action].
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
@@ -111,7 +112,7 @@ class ModelExplorer(LeafSystem):
                          for i in range(n)]
         self._models = []
         self._held = None
-        if getattr(self._reward, "needs_models", False):
+        if needs_models(config, self._reward):
             self._models = [self.DeclareAbstractInputPort(f"model_{i}", AbstractValue.Make(None))
                             for i in range(n)]
             self._held = self.DeclareAbstractState(AbstractValue.Make(_ModelRecord((), ((),) * n)))

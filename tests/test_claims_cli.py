@@ -20,7 +20,9 @@ def test_seeds_parse_ranges_and_lists():
 
 
 @pytest.mark.parametrize("argv, word", [(["--seeds", "9-2"], "--seeds"), (["--trials", "0"], "--trials"),
-                                        (["--set", "q_initial=lots"], "q_initial")])
+                                        (["--set", "q_initial=lots"], "q_initial"),
+                                        (["--set", "quiescence_test=t_test"], "quiescence_test"),
+                                        (["--set", "noise_z=-1"], "noise_z")])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, word):
     out = tmp_path / "out"
     code = cli.main(["claims", "--experiment", "table", "--quiet", "--out", str(out), *argv])
@@ -105,3 +107,27 @@ def test_claims_trials_are_runner_tasks_kept_in_the_trial_store(tmp_path, monkey
     monkeypatch.setattr(runner, "run_task", lambda *a, **k: ran.append(a) or real(*a, **k))
     again = dut.run_claims(["table"], [0, 1], "sampled", 3, 30, out=tmp_path, show_progress=False)
     assert ran == [] and again["claims"] == first["claims"]
+
+
+def test_the_ablation_runs_each_configuration_once_and_picks_by_the_declared_score(monkeypatch):
+    """Every reading is its own configuration (named in full, whatever the shipped defaults); a
+    candidate equal to one already run is not run again; the best score wins, ties the earlier."""
+    from dexter_drake.app import claims as claims_mod
+
+    calls = []
+
+    def fake(experiments, seeds, mode, trials, actions, jobs, out, overrides, show_progress=True):
+        calls.append(dict(overrides))
+        wins = {"scale_free": 2, "sampling_noise": 2}.get(next(
+            (n for n, o in claims_mod.READINGS.items() if o == dict(overrides)), ""), 1)
+        rows = [{"verdict": "reproduced" if i < wins else "not reproduced", "seeds_holding": 3} for i in range(3)]
+        return {"claims": rows, "mechanism": {}}
+
+    monkeypatch.setattr(claims_mod, "run_claims", fake)
+    effective = {claims_mod._effective(o) for o in claims_mod.READINGS.values()}
+    assert len(effective) == len(claims_mod.READINGS)
+    same = {"normalisation": "none", "quiescence_test": "threshold", "magnitude": "log_trace"}
+    result = claims_mod.ablation({**claims_mod.READINGS, "same": same}, [1000])
+    assert len(calls) == len(claims_mod.READINGS)  # "same" is scale_free spelt out: not run again
+    assert result["best"] == "scale_free"  # ties sampling_noise, declared earlier
+    assert result["rows"]["same"]["score"] == result["rows"]["scale_free"]["score"] == [2, 9]

@@ -22,7 +22,9 @@ from dexter_drake.scenario import resolve_scenario
                            ("prediction_error", 6), ("count", 7))
       for experiment in ("three-objects", "noisy-tv")],
     ("unreachable", 1, 2, {"reward": "count"}), ("drifting", 2, 0, {"reward": "learning_progress"}),
-    ("many-objects", 3, 0, {"reward": "entropy_change"}), ("noisy-tv", 4, 1, {"magnitude": "trace"})])
+    ("many-objects", 3, 0, {"reward": "entropy_change"}), ("noisy-tv", 4, 1, {"magnitude": "trace"}),
+    # the quiescence test that reads the models (a low noise_z, so models quiesce in 40 actions)
+    ("three-objects", 10, 0, {"quiescence_test": "sampling_noise", "noise_z": "0.5"})])
 def test_plain_loop_equals_the_diagram_step_for_step(experiment, seed, trial, overrides):
     from dexter_drake.app.run_config import apply_overrides
     from dexter_drake.diagrams.sampled_exploration import run_trial

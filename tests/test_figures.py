@@ -138,3 +138,39 @@ def test_plot_of_a_folder_without_runs_is_one_line(tmp_path, capsys):
     assert cli.main(["plot", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(tmp_path) in err
+
+
+@pytest.mark.parametrize("measure, label", [
+    ({"magnitude": "log_trace", "normalisation": "none"}, "|Δ log tr C|"),
+    ({"magnitude": "trace", "normalisation": "running_max"}, "|Δ tr C| / running max, all models"),
+    ({"magnitude": "trace", "normalisation": "per_model"}, "|Δ tr C| / the model's own running max"),
+    (None, "|ΔΣ|")])
+def test_the_variance_axis_says_what_the_run_measured(measure, label):
+    import matplotlib.pyplot as plt
+
+    summary, arrays = _run()
+    if measure is not None:
+        summary["variance_change"] = measure
+    fig = draw(summary, arrays)["fig_variance_change.png"]
+    ylabel = fig.axes[0].get_ylabel()
+    plt.close("all")
+    assert ylabel.startswith(label + " (band") and "normalised" not in ylabel
+
+
+def test_the_variance_band_never_dips_below_zero():
+    """A quantile band of |change| >= 0: with changes mostly 0 and a few large (a std band's worst
+    case), the band stays at or above 0 and inside the data's range."""
+    import matplotlib.pyplot as plt
+
+    summary, arrays = _run()
+    rng = np.random.default_rng(3)
+    change = np.where(rng.random(arrays["change"].shape) < 0.2, 1.0, 0.0)
+    arrays["change"] = change
+    summary["mean_variance_change"] = {NAMES[i]: list(change[:, :, i].mean(axis=0)) for i in range(3)}
+    ax = draw(summary, arrays)["fig_variance_change.png"].axes[0]
+    bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    plt.close("all")
+    assert len(bands) == 3
+    for band in bands:
+        y = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+        assert y.min() >= 0.0 and y.max() <= 1.0

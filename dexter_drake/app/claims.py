@@ -213,13 +213,16 @@ def table(rows: Sequence[Mapping], markdown: bool = False) -> str:
 # -- tuning and ablation ---------------------------------------------------------
 
 #: The readings of the mechanism (issue 12, point 4): named `exploration:` overrides, in the
-#: declared order of preference (earlier wins a tie). "shared_max" is the paper's sentence read
-#: literally (one running maximum over all models).
+#: declared order of preference (earlier wins a tie). Each names its magnitude and normalisation,
+#: so a row means the same whatever the shipped defaults. "shared_max" is the paper's sentence read
+#: literally (the plain trace over one running maximum over all models); "sampling_noise" was
+#: declared (appended last) before any result of it existed.
 READINGS: dict[str, dict[str, str]] = {
-    "shared_max": {},
-    "per_model_max": {"normalisation": "per_model"},
-    "max_from_data": {"normalisation": "running_max_data"},
+    "shared_max": {"magnitude": "trace", "normalisation": "running_max"},
+    "per_model_max": {"magnitude": "trace", "normalisation": "per_model"},
+    "max_from_data": {"magnitude": "trace", "normalisation": "running_max_data"},
     "scale_free": {"magnitude": "log_trace", "normalisation": "none"},
+    "sampling_noise": {"magnitude": "log_trace", "normalisation": "none", "quiescence_test": "sampling_noise"},
 }
 
 #: Stage 2 of the tuning: initial Q and the rate filter, with the stage-1 reading; in the
@@ -237,7 +240,8 @@ def tuning_score(rows: Sequence[Mapping]) -> tuple[int, int]:
 def _effective(overrides: Mapping[str, str]) -> tuple:
     """The exploration block a set of overrides gives (so equal configurations run once)."""
     scenario = apply_overrides(resolve_scenario("table"), overrides)
-    return tuple(sorted(dataclasses.asdict(scenario.exploration).items()))
+    return tuple(sorted((k, tuple(sorted(v.items())) if isinstance(v, dict) else v)
+                        for k, v in dataclasses.asdict(scenario.exploration).items()))
 
 
 def ablation(candidates: Mapping[str, Mapping[str, str]], seeds: Sequence[int], trials: int = 25,

@@ -56,6 +56,8 @@ def _ablation(args: argparse.Namespace, seeds) -> int:
             print(f"== {name} {row['overrides']} score {row['score']}")
             print(table(row["claims"]))
         print(f"best: {stage['best']}")
+    result["command"] = (f"dexter-drake claims --ablation {args.ablation} --seeds {args.seeds} "
+                         f"--trials {args.trials} --actions {args.actions}")
     if args.out is not None:
         write_json(Path(args.out) / f"ablation_{args.ablation}.json", _finite(result))
         print(f"wrote {Path(args.out) / f'ablation_{args.ablation}.json'}")

@@ -1,7 +1,8 @@
 """The figures of a run, like the paper's Figs. 3-5, as PNG bytes.
 
 Every figure names the experiment and the mode in its title, shows the spread
-over trials (a ±1 std band, or error bars), draws each behaviour in the colour
+over trials (a ±1 std band of the reward, a 25-75 % band of the variance change,
+or error bars), draws each behaviour in the colour
 of the ball it acts on (`dexter_drake.colours`; solid REACHTOUCH, dashed
 SEARCHTRACK when two share a colour), and puts the paper's reported values
 (`run_config.PAPER`, carried in `summary["paper"]`) beside the measured ones
@@ -26,6 +27,27 @@ from dexter_drake.step_curves import bin_steps
 NEUTRAL = "0.25"
 PAPER_COLOUR = "black"
 FIGURE_NAMES = ("fig_reward.png", "fig_variance_change.png", "fig_quiescence.png")
+
+
+#: The quantiles over trials the variance-change figure's band spans, %.
+BAND_PERCENTILES = (25, 75)
+
+#: How each magnitude Sigma(M) and normalisation reads on the variance-change axis.
+_MAGNITUDE_LABELS = {"trace": "|Δ tr C|", "log_trace": "|Δ log tr C|", "geometric": "|Δ det(C)^(1/d)|",
+                     "frobenius": "|Δ ‖C‖_F|", "std_sum": "|Δ Σ sqrt(C_ii)|"}
+_NORMALISATION_LABELS = {"none": "", "running_max": " / running max, all models",
+                         "running_max_data": " / running max after the prior, all models",
+                         "per_model": " / the model's own running max"}
+
+
+def change_label(measure: Mapping | None) -> str:
+    """The variance-change axis label of a run's `summary["variance_change"]` ({"magnitude",
+    "normalisation"}: what the program measured); "|ΔΣ|" when the summary does not say."""
+    if not measure:
+        return "|ΔΣ|"
+    magnitude, normalisation = measure.get("magnitude"), measure.get("normalisation")
+    return (_MAGNITUDE_LABELS.get(magnitude, f"|ΔΣ| ({magnitude})")
+            + _NORMALISATION_LABELS.get(normalisation, f" ({normalisation})"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,15 +202,18 @@ def draw(summary: Mapping, arrays: Mapping[str, np.ndarray] | np.ndarray,
         colour = behaviour_colour(name)
         values = _thin(summary["mean_variance_change"][name])
         ax.plot(steps, values, color=colour, ls=_line_style(name), lw=1.4, label=name)
-        if banded:
-            spread = _thin(np.nanstd(np.asarray(change, float)[:, :, i], axis=0))
-            ax.fill_between(steps, values - spread, values + spread, color=colour, alpha=0.15, lw=0)
+        if banded:  # a quantile band: |change| >= 0, and so is every quantile of it
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a step no trial updated: NaN
+                low, high = np.nanpercentile(np.asarray(change, float)[:, :, i], BAND_PERCENTILES, axis=0)
+            ax.fill_between(steps, _thin(low), _thin(high), color=colour, alpha=0.15, lw=0)
     if "reachtouch_overtakes_searchtrack_after_actions" in paper:
         _paper_span(ax, paper["reachtouch_overtakes_searchtrack_after_actions"],
                     "Hart (2009): REACHTOUCH overtakes")
     _mark_events(ax, events)
-    what = " (band: ±1 std)" if banded else f" (means of {width} actions)" if width > 1 else ""
-    ax.set(xlabel="action", ylabel="normalised |ΔΣ|" + what,
+    what = (" (band: {}-{} % of trials)".format(*BAND_PERCENTILES) if banded else
+            f" (means of {width} actions)" if width > 1 else "")
+    ax.set(xlabel="action", ylabel=change_label(summary.get("variance_change")) + what,
            title=_title(summary, "change in model variance"))
     ax.title.set_fontsize(9)
     ax.legend(fontsize=7)

@@ -38,7 +38,7 @@ from pydrake.systems.framework import EventStatus
 from dexter_drake.app.run_config import RunSpec, prepare
 from dexter_drake.errors import ConfigError
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, StepRecord, explore_step,
-                                      first_action)
+                                      first_action, needs_models)
 from dexter_drake.intrinsic_reward import reward_names
 from dexter_drake.predicate import Predicate
 from dexter_drake.qlearning import rng_stream
@@ -418,9 +418,10 @@ class ProgramAgent:
     def __init__(self, config: ExplorerConfig, seed: int, trial: int):
         self.config, self.seed, self.trial = config, int(seed), int(trial)
         self._reward = config.make_reward()
-        if getattr(self._reward, "needs_models", False):
-            raise ValueError(f"ProgramAgent cannot evaluate the reward {config.reward!r}: it reads the "
-                             "affordance models, which the environment's info does not carry")
+        if needs_models(config, self._reward):
+            raise ValueError(f"ProgramAgent cannot evaluate the reward {config.reward!r} with quiescence test "
+                             f"{config.quiescence_test!r}: it reads the affordance models, which the "
+                             "environment's info does not carry")
         self.state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.records: list[StepRecord] = []
 

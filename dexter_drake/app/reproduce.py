@@ -93,6 +93,8 @@ def _finish(prepared: Prepared, mode: str, robot: list[dict], sampled: list[dict
     arrays = [{k: v for k, v in r.items() if k != "physics"} for r in robot + sampled]
     check_models_finite(prepared, arrays)
     summary = summarise(prepared.experiment, mode, spec.seed, spec.actions, prepared.names, arrays)
+    summary["variance_change"] = {"magnitude": spec.model_config.magnitude,
+                                  "normalisation": spec.config.normalisation}  # what the figure's axis shows
     if robot:
         summary["physics"] = physics_mode.physics_summary([r["physics"] for r in robot], prepared.names)
     if fitted is not None:

@@ -10,7 +10,7 @@ import numpy as np
 
 from dexter_drake.affordance import MAGNITUDES, PRIORS, ModelConfig
 from dexter_drake.errors import ConfigError
-from dexter_drake.exploration import NORMALISATIONS, Q_FORMS, SURPRISES, ExplorerConfig
+from dexter_drake.exploration import NORMALISATIONS, Q_FORMS, QUIESCENCE_TESTS, SURPRISES, ExplorerConfig
 from dexter_drake.intrinsic_reward import make_reward, reward_names
 from dexter_drake.sampled_world import Calibration, SampledWorld, paper_calibration
 from dexter_drake.scenario import Scenario, validate
@@ -64,6 +64,17 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
         raise ConfigError(file, "exploration.q_form", f"must be one of {', '.join(Q_FORMS)}, got {ex.q_form!r}")
     if ex.hold < 1:
         raise ConfigError(file, "exploration.hold", f"must be >= 1, got {ex.hold}")
+    if ex.quiescence_test not in QUIESCENCE_TESTS:
+        raise ConfigError(file, "exploration.quiescence_test",
+                          f"must be one of {', '.join(QUIESCENCE_TESTS)}, got {ex.quiescence_test[:40]!r}")
+    if ex.quiescence_test == "sampling_noise":
+        wanted = {"magnitude": "log_trace", "normalisation": "none", "prior": "replace",
+                  "quiescence_on": "normalised"}
+        for key, value in wanted.items():
+            if getattr(ex, key) != value:
+                raise ConfigError(file, "exploration.quiescence_test",
+                                  f"'sampling_noise' needs {key} {value!r} (the spread it allows for is that of "
+                                  f"the sample estimate's log-trace change), got {getattr(ex, key)!r}")
     if not scenario.behaviours:
         raise ConfigError(file, "behaviours", "a model exploration program needs at least one behaviour")
     config = ExplorerConfig(actions=tuple(b.replace(" ", "") for b in scenario.behaviours),
@@ -73,7 +84,8 @@ def explorer_config(scenario: Scenario, file: str = "<scenario>") -> tuple[Explo
                             reward_options=tuple(sorted(ex.reward_options.items())), q_form=ex.q_form,
                             surprise=ex.surprise, surprise_alpha=ex.surprise_alpha,
                             filter_time_constant=ex.filter_time_constant,
-                            quiescence_on=ex.quiescence_on, q_initial=ex.q_initial)
+                            quiescence_on=ex.quiescence_on, q_initial=ex.q_initial,
+                            quiescence_test=ex.quiescence_test, noise_z=ex.noise_z)
     return config, ModelConfig(prior=ex.prior, magnitude=ex.magnitude)
 
 
