@@ -64,6 +64,8 @@ def test_the_first_order_spread_matches_the_models_changes(cov):
     c = _changes(cov, n, 500, seed=2)
     expected = log_trace_change_spread(n, effective_dimension(cov))
     assert abs(np.mean(c)) < 0.2 * expected  # centred
+    # 12 %: about four standard errors of a 500-model spread; the anisotropic case's spread with
+    # d (6) in place of d_eff (2.04) would be off by a factor 1.7
     assert np.std(c) == pytest.approx(expected, rel=0.12)
 
 
