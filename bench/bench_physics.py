@@ -2,6 +2,14 @@
 a profile split between physics, rendering, perception, control and learning, and
 the speed-up of `--jobs 2` over `--jobs 1`.
 
+Issue 14: both configurations run in one process, one after the other, on one
+core: "sampled cameras (before)" (`cameras.render_on_demand: false`, both colour
+cameras sampled at 10 Hz throughout) and "render on demand (now)"; each "now" row
+carries the "before" figure as `baseline` and their `ratio`. The other two
+speed-ups are bit-identical and always on: idle controllers' predicates no longer
+compute phi (in both configurations' figures), and the monitor's per-step record
+check (its own row).
+
 The profile: the Python callbacks are timed with cProfile and attributed by the
 module they live in (perception, control, learning), with the numpy and other
 calls they make (cumulative time of each call into the category); the rest of the run is
@@ -35,12 +43,16 @@ CATEGORIES = (
 )
 
 
-def _spec(actions: int, seed: int = 0):
+def _spec(actions: int, seed: int = 0, render_on_demand: bool = True):
+    import dataclasses
+
     from dexter_drake.app.run_config import prepare
     from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
 
-    return prepare("three-objects", resolve_scenario("three-objects"),
+    spec = prepare("three-objects", resolve_scenario("three-objects"),
                    str(shipped_scenario_path("three-objects")), seed, actions).spec
+    cameras = dataclasses.replace(spec.scenario.cameras, render_on_demand=render_on_demand)
+    return dataclasses.replace(spec, scenario=dataclasses.replace(spec.scenario, cameras=cameras))
 
 
 def _category(filename: str) -> str | None:
@@ -105,12 +117,11 @@ def _render_ms(scenario) -> float:
     return 1e3 * float(np.median(times))
 
 
-def _trial(actions: int, profile: bool):
+def _trial(spec, actions: int, profile: bool):
     """(trial, build wall s, cpu s of the run, stats): the diagram is built first, outside the
     run's wall time (a fixed cost per trial, not per action)."""
     from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
 
-    spec = _spec(actions)
     t0 = time.perf_counter()
     built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
     build_s = time.perf_counter() - t0
@@ -125,8 +136,90 @@ def _trial(actions: int, profile: bool):
     return t, build_s, time.process_time() - cpu0, (pstats.Stats(profiler) if profiler else None)
 
 
+#: The configurations compared, in one run: before issue 14 (both colour cameras sampled at
+#: their rate throughout) and today's default (`cameras.render_on_demand`).
+CONFIGS = (("sampled cameras (before)", False), ("render on demand (now)", True))
+
+
+def _measure(actions: int, render_on_demand: bool) -> dict:
+    """Wall, simulated and CPU figures and the profile's shares of one configuration."""
+    spec = _spec(actions, render_on_demand=render_on_demand)
+    trial, build_s, cpu_plain, _ = _trial(spec, actions, profile=False)  # wall figures, no profiler
+    profiled, _, cpu, stats = _trial(spec, actions, profile=True)  # the same trial again, for the split
+    cats = _category_times(stats)
+    segmented = sum(n for (f, _, fn), (_, n, *_rest) in stats.stats.items()
+                    if f.endswith("dexter_drake/perception.py") and fn == "colour_blobs")
+    frames = segmented if render_on_demand else 2 * spec.scenario.cameras.rate * profiled.sim_s
+    render_s = frames * _render_ms(spec.scenario) / 1e3
+    if render_on_demand:  # rendered inside perception's update, so inside its cumulative time
+        cats["perception"] = max(cats["perception"] - render_s, 0.0)
+    physics_s = max(cpu - sum(cats.values()) - render_s, 0.0)
+    return {"trial": trial, "profiled": profiled, "build_s": build_s, "cpu_per_action": cpu_plain / actions,
+            "frames_per_sim_s": frames / profiled.sim_s, "shares": {
+                "physics (plant step and Drake framework, C++)": physics_s / cpu,
+                "rendering (2 colour cameras)": render_s / cpu,
+                "perception (segmentation, sigma)": cats["perception"] / cpu,
+                "control (controllers, predicates, schemas)": cats["control"] / cpu,
+                "learning (memories, explorer, director)": cats["learning"] / cpu}}
+
+
+def _config_rows(label: str, m: dict, actions: int, before: dict | None) -> list[dict]:
+    trial = m["trial"]
+
+    def row(name, value, unit, key=None, **extra):
+        r = {"name": f"{label}: {name}", "value": value, "unit": unit, **extra}
+        if before is not None and key is not None:
+            r["baseline"], r["ratio"] = before[key], value / before[key]
+        return r
+
+    per_action = trial.wall_s / actions
+    rows = [
+        row(f"wall per physics action ({actions} actions, 1 core, build excluded)", per_action, "s", "wall",
+            target="<= 2.4"),
+        row("CPU per physics action", m["cpu_per_action"], "s", "cpu"),
+        row("simulated time per action", trial.sim_s / actions, "s", "sim"),
+        row("real-time factor", trial.sim_s / trial.wall_s, "sim s / wall s"),
+        row("wall per 100-action trial (build + 100 x per action)", m["build_s"] + 100 * per_action, "s",
+            target="<= 240"),
+        row("colour frames rendered per simulated second", m["frames_per_sim_s"], "1/s", "frames"),
+    ]
+    rows += [row(f"profile: {name}", share, "fraction of cpu") for name, share in m["shares"].items()]
+    rows.append(row("MMI successes in the trial", int(trial.result.success.sum()), "of "
+                    f"{int((trial.result.action < len(trial.result.executions) - 1).sum())} behaviours"))
+    rows.append(row("profiled trial equals the unprofiled one (outcomes, simulated time)",
+                    bool(pickle.dumps(trial.outcomes) == pickle.dumps(m["profiled"].outcomes)
+                         and trial.sim_s == m["profiled"].sim_s), ""))
+    return rows
+
+
+def _figures(m: dict, actions: int) -> dict:
+    t = m["trial"]
+    return {"wall": t.wall_s / actions, "cpu": m["cpu_per_action"], "sim": t.sim_s / actions,
+            "frames": m["frames_per_sim_s"]}
+
+
+def _monitor_rows() -> list[dict]:
+    """The trial monitor's question "is there a new step record?", asked after every plant
+    step (500 times per simulated second): the whole record decoded (before) against its
+    one `step` element (now), CPU microseconds per call on a built diagram."""
+    from dexter_drake.diagrams.exploration import build_exploration
+
+    spec = _spec(1)
+    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
+    context = built.explorer.GetMyContextFromRoot(built.diagram.CreateDefaultContext())
+    n = 20000
+    costs = []
+    for ask in (built.explorer.record, built.explorer.record_step):
+        t0 = time.process_time()
+        for _ in range(n):
+            ask(context)
+        costs.append(1e6 * (time.process_time() - t0) / n)
+    return [{"name": "monitor: new-record check per plant step", "value": costs[1], "unit": "us",
+             "baseline": costs[0], "ratio": costs[1] / costs[0]}]
+
+
 def run(quick: bool) -> list[dict]:
-    """Measures physics-mode trials of three-objects; returns benchmark rows."""
+    """Measures physics-mode trials of three-objects, before and now; returns benchmark rows."""
     from dexter_drake.app.runner import Runner, RunnerOptions
     from dexter_drake.app.trial_task import Task
 
@@ -136,39 +229,20 @@ def run(quick: bool) -> list[dict]:
 
     actions = 3 if quick else 12
     pin_one_core()
-    trial, build_s, _, _ = _trial(actions, profile=False)  # the wall figures, without the profiler's overhead
-    per_action = trial.wall_s / actions
-    rtf = trial.sim_s / trial.wall_s
-    profiled, _, cpu, stats = _trial(actions, profile=True)  # the same trial again, for the split
-    cats = _category_times(stats)
-    cam = _spec(1).scenario.cameras
-    frames = 2 * cam.rate * profiled.sim_s
-    render_s = frames * _render_ms(_spec(1).scenario) / 1e3
-    python_s = sum(cats.values())
-    physics_s = max(cpu - python_s - render_s, 0.0)
-    rows = [
-        {"name": f"wall per physics action ({actions} actions, 1 core, build excluded)", "value": per_action,
-         "unit": "s"},
-        {"name": "diagram build per trial", "value": build_s, "unit": "s"},
-        {"name": "wall per 100-action physics trial (build + 100 x per action)", "value": build_s + 100 * per_action,
-         "unit": "s", "target": "<= 300"},
-        {"name": "simulated time per action", "value": trial.sim_s / actions, "unit": "s"},
-        {"name": "real-time factor", "value": rtf, "unit": "sim s / wall s"},
-        {"name": "profile: physics (plant step, C++)", "value": physics_s / cpu, "unit": "fraction of cpu"},
-        {"name": "profile: rendering (2 colour cameras)", "value": render_s / cpu, "unit": "fraction of cpu"},
-        {"name": "profile: perception (segmentation, sigma)", "value": cats["perception"] / cpu,
-         "unit": "fraction of cpu"},
-        {"name": "profile: control (controllers, predicates, schemas)", "value": cats["control"] / cpu,
-         "unit": "fraction of cpu"},
-        {"name": "profile: learning (memories, explorer, director)", "value": cats["learning"] / cpu,
-         "unit": "fraction of cpu"},
-        {"name": "profiled trial equals the unprofiled one (outcomes, simulated time)",
-         "value": bool(pickle.dumps(trial.outcomes) == pickle.dumps(profiled.outcomes)
-                       and trial.sim_s == profiled.sim_s), "unit": ""},
-        {"name": "schema policies", "value": trial.policy_source, "unit": ""},
-        {"name": "MMI successes in the trial", "value": int(trial.result.success.sum()), "unit": "of "
-         f"{int((trial.result.action < len(trial.result.executions) - 1).sum())} behaviours"},
-    ]
+    rows: list[dict] = []
+    before = None
+    for label, on_demand in CONFIGS:
+        m = _measure(actions, on_demand)
+        rows += _config_rows(label, m, actions, before)
+        if before is None:
+            before = _figures(m, actions)
+        else:
+            rows.append({"name": "same outcomes as before (actions, successes)", "unit": "",
+                         "value": [(o.action, o.success) for o in m["trial"].outcomes] == before_outcomes})
+        before_outcomes = [(o.action, o.success) for o in m["trial"].outcomes]
+    rows += _monitor_rows()
+    rows.append({"name": "diagram build per trial", "value": m["build_s"], "unit": "s"})
+    rows.append({"name": "schema policies", "value": m["trial"].policy_source, "unit": ""})
     if not quick:
         try:
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))

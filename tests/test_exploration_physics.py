@@ -211,7 +211,9 @@ def test_physics_mode_cli_with_record(tmp_path):
     assert "<html" in text[:2000].lower() and len(text) > 10000
     summary = json.loads((tmp_path / "out" / "three-objects" / "summary.json").read_text())
     assert summary["mode"] == "physics" and summary["trials"] == 1
-    assert summary["physics"]["wall_s_per_action"] > 0.0 and summary["physics"]["real_time_factor"] > 0.0
+    ph = summary["physics"]
+    assert ph["wall_s_per_action"] > 0.0 and ph["real_time_factor"] > 0.0
+    assert ph["sim_s_per_action"] == pytest.approx(ph["sim_s"], abs=1e-3)  # one action: its simulated time
     outcomes = json.loads((tmp_path / "out" / "three-objects" / "physics_outcomes.json").read_text())
     assert [o["request_id"] for o in outcomes[0]["outcomes"]] == [0]
 

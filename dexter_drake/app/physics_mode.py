@@ -61,5 +61,6 @@ def physics_summary(physics: list[dict], names) -> dict:
     return {"trials": [p["trial"] for p in physics], "policy_source": sorted({p["policy_source"] for p in physics}),
             "wall_s": round(wall, 3), "sim_s": round(sim, 3),
             "wall_s_per_action": round(wall / max(actions, 1), 3),
+            "sim_s_per_action": round(sim / max(actions, 1), 3),
             "real_time_factor": round(sim / wall, 4) if wall > 0 else None,
             "behaviours": rates}

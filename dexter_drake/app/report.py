@@ -289,8 +289,9 @@ def render(runs_by_mode: Mapping[str, Mapping[str, dict]], figures: Mapping[tupl
             ph = runs[m].get("physics")
             if not ph:
                 continue
+            sim = f" ({ph['sim_s_per_action']} s simulated)" if "sim_s_per_action" in ph else ""
             lines.append(f"Physics cost ({m} mode, trials {ph['trials']}): {ph['wall_s_per_action']} s wall "
-                         f"per action, real-time factor {ph['real_time_factor']}, schema policies: "
+                         f"per action{sim}, real-time factor {ph['real_time_factor']}, schema policies: "
                          f"{', '.join(ph['policy_source'])}.")
             lines.append("")
             fit = runs[m].get("fitted_calibration")

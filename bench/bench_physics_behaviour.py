@@ -1,0 +1,91 @@
+"""Issue 14's behaviour check: the same robot trials before and after the speed-ups.
+
+For each experiment (table, three-objects, novel-surprise) one trial of `ACTIONS`
+actions (seed 0, trial 0) runs in each configuration of `bench_physics.CONFIGS`
+("sampled cameras (before)": `cameras.render_on_demand: false`; "render on
+demand (now)"). Rows per behaviour and configuration: executions, the MMI
+success rate with its 95 % Wilson interval, and the share of steps whose context
+had the behaviour's features defined; plus the wall, CPU and simulated seconds
+per action. The two configurations choose the same actions until their outcomes
+differ (the explorer's draws are keyed by seed, trial and step), so the rates
+compare like with like. Trials run in parallel processes (one per core).
+DEFAULT = False: about an hour of CPU; run with `python -m bench.run --only physics_behaviour`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+DEFAULT = False
+EXPERIMENTS = ("table", "three-objects", "novel-surprise")
+ACTIONS = 40
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a binomial rate (nan, nan for n = 0)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def _trial(job: tuple[str, bool, int]) -> dict:
+    from dexter_drake.app.run_config import prepare
+    from dexter_drake.diagrams.exploration import run_physics_trial
+    from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
+
+    experiment, on_demand, actions = job
+    spec = prepare(experiment, resolve_scenario(experiment), str(shipped_scenario_path(experiment)), 0,
+                   actions).spec
+    scenario = dataclasses.replace(spec.scenario, cameras=dataclasses.replace(
+        spec.scenario.cameras, render_on_demand=on_demand))
+    cpu = time.process_time()
+    t = run_physics_trial(scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions)
+    cpu = time.process_time() - cpu
+    names = list(spec.config.actions)
+    per = {}
+    for i, name in enumerate(names):
+        executed = [o for o in t.outcomes if o.action == i]
+        ok = sum(bool(o.success) for o in executed)
+        defined = sum(bool(o.defined[i]) for o in t.outcomes if len(o.defined) > i)
+        per[name] = {"executions": len(executed), "successes": ok,
+                     "defined_share": defined / max(len(t.outcomes), 1)}
+    return {"experiment": experiment, "render_on_demand": on_demand, "actions": actions,
+            "wall_per_action": t.wall_s / actions, "cpu_per_action": cpu / actions,
+            "sim_per_action": t.sim_s / actions, "behaviours": per,
+            "sequence": [(int(o.action), bool(o.success)) for o in t.outcomes]}
+
+
+def run(quick: bool) -> list[dict]:
+    from bench.bench_physics import CONFIGS
+
+    actions = 4 if quick else ACTIONS
+    jobs = [(e, on_demand, actions) for e in EXPERIMENTS for _, on_demand in CONFIGS]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(_trial, jobs))
+    label = {on_demand: name for name, on_demand in CONFIGS}
+    rows = []
+    for e in EXPERIMENTS:
+        before, now = (next(r for r in results if r["experiment"] == e and r["render_on_demand"] is d)
+                       for d in (False, True))
+        for key, unit in (("wall_per_action", "s"), ("cpu_per_action", "s"), ("sim_per_action", "s")):
+            rows.append({"name": f"{e}: {key.replace('_', ' ')}", "value": now[key], "unit": unit,
+                         "baseline": before[key], "ratio": now[key] / before[key]})
+        same = sum(a == b for a, b in zip(before["sequence"], now["sequence"]))
+        rows.append({"name": f"{e}: steps with the same action and outcome", "value": same,
+                     "unit": f"of {actions}"})
+        for r in (before, now):
+            for name, b in r["behaviours"].items():
+                lo, hi = wilson(b["successes"], b["executions"])
+                rate = b["successes"] / b["executions"] if b["executions"] else math.nan
+                rows.append({"name": f"{e}, {label[r['render_on_demand']]}: {name} MMI success rate "
+                                     f"({b['successes']}/{b['executions']}, 95 % CI [{lo:.2f}, {hi:.2f}])",
+                             "value": rate, "unit": "rate"})
+                rows.append({"name": f"{e}, {label[r['render_on_demand']]}: {name} features defined",
+                             "value": b["defined_share"], "unit": "share of steps"})
+    return rows
