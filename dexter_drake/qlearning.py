@@ -32,13 +32,11 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     128 consecutive steps (the second) are computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
-    if len(keys) >= 2:
+    if len(keys) >= 2 and 0 <= seed <= _M32 and 0 <= min(keys) and max(keys) <= _M32:
         trial, step = int(keys[0]), int(keys[1])
-        tail = tuple(map(int, keys[2:]))
-        seed = int(seed)
-        if 0 <= seed <= _M32 and 0 <= trial <= _M32 and 0 <= step <= _M32 and all(0 <= k <= _M32 for k in tail):
-            block = _seed_block(seed, trial - trial % _TRIALS, step - step % _BLOCK, tail)
-            return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
+        t, s = trial % _TRIALS, step % _BLOCK
+        block = _seed_block(int(seed), trial - t, step - s, tuple(map(int, keys[2:])))
+        return np.random.Generator(np.random.PCG64(_Words(block[t, s])))
     return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
 
 
@@ -61,7 +59,7 @@ class _Words(np.random.bit_generator.ISeedSequence):
     def generate_state(self, n_words, dtype=np.uint32):
         if n_words != 4 or dtype != np.uint64:  # only what PCG64 asks for
             raise ValueError("precomputed words serve PCG64 only")
-        return self.words.copy()
+        return self.words  # read-only (a cached block's row): PCG64 only reads it
 
 
 def seed_words(entropy: np.ndarray) -> np.ndarray:

@@ -286,11 +286,7 @@ class TableTop:
         return c - h, c + h
 
     def contains(self, xy: Sequence[float], radius: float) -> bool:
-        try:
-            (x0, y0), (x1, y1) = _usable_bounds(self, float(radius))
-        except TypeError:  # fields given as lists: not hashable, so not cached
-            lo, hi = self.usable(radius)
-            (x0, y0), (x1, y1) = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        (x0, y0), (x1, y1) = _bounds(self, radius)
         x, y = float(xy[0]), float(xy[1])
         return x0 <= x <= x1 and y0 <= y <= y1
 
@@ -356,18 +352,40 @@ def relocated_position(obj: SceneObject, index: int, step: int, seed: int, trial
         the last draw was moved to the nearest usable point).
     """
     attempt = start
+    if top is None or obj.shape != "ball":
+        return relocation_draw(obj, index, step, seed, trial, attempt), attempt, False
+    r = ball_radius(obj)
+    (x0, y0), (x1, y1) = _bounds(top, r)
     while True:
         p = relocation_draw(obj, index, step, seed, trial, attempt)
-        if top is None or obj.shape != "ball":
-            return p, attempt, False
-        r = ball_radius(obj)
-        if top.contains(p, r):
+        x, y = p[:2].tolist()
+        if x0 <= x <= x1 and y0 <= y <= y1:  # = top.contains(p, r)
             return p, attempt, False
         attempt += 1
         if attempt >= max_attempts or not relocates(obj):
             lo, hi = top.usable(r)
             p[:2] = np.clip(p[:2], lo, hi)
             return p, attempt, True
+
+
+def _bounds(top: TableTop, radius: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """`top.usable(radius)` as floats (cached when the top's fields are hashable)."""
+    try:
+        return _usable_bounds(top, float(radius))
+    except TypeError:  # fields given as lists: not hashable, so not cached
+        lo, hi = top.usable(radius)
+        return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+
+
+def _gaussian_ball_law(obj: SceneObject, top: TableTop | None):
+    """For a ball on `top` relocated by a Gaussian about a fixed nominal position: (nominal
+    (x, y, z), standard deviation, usable lower (x, y), upper (x, y)) as floats, what the short
+    way of its first draw needs; None for any other object or law."""
+    if (top is None or obj.shape != "ball" or obj.relocation_law != "gaussian" or obj.drift
+            or obj.displacements or relocation_variance_m2(obj) <= 0.0):
+        return None
+    return (tuple(float(v) for v in obj.position), math.sqrt(relocation_variance_m2(obj)),
+            *_bounds(top, ball_radius(obj)))
 
 
 def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int,
@@ -472,7 +490,10 @@ class SampledWorld:
         self._camera = _camera_frame(calibration.camera)
         self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
         self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
+        self._success_p: dict[tuple[int, int, int], tuple[float, ...]] = {}
         self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
+        self._laws = {oi: _gaussian_ball_law(scenario.objects[oi], self._top) for oi in set(self._objects)}
+        self._origins = [tuple(float(x) for x in o) for o in calibration.reach_origins]
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -575,11 +596,7 @@ class SampledWorld:
         for oi in sorted(set(self._objects)):
             obj = self.scenario.objects[oi]
             present[oi] = [object_present(obj, k) for k in steps]
-            pos = np.zeros((_CONTEXT_BLOCK, 3))
-            for j, k in enumerate(steps):
-                if present[oi][j]:
-                    pos[j] = self._position(oi, k, seed, trial)
-            positions[oi] = pos
+            positions[oi] = self._block_positions(oi, first, present[oi], seed, trial)
         noise = None
         if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
             noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
@@ -601,8 +618,49 @@ class SampledWorld:
                 for j, k in enumerate(steps):
                     self._features_into(block[j, a], a, k, seed, trial)
         block.flags.writeable = False
+        if len(self._success_p) >= 8 * _CONTEXT_BLOCK:
+            self._success_p.clear()
         for j, k in enumerate(steps):
             self._contexts[(seed, trial, k)] = block[j]
+            self._success_p[(seed, trial, k)] = tuple(
+                self._success_at(a, k, positions[oi][j]) if present[oi][j] else 0.0
+                for a, oi in enumerate(self._objects))
+
+    def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
+        """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
+        where absent), by `object_position`'s law. A ball relocated by a Gaussian about a fixed
+        nominal position takes the short way for its first draw (the same numbers)."""
+        pos = np.zeros((_CONTEXT_BLOCK, 3))
+        law = self._laws[oi]
+        for j in range(_CONTEXT_BLOCK):
+            if not present[j]:
+                continue
+            k = first + j
+            if law is None:
+                pos[j] = self._position(oi, k, seed, trial)
+                continue
+            (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
+            d0, d1 = rng_stream(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
+            x, y = nx + d0, ny + d1  # = relocation_draw's p[:2] += draw
+            if x0 <= x <= x1 and y0 <= y <= y1:  # the first draw fits (relocated_position)
+                pos[j] = (x, y, nz)
+            else:
+                pos[j] = relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top, 1)[0]
+        return pos
+
+    def _success_at(self, action: int, step: int, position: np.ndarray) -> float:
+        """`success_probability` of a present object at `position` (its position before `step`)."""
+        schema, _ = self._parsed[action]
+        obj = self.scenario.objects[self._objects[action]]
+        b = self.calibration.behaviour(schema)
+        if schema == "SEARCHTRACK":
+            return b.success_in_range
+        if obj.shape == "table":
+            return self.success_probability(action, step, 0, 0)  # the table's near edge: no draw
+        x, y, z = position.tolist()
+        reach = min(math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)
+                    for ox, oy, oz in self._origins) <= self.calibration.reach_radius
+        return b.success_in_range if reach else b.success_out_of_range
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
@@ -613,7 +671,8 @@ class SampledWorld:
         f = self.context(step, seed, trial)[action, :self._dims[action]]
         if not np.isfinite(f).all():
             return ActionOutcome(step, action, False, (), *after)
-        p = self.success_probability(action, step, seed, trial)
+        self.context(step, seed, trial)  # made with its block's success probabilities
+        p = self._success_p[(int(seed), int(trial), step)][action]
         success = bool(self._draws(seed, trial, step)[1][action] < p)
         return ActionOutcome(step, action, success, tuple(f.tolist()), *after)
 
