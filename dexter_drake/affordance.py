@@ -505,21 +505,32 @@ def _optional(layout: StateLayout, v: np.ndarray, flag: str, block: str, value: 
 
 def memory_to_vector(memory: MemoryState) -> np.ndarray:
     """`memory` in `memory_layout(memory.model.dim)`."""
-    m = memory.model
-    layout = memory_layout(m.dim)
+    layout = memory_layout(memory.model.dim)
     v = layout.zeros()
-    layout.set(v, "count", m.count)
-    layout.set(v, "magnitude", m.magnitude)
-    _optional(layout, v, "change_defined", "change", m.change)
-    layout.set(v, "rejected_updates", m.rejected_updates)
-    layout.set(v, "data_mean", m.data_mean)
-    layout.set(v, "scatter", m.scatter)
+    model_into_vector(v, memory.model)
     layout.set(v, "outcome_id", memory.outcome_id)
     layout.set(v, "updated", float(memory.updated))
     layout.set(v, "defined", float(memory.defined))
     _optional(layout, v, "predicted_defined", "predicted_change", memory.predicted_change)
     _optional(layout, v, "context_p_defined", "context_p", memory.context_p)
     return v
+
+
+def model_into_vector(v: np.ndarray, m: GaussianAffordanceModel) -> None:
+    """Writes the model's blocks of `memory_layout(m.dim)` (count to scatter, the vector's
+    first `model_size(m.dim)` entries) into `v` in place; the memory's own blocks stay."""
+    layout = memory_layout(m.dim)
+    layout.set(v, "count", m.count)
+    layout.set(v, "magnitude", m.magnitude)
+    _optional(layout, v, "change_defined", "change", m.change)
+    layout.set(v, "rejected_updates", m.rejected_updates)
+    layout.set(v, "data_mean", m.data_mean)
+    layout.set(v, "scatter", m.scatter)
+
+
+def model_size(dim: int) -> int:
+    """How many leading entries of `memory_layout(dim)` hold the model (count to scatter)."""
+    return memory_layout(dim).slice("scatter").stop
 
 
 def memory_from_vector(vector, dim: int, config: ModelConfig) -> MemoryState:

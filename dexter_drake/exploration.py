@@ -31,8 +31,10 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward, prediction_error
-from dexter_drake.predicate import (STATE_SIZE, Predicate, QuiescenceConfig, initial_state,
-                                    parse_state, predicate_of, quiescence_step, state_symbol)
+from dexter_drake.predicate import (QUIESCENT, STATE_SIZE, TRANSIENT, UNDEFINED, Predicate,
+                                    QuiescenceConfig, initial_state, parse_state, predicate_of,
+                                    quiescence_step, state_symbol)
+from dexter_drake.predicate import _BY_VALUE
 from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, predicate_state_keys,
                                     qtable_blocks, unpack_qtable)
 from dexter_drake.scenario import Exploration
@@ -251,10 +253,12 @@ class StepRecord:
 
 def _predicates(detectors: np.ndarray, defined: Sequence[bool] | None) -> list[Predicate]:
     out = []
-    for i in range(detectors.shape[0]):
-        p = predicate_of(detectors[i])
+    for i, value in enumerate(detectors[:, _P_INDEX].tolist()):  # = predicate_of(detectors[i])
+        p = _BY_VALUE.get(value)
+        if p is None:
+            p = Predicate.from_value(value)
         if defined is not None and not defined[i]:
-            p = Predicate.UNDEFINED
+            p = UNDEFINED
         out.append(p)
     return out
 
@@ -373,16 +377,16 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         changes[a] = change
         if model_count < config.min_samples:
             new.detectors[a] = initial_state()
-            new.detectors[a][_P_INDEX] = Predicate.TRANSIENT
+            new.detectors[a][_P_INDEX] = TRANSIENT
         else:
             rate = raw if config.quiescence_on == "raw" else change
             new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, config.quiescence(),
                                                rate=rate)
-        now_quiet = predicate_of(new.detectors[a]) == Predicate.QUIESCENT
+        now_quiet = predicate_of(new.detectors[a]) == QUIESCENT
         if now_quiet and new.first_quiescence_execution[a] < 0:
             new.first_quiescence_execution[a] = new.executions[a]
             new.first_quiescence_step[a] = state.step
-        if now_quiet and predicate_of(state.detectors[a]) != Predicate.QUIESCENT:
+        if now_quiet and predicate_of(state.detectors[a]) != QUIESCENT:
             new.last_quiescence_execution[a] = new.executions[a]
     error = math.nan  # a prediction from data: the model before had at least one sample
     if updated and features is not None and before is not None and before.count >= 1:
@@ -415,18 +419,18 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
     for i, p in enumerate(preds):
-        if p != Predicate.QUIESCENT:
+        if p != QUIESCENT:
             continue
         scale = (1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else
                  new.model_normaliser[i] if config.normalisation == "per_model" else new.normaliser)
         if config.surprise == "change" and predicted is not None and scale > 0.0:
             c = float(predicted[i])
             if math.isfinite(c) and abs(c) / scale > config.epsilon_m:
-                preds[i] = Predicate.TRANSIENT
+                preds[i] = TRANSIENT
         elif config.surprise == "likelihood" and context_p is not None:
             q = float(context_p[i])
             if math.isfinite(q) and q < config.surprise_alpha:
-                preds[i] = Predicate.TRANSIENT
+                preds[i] = TRANSIENT
     new.state_key = state_symbol(preds)
     if config.q_form == "factored":
         _factored_update(new.q, state.state_key, a, reward, new.state_key, config)

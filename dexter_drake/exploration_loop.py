@@ -23,10 +23,12 @@ import numpy as np
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
 from dexter_drake.exploration import RNG_CHOICE, ExplorerConfig, explore_step, first_action
-from dexter_drake.predicate import Predicate
+from dexter_drake.predicate import QUIESCENT
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import Calibration, SampledWorld
 from dexter_drake.scenario import Scenario
+
+_QUIET = float(QUIESCENT)  # a detector's predicate slot as it holds QUIESCENT (compared as floats)
 
 #: Columns of a trial's `quiescence_events` array, one row per event:
 #:   model: the model's index; step: the step index of the execution;
@@ -99,7 +101,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                      if config.surprise == "change" else None)
         context_p = (_PerModel(models, out.context, GaussianAffordanceModel.context_p_value)
                      if config.surprise == "likelihood" else None)
-        was_quiet = a < n and state.detectors[a][4] == Predicate.QUIESCENT
+        was_quiet = a < n and float(state.detectors[a][4]) == _QUIET
         normaliser = state.normaliser
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
@@ -111,7 +113,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             if shared and state.normaliser > normaliser:
                 owner = a
             own_max[a] = max(own_max[a], r)
-            if state.detectors[a][4] == Predicate.QUIESCENT and not was_quiet:
+            if float(state.detectors[a][4]) == _QUIET and not was_quiet:
                 own = r / own_max[a] if own_max[a] > 0 else 0.0
                 rel = r / abs(sigma_before) if sigma_before != 0 else math.inf
                 events.append((a, k, state.executions[a], count, r, rel, own,

@@ -52,6 +52,11 @@ class Predicate(enum.IntEnum):
             return cls.UNKNOWN
 
 
+#: The members as module constants: hot loops read these (an enum member looked up on its
+#: class goes through `EnumType.__getattr__`, a slow path in Python 3.11).
+UNKNOWN, UNDEFINED, TRANSIENT, QUIESCENT = (Predicate.UNKNOWN, Predicate.UNDEFINED, Predicate.TRANSIENT,
+                                            Predicate.QUIESCENT)
+
 _SYMBOLS = {
     Predicate.UNKNOWN: "X",
     Predicate.UNDEFINED: "-",
@@ -149,49 +154,43 @@ def quiescence_step(state: np.ndarray, value: float, dt: float, config: Quiescen
     A NaN `value` or `rate` is treated as undefined ("-"): NaN never enters the
     filter.
     """
-    new = np.array(state, dtype=float, copy=True)
+    # Python floats throughout (the same IEEE operations as on the array, fewer calls).
     if not running:
-        new[:] = initial_state()
-        return new
+        return initial_state()
     value = float(value)
     if rate is not None:
         rate = float(rate)
     if not defined or not math.isfinite(value) or (rate is not None and not math.isfinite(rate)):
-        new[:] = initial_state()
-        new[_P] = Predicate.UNDEFINED
+        new = initial_state()
+        new[_P] = UNDEFINED
         return new
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be finite and > 0, got {dt}")
-
+    prev, filtered, has_prev, timer, p = np.asarray(state, dtype=float).tolist()
     if rate is None:
-        if new[_HAS_PREV] < 1:
+        if has_prev < 1:
             # First sample of a run: no rate yet, the controller is transient.
-            new[_PREV] = value
-            new[_HAS_PREV] = 1
-            new[_TIMER] = 0.0
-            new[_P] = Predicate.TRANSIENT
-            return new
-        rate = (value - new[_PREV]) / dt
-    if new[_HAS_PREV] < 2:
-        new[_RATE] = rate  # the first rate initialises the filter
+            return np.array([value, filtered, 1.0, 0.0, float(TRANSIENT)])
+        rate = (value - prev) / dt
+    if has_prev < 2:
+        filtered = rate  # the first rate initialises the filter
     else:
         tau = config.filter_time_constant
         a = 1.0 if tau == 0.0 else dt / (tau + dt)
-        new[_RATE] += a * (rate - new[_RATE])
-    new[_PREV] = value
-    new[_HAS_PREV] = 2
-
-    quiet = abs(new[_RATE]) <= config.epsilon
-    current = Predicate.from_value(new[_P])
-    if current == Predicate.QUIESCENT:
+        filtered += a * (rate - filtered)
+    quiet = abs(filtered) <= config.epsilon
+    current = _BY_VALUE.get(p)
+    if current is None:
+        current = Predicate.from_value(p)
+    if current == QUIESCENT:
         # Stay at 1 until the rate has been above epsilon for `release`.
-        new[_TIMER] = 0.0 if quiet else new[_TIMER] + dt
-        if not quiet and new[_TIMER] >= config.release:
-            new[_P], new[_TIMER] = Predicate.TRANSIENT, 0.0
+        timer = 0.0 if quiet else timer + dt
+        if not quiet and timer >= config.release:
+            p, timer = float(TRANSIENT), 0.0
     else:
-        new[_TIMER] = new[_TIMER] + dt if quiet else 0.0
-        if quiet and new[_TIMER] >= config.hold:
-            new[_P], new[_TIMER] = Predicate.QUIESCENT, 0.0
+        timer = timer + dt if quiet else 0.0
+        if quiet and timer >= config.hold:
+            p, timer = float(QUIESCENT), 0.0
         else:
-            new[_P] = Predicate.TRANSIENT
-    return new
+            p = float(TRANSIENT)
+    return np.array([value, filtered, 2.0, timer, p])

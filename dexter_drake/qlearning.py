@@ -190,12 +190,18 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
                    allowed: Sequence[bool] | None = None) -> int:
     """Epsilon-greedy choice: with probability epsilon a uniformly random allowed
     action, otherwise a greedy one (ties broken uniformly at random)."""
-    q = np.asarray(q_values, dtype=float)
-    if allowed is None:  # every action allowed: the same draws, fewer array operations
+    if allowed is None:  # every action allowed: the same draws, in Python floats
+        values = q_values.tolist() if isinstance(q_values, np.ndarray) else [float(v) for v in q_values]
         if rng.random() < epsilon:
-            return int(rng.choice(np.arange(q.shape[0])))
+            return int(rng.choice(np.arange(len(values))))
+        if not math.isnan(sum(values)):  # (a NaN value: numpy's reading below, no ties, an error)
+            best = max(values)
+            ties = [i for i, v in enumerate(values) if v == best]
+            return ties[0] if len(ties) == 1 else int(rng.choice(np.array(ties)))
+        q = np.asarray(values, dtype=float)
         ties = np.flatnonzero(q == q.max())
         return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+    q = np.asarray(q_values, dtype=float)
     mask = np.asarray(allowed, bool)
     if not mask.any():
         raise ValueError("no allowed action")

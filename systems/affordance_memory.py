@@ -28,7 +28,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.affordance import (GaussianAffordanceModel, MemoryState, memory_from_vector,
-                                     memory_layout, memory_to_vector)
+                                     memory_layout, memory_to_vector, model_into_vector, model_size)
 from dexter_drake.predicate import STATE_SIZE, Predicate, predicate_of
 from dexter_drake.sampled_world import ActionOutcome
 from dexter_drake.systems.sampled_world import MEMORY_OFFSET
@@ -79,6 +79,16 @@ class AffordanceMemory(LeafSystem):
         self._dim, self._config = model.dim, model.config
         self.layout = memory_layout(model.dim)
         d = model.dim
+        L = self.layout
+        self._model_end = model_size(d)
+        self._at = {b: L.offset(b) for b in ("outcome_id", "updated", "defined", "predicted_defined",
+                                             "predicted_change", "context_p_defined", "context_p")}
+        # The report's entries, read from the state vector at once (updated and change fixed after).
+        self._report_from = np.array([L.offset(b) for b in (
+            "outcome_id", "count", "updated", "change", "predicted_defined", "predicted_change",
+            "context_p_defined", "context_p")])
+        self._change_defined = L.offset("change_defined")
+        self._known: tuple[bytes, GaussianAffordanceModel] | None = None
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
             ActionOutcome(-1, -1, False, (), ())))
         self._quiescence = self.DeclareVectorInputPort("quiescence", BasicVector(STATE_SIZE))
@@ -116,25 +126,48 @@ class AffordanceMemory(LeafSystem):
     def _value(self, context, block: str) -> float:
         return self.layout.scalar(context.get_discrete_state(self._state).get_value(), block)
 
+    def _model(self, v: np.ndarray) -> GaussianAffordanceModel:
+        """The model held in state vector `v` (not to be changed: copy it first). Unpacked
+        once per distinct state: the last one is kept, keyed by its numbers' bytes."""
+        key = v[:self._model_end].tobytes()
+        known = self._known
+        if known is None or known[0] != key:
+            known = self._known = (key, memory_from_vector(v, self._dim, self._config).model)
+        return known[1]
+
     def _learn(self, context, discrete_state):
         outcome: ActionOutcome = self._outcome.Eval(context)
-        if outcome.request_id <= int(self._value(context, "outcome_id")):
+        v = context.get_discrete_state(self._state).get_value()
+        at = self._at
+        if outcome.request_id <= int(v[at["outcome_id"]]):
             return EventStatus.DidNothing()
-        old = self.memory(context)
-        new = MemoryState(old.model, outcome.request_id)
-        new.defined = bool(outcome.defined[self._action]) if len(outcome.defined) > self._action else True
+        model = self._model(v)
+        out = discrete_state.get_mutable_vector(self._state).get_mutable_value()  # holds v now
+        updated = False
         if outcome.action == self._action and outcome.success:
             f = np.asarray(outcome.features, float)
-            if f.shape == (new.model.dim,) and np.all(np.isfinite(f)):
-                new.model.update(f)
-                new.updated = True
+            if f.shape == (model.dim,) and np.all(np.isfinite(f)):
+                model = model.copy()
+                model.update(f)
+                updated = True
+                model_into_vector(out, model)
+                self._known = (out[:self._model_end].tobytes(), model)
+        out[at["outcome_id"]] = outcome.request_id
+        out[at["updated"]] = float(updated)
+        out[at["defined"]] = float(bool(outcome.defined[self._action])
+                                   if len(outcome.defined) > self._action else True)
+        predicted, p = math.nan, math.nan
         if len(outcome.context) > self._action:
-            perceived = outcome.context[self._action, :new.model.dim]
+            perceived = outcome.context[self._action, :model.dim]
             if self._surprise in (None, "change"):
-                new.predicted_change = new.model.predicted_change(perceived)
+                predicted = model.predicted_change(perceived)
             if self._surprise in (None, "likelihood"):
-                new.context_p = new.model.context_p_value(perceived)
-        discrete_state.set_value(self._state, memory_to_vector(new))
+                p = model.context_p_value(perceived)
+        for flag, block, value in (("predicted_defined", "predicted_change", predicted),
+                                   ("context_p_defined", "context_p", p)):
+            defined = math.isfinite(value)  # an undefined value is 0 with its flag 0
+            out[at[flag]] = float(defined)
+            out[at[block]] = value if defined else 0.0
         return EventStatus.Succeeded()
 
     def _calc_model(self, context, output):
@@ -164,9 +197,9 @@ class AffordanceMemory(LeafSystem):
 
     def _calc_report(self, context, output):
         v = context.get_discrete_state(self._state).get_value()
-        L = self.layout
-        updated = L.scalar(v, "updated") > 0.5 and L.scalar(v, "change_defined") > 0.5
-        output.SetFromVector([L.scalar(v, "outcome_id"), L.scalar(v, "count"), float(updated),
-                              L.scalar(v, "change") if updated else 0.0,
-                              L.scalar(v, "predicted_defined"), L.scalar(v, "predicted_change"),
-                              L.scalar(v, "context_p_defined"), L.scalar(v, "context_p")])
+        report = v[self._report_from]
+        updated = report[REPORT_UPDATED] > 0.5 and v[self._change_defined] > 0.5
+        report[REPORT_UPDATED] = float(updated)
+        if not updated:
+            report[REPORT_CHANGE] = 0.0
+        output.SetFromVector(report)
