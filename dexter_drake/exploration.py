@@ -35,8 +35,8 @@ from dexter_drake.predicate import (QUIESCENT, STATE_SIZE, TRANSIENT, UNDEFINED,
                                     QuiescenceConfig, initial_state, parse_state, predicate_of,
                                     quiescence_step, state_symbol)
 from dexter_drake.predicate import _BY_VALUE
-from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, predicate_state_keys,
-                                    qtable_blocks, unpack_qtable)
+from dexter_drake.qlearning import (QTable, epsilon_greedy, key_index, pack_qtable,
+                                    predicate_state_keys, qtable_blocks, unpack_qtable)
 from dexter_drake.scenario import Exploration
 from dexter_drake.state_layout import StateLayout
 
@@ -495,6 +495,32 @@ def program_to_vector(state: ExplorerState, config: ExplorerConfig) -> np.ndarra
     n = len(config.actions)
     v = layout.zeros()
     pack_qtable(layout, v, state.q, q_keys(config))
+    _small_blocks_into(layout, v, state)
+    return v
+
+
+def program_changes_into(vector: np.ndarray, before: ExplorerState, after: ExplorerState,
+                         config: ExplorerConfig) -> None:
+    """Turns `vector`, `before` in `program_layout(config)`, into `after` in place, where
+    `after = explore_step(before, ...)[0]`: the Q rows that step can write (the joint row of
+    `before.state_key`, or its factored components) and every block but the Q table, which is
+    all a step changes. The result equals `program_to_vector(after, config)`, bit for bit."""
+    layout = program_layout(config)
+    index = key_index(q_keys(config))
+    rows = ([before.state_key] if config.q_form == "joint"
+            else [f"{i}:{c}" for i, c in enumerate(before.state_key)])
+    q, present, width = layout.offset("q"), layout.offset("q_row"), len(config.action_names)
+    for key in rows:
+        row = after.q.values.get(key)
+        if row is not None:
+            i = index[key]
+            vector[q + i * width:q + (i + 1) * width] = row
+            vector[present + i] = 1.0
+    _small_blocks_into(layout, vector, after)
+
+
+def _small_blocks_into(layout: StateLayout, v: np.ndarray, state: ExplorerState) -> None:
+    """Writes every block of `program_layout` but the Q table."""
     layout.set(v, "detectors", state.detectors)
     layout.set(v, "reward_scale", state.reward_scale)
     layout.set(v, "model_normaliser", state.model_normaliser)
@@ -505,7 +531,6 @@ def program_to_vector(state: ExplorerState, config: ExplorerConfig) -> np.ndarra
     for block in ("executions", "first_quiescence_execution", "first_quiescence_step",
                   "last_quiescence_execution"):
         layout.set(v, block, getattr(state, block))
-    return v
 
 
 def program_from_vector(vector, config: ExplorerConfig,
@@ -538,16 +563,14 @@ def record_layout(n_models: int) -> StateLayout:
 
 def record_to_vector(record: StepRecord | None, n_models: int) -> np.ndarray:
     """`record` in `record_layout(n_models)` (all zeros for None)."""
-    layout = record_layout(n_models)
-    v = layout.zeros()
     if record is None:
-        return v
-    for block, value in (("has_record", 1.0), ("step", record.step), ("action", record.action),
-                         ("success", float(record.success)), ("reward", record.reward),
-                         ("change", record.change), ("predicates", record.predicates),
-                         ("next_action", record.next_action)):
-        layout.set(v, block, value)
-    return v
+        return record_layout(n_models).zeros()
+    change, predicates = np.asarray(record.change, float), np.asarray(record.predicates, float)
+    if change.shape != (n_models,) or predicates.shape != (n_models,):
+        raise ValueError(f"a record of {n_models} models has {change.shape} changes, {predicates.shape} predicates")
+    # record_layout's order: has_record, step, action, success, reward, change, predicates, next_action
+    return np.concatenate(([1.0, record.step, record.action, float(record.success), record.reward],
+                           change, predicates, [record.next_action]))
 
 
 def record_from_vector(vector, n_models: int) -> StepRecord | None:

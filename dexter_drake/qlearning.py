@@ -267,7 +267,7 @@ def pack_qtable(layout: StateLayout, vector: np.ndarray, table: QTable, keys: Se
     """Writes `table` into its blocks of `vector` (in place), row i holding state `keys[i]`;
     KeyError on a state that is not in `keys`."""
     layout.set(vector, f"{block}_initial", table.initial)
-    index = _key_index(tuple(keys))
+    index = key_index(tuple(keys))
     pack_rows(layout, vector, block, {index[key]: row for key, row in table.values.items()})
 
 
@@ -279,5 +279,6 @@ def unpack_qtable(layout: StateLayout, vector, actions: Sequence[str], keys: Seq
 
 
 @functools.lru_cache(maxsize=64)
-def _key_index(keys: tuple[str, ...]) -> dict[str, int]:
+def key_index(keys: tuple[str, ...]) -> dict[str, int]:
+    """Row index of each state key of a table laid out over `keys` (made once per key list)."""
     return {key: i for i, key in enumerate(keys)}

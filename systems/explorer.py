@@ -54,9 +54,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState, StepRecord,
-                                      explore_step, first_action, program_from_vector,
-                                      program_layout, program_to_vector, record_from_vector,
-                                      record_layout, record_to_vector)
+                                      explore_step, first_action, program_changes_into,
+                                      program_from_vector, program_layout, program_to_vector,
+                                      record_from_vector, record_layout, record_to_vector)
 from dexter_drake.predicate import STATE_SIZE
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import ActionOutcome
@@ -118,6 +118,11 @@ class ModelExplorer(LeafSystem):
             self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
+        self._at_step = self.program_layout.offset("step")
+        # The last program and step record unpacked, keyed by their vectors' bytes (a Context
+        # stays the whole truth: these only spare unpacking the same numbers again).
+        self._known_program: tuple[bytes, ExplorerState] | None = None
+        self._known_record: tuple[bytes, StepRecord | None] | None = None
         self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
         self._record = self.DeclareDiscreteState(record_to_vector(None, n))
         program, record = {self.discrete_state_ticket(self._program)}, \
@@ -163,9 +168,32 @@ class ModelExplorer(LeafSystem):
         errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
         return program_from_vector(self._vector(context, self._program), self._config, errors)
 
+    def _program_now(self, context) -> ExplorerState:
+        """`program(context)`, not to be changed: the last one unpacked or written is reused
+        while the state vector (and, with models, the error histories) are the same."""
+        v = self._vector(context, self._program)
+        key = v.tobytes()
+        known = self._known_program
+        if known is not None and known[0] == key and (
+                self._held is None
+                or context.get_abstract_state(self._held).get_value().errors is known[1].errors):
+            return known[1]
+        program = self.program(context)
+        self._known_program = (key, program)
+        return program
+
     def record(self, context) -> StepRecord | None:
-        """The last step held in `context` (None before the first)."""
-        return record_from_vector(self._vector(context, self._record), len(self._config.actions))
+        """The last step held in `context` (None before the first); read-only arrays (the
+        record is shared while the state vector holds the same numbers)."""
+        v = self._vector(context, self._record)
+        key = v.tobytes()
+        known = self._known_record
+        if known is None or known[0] != key:
+            rec = record_from_vector(v, len(self._config.actions))
+            if rec is not None:
+                rec.change.flags.writeable = False
+            known = self._known_record = (key, rec)
+        return known[1]
 
     @staticmethod
     def _vector(context, group) -> np.ndarray:
@@ -186,16 +214,14 @@ class ModelExplorer(LeafSystem):
 
     def _step(self, context, discrete_state, state):
         """One decision: writes the discrete state (and, with models, the model record in `state`)."""
-        L = self.program_layout
-        v = self._vector(context, self._program)
-        step = int(L.scalar(v, "step"))
+        step = int(self._vector(context, self._program)[self._at_step])
         outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id != step:
             return EventStatus.DidNothing()  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
-        program = self.program(context)
+        program = self._program_now(context)
         if self._agent is not None:  # evaluate the action the world ran (the agent's)
             program = dataclasses.replace(program, action=int(outcome.action))
         a = program.action
@@ -222,7 +248,9 @@ class ModelExplorer(LeafSystem):
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
                                    context_p=context_p, reward_fn=self._reward, **models_kw)
-        discrete_state.set_value(self._program, program_to_vector(new, self._config))
+        out = discrete_state.get_mutable_vector(self._program).get_mutable_value()  # holds `program`
+        program_changes_into(out, program, new, self._config)  # (but an agent's action: rewritten)
+        self._known_program = (out.tobytes(), new)
         discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
         if state is not None:
             state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
