@@ -132,11 +132,17 @@ def _fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
     n = count + 1
     delta = x - mean
     new_mean = mean + delta / n
-    new_scatter = scatter + np.outer(delta, x - new_mean)
+    new_scatter = scatter + delta[:, None] * (x - new_mean)  # = np.outer(delta, x - new_mean)
     new_scatter = 0.5 * (new_scatter + new_scatter.T)
-    if not (np.isfinite(new_mean).all() and np.isfinite(new_scatter).all()):
+    if not (_all_finite(new_mean) and _all_finite(new_scatter)):
         return None
     return n, new_mean, new_scatter
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """np.isfinite(a).all(), in one reduction when the sum is finite (a NaN or inf entry always
+    makes it non-finite; a finite sum's overflow falls back to the test)."""
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
 
 
 def _covariance(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: np.ndarray) -> np.ndarray:
@@ -149,6 +155,21 @@ def _covariance(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: n
     else:
         c = scatter / (n - 1)
     return 0.5 * (c + c.T)
+
+
+def _magnitude(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: np.ndarray) -> float:
+    """variance_magnitude(_covariance(...), config.magnitude). The trace of the "replace" sample
+    covariance S / (n - 1) is summed from S's diagonal (the symmetrised matrix has the same
+    diagonal, and the sum runs over the same numbers in the same order: the same bits)."""
+    if config.prior == "replace" and n >= 2 and config.magnitude in ("trace", "log_trace"):
+        with np.errstate(over="ignore", invalid="ignore"):
+            diagonal = np.diagonal(scatter) / (n - 1)
+            if _all_finite(diagonal + diagonal):  # 0.5 (c + c^T) keeps the diagonal, unless c + c overflows
+                t = float(diagonal.sum())
+                if config.magnitude == "trace":
+                    return t
+                return math.log(t) if t > 0.0 else math.log(np.finfo(float).tiny)
+    return variance_magnitude(_covariance(config, dim, n, m, scatter), config.magnitude)
 
 
 #: (config, dim, count, regulariser, mean bytes, scatter bytes) -> (C + regulariser I)^-1,
@@ -240,8 +261,10 @@ class GaussianAffordanceModel:
         Raises:
             ValueError: on a wrong size or a non-finite feature (NaN never enters).
         """
-        raw = np.asarray(features, dtype=float).reshape(-1)
-        if not np.isfinite(raw).all():
+        raw = features
+        if not (type(raw) is np.ndarray and raw.ndim == 1 and raw.dtype == np.float64):
+            raw = np.asarray(features, dtype=float).reshape(-1)
+        if not _all_finite(raw):
             raise ValueError(f"non-finite features {raw}")
         if raw.shape[0] != self.dim:
             raise ValueError(f"expected {self.dim} features, got {raw.shape[0]}")
@@ -251,7 +274,7 @@ class GaussianAffordanceModel:
             x = raw / _scale_array(self.config.feature_scale) if self.config.feature_scale else raw
             folded = _fold_in(self.count, self.data_mean, self.scatter, x)
         if folded is not None:
-            magnitude = variance_magnitude(_covariance(self.config, self.dim, *folded), self.config.magnitude)
+            magnitude = _magnitude(self.config, self.dim, *folded)
             if math.isfinite(magnitude) and math.isfinite(magnitude - self.magnitude):
                 self.change = magnitude - self.magnitude
                 self.count, self.data_mean, self.scatter = folded
@@ -289,7 +312,7 @@ class GaussianAffordanceModel:
         x = features
         if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64):
             x = np.asarray(features, dtype=float).reshape(-1)
-        if x.shape[0] != self.dim or self.count < 2 or not np.isfinite(x).all():
+        if self.count < 2 or x.shape[0] != self.dim or not _all_finite(x):
             return float("nan")
         c = self._surprise
         if (c is None or c[0] is not self.data_mean or c[1] is not self.scatter or c[2] != self.count
@@ -297,7 +320,7 @@ class GaussianAffordanceModel:
             c = self._surprise_factor(regulariser)
         inverse, scale, mean = c[4:]
         r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
-        return float(chdtrc(self.dim, float(r @ (inverse @ r))))
+        return float(chdtrc(self.dim, float(r.dot(inverse.dot(r)))))  # (the same products as r @ (inverse @ r))
 
     def _surprise_factor(self, regulariser: float) -> tuple:
         """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update

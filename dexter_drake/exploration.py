@@ -520,17 +520,23 @@ def program_changes_into(vector: np.ndarray, before: ExplorerState, after: Explo
 
 
 def _small_blocks_into(layout: StateLayout, v: np.ndarray, state: ExplorerState) -> None:
-    """Writes every block of `program_layout` but the Q table."""
-    layout.set(v, "detectors", state.detectors)
-    layout.set(v, "reward_scale", state.reward_scale)
-    layout.set(v, "model_normaliser", state.model_normaliser)
-    layout.set(v, "normaliser", state.normaliser)
-    layout.set(v, "step", state.step)
-    layout.set(v, "state_key", [float(p) for p in parse_state(state.state_key)])
-    layout.set(v, "action", state.action)
-    for block in ("executions", "first_quiescence_execution", "first_quiescence_step",
-                  "last_quiescence_execution"):
-        layout.set(v, block, getattr(state, block))
+    """Writes every block of `program_layout` but the Q table: the blocks after it, at once."""
+    values = {"detectors": state.detectors.reshape(-1), "normaliser": (state.normaliser,),
+              "step": (state.step,), "state_key": [float(p) for p in parse_state(state.state_key)],
+              "action": (state.action,), "executions": state.executions,
+              "first_quiescence_execution": state.first_quiescence_execution,
+              "first_quiescence_step": state.first_quiescence_step,
+              "last_quiescence_execution": state.last_quiescence_execution,
+              "reward_scale": (state.reward_scale,), "model_normaliser": state.model_normaliser}
+    tail = _tail_blocks(layout)
+    v[layout.offset(tail[0]):] = np.concatenate([np.asarray(values[b], float) for b in tail])
+
+
+@functools.lru_cache(maxsize=None)
+def _tail_blocks(layout: StateLayout) -> tuple[str, ...]:
+    """The blocks of a program layout after its Q table, in order (they run to its end)."""
+    names = [b for b, _ in layout.blocks]
+    return tuple(names[names.index("q") + 1:])
 
 
 def program_from_vector(vector, config: ExplorerConfig,

@@ -68,6 +68,7 @@ _SYMBOLS = {
 #: value -> predicate for the four exact values (the common case; anything else decodes slowly).
 _BY_VALUE = {float(p): p for p in Predicate}
 _SYMBOL_BY_VALUE = {v: _SYMBOLS[p] for v, p in _BY_VALUE.items()}
+_BY_SYMBOL = {s: p for p, s in _SYMBOLS.items()}
 
 
 def state_symbol(predicates: Sequence[Predicate | int | float]) -> str:
@@ -79,7 +80,10 @@ def state_symbol(predicates: Sequence[Predicate | int | float]) -> str:
 
 def parse_state(symbols: str) -> tuple[Predicate, ...]:
     """Inverse of `state_symbol`: "0-" -> (TRANSIENT, UNDEFINED)."""
-    return tuple(Predicate.from_symbol(s) for s in symbols)
+    try:
+        return tuple(_BY_SYMBOL[s] for s in symbols)
+    except KeyError:
+        return tuple(Predicate.from_symbol(s) for s in symbols)  # names the bad symbol
 
 
 @dataclasses.dataclass(frozen=True)
