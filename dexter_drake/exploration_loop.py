@@ -75,11 +75,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
               for i in range(n)]
     state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
     reward_fn = config.make_reward()
-    act = np.zeros(actions, np.int64)
-    suc = np.zeros(actions, bool)
-    rew = np.zeros(actions)
-    chg = np.zeros((actions, n))
-    pred = np.zeros((actions, n), np.int64)
+    act, suc, rew, chg, pred = [], [], [], [], []  # per step; arrays at the end
     own_max = np.zeros(n)
     owner = -1  # the model that set the shared normaliser (-1: none, or no shared normaliser)
     shared = config.normalisation in ("running_max", "running_max_data")
@@ -107,7 +103,11 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                                   defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
                                   model_count=count, predicted=predicted, context_p=context_p,
                                   reward_fn=reward_fn, **kw)
-        act[k], suc[k], rew[k], chg[k], pred[k] = rec.action, rec.success, rec.reward, rec.change, rec.predicates
+        act.append(rec.action)
+        suc.append(rec.success)
+        rew.append(rec.reward)
+        chg.append(rec.change)
+        pred.append(rec.predicates)
         if rec.success:
             r = abs(raw)
             if shared and state.normaliser > normaliser:
@@ -118,7 +118,9 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                 rel = r / abs(sigma_before) if sigma_before != 0 else math.inf
                 events.append((a, k, state.executions[a], count, r, rel, own,
                                float(0 <= owner != a and own > config.epsilon_m)))
-    return {"action": act, "success": suc, "reward": rew, "change": chg, "predicates": pred,
+    return {"action": np.array(act, np.int64), "success": np.array(suc, bool), "reward": np.array(rew, float),
+            "change": np.array(chg, float).reshape(actions, n),
+            "predicates": np.array(pred, np.int64).reshape(actions, n),
             "first_quiescence_execution": state.first_quiescence_execution.copy(),
             "first_quiescence_step": state.first_quiescence_step.copy(),
             "settled_quiescence_execution": np.where(

@@ -489,8 +489,9 @@ class SampledWorld:
         self._volume = [object_volume(scenario.objects[i]) for i in self._objects]
         self._camera = _camera_frame(calibration.camera)
         self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
-        self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
-        self._success_p: dict[tuple[int, int, int], tuple[float, ...]] = {}
+        # (seed, trial, step) -> (context, defined, features finite, success probability), the
+        # last few blocks' (`_context_block`).
+        self._steps: dict[tuple[int, int, int], tuple] = {}
         self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
         self._laws = {oi: _gaussian_ball_law(scenario.objects[oi], self._top) for oi in set(self._objects)}
         self._origins = [tuple(float(x) for x in o) for o in calibration.reach_origins]
@@ -571,11 +572,15 @@ class SampledWorld:
         Read-only and cached for the last few steps: an outcome asks for the
         context after its action, and the next outcome runs in that context.
         """
-        key = (int(seed), int(trial), int(step))
-        out = self._contexts.get(key)
+        return self._step(int(step), int(seed), int(trial))[0]
+
+    def _step(self, step: int, seed: int, trial: int) -> tuple:
+        """What a step's outcome reads, made with its block: (context, defined, per behaviour
+        its features finite, per behaviour its success probability)."""
+        out = self._steps.get((seed, trial, step))
         if out is None:
-            self._context_block(key[0], key[1], key[2] - key[2] % _CONTEXT_BLOCK)
-            out = self._contexts[key]
+            self._context_block(seed, trial, step - step % _CONTEXT_BLOCK)
+            out = self._steps[(seed, trial, step)]
         return out
 
     def _context_block(self, seed: int, trial: int, first: int) -> None:
@@ -590,8 +595,8 @@ class SampledWorld:
         steps = range(first, first + _CONTEXT_BLOCK)
         nb = len(self.behaviours)
         block = np.full((_CONTEXT_BLOCK, nb, 7), np.nan)
-        if len(self._contexts) >= 8 * _CONTEXT_BLOCK:
-            self._contexts.clear()
+        if len(self._steps) >= 8 * _CONTEXT_BLOCK:
+            self._steps.clear()
         present, positions = {}, {}
         for oi in sorted(set(self._objects)):
             obj = self.scenario.objects[oi]
@@ -618,13 +623,13 @@ class SampledWorld:
                 for j, k in enumerate(steps):
                     self._features_into(block[j, a], a, k, seed, trial)
         block.flags.writeable = False
-        if len(self._success_p) >= 8 * _CONTEXT_BLOCK:
-            self._success_p.clear()
+        finite = np.column_stack([np.isfinite(block[:, a, :dim]).all(axis=1)
+                                  for a, dim in enumerate(self._dims)]).tolist()
         for j, k in enumerate(steps):
-            self._contexts[(seed, trial, k)] = block[j]
-            self._success_p[(seed, trial, k)] = tuple(
-                self._success_at(a, k, positions[oi][j]) if present[oi][j] else 0.0
-                for a, oi in enumerate(self._objects))
+            self._steps[(seed, trial, k)] = (
+                block[j], tuple(present[oi][j] for oi in self._objects), tuple(finite[j]),
+                tuple(self._success_at(a, k, positions[oi][j]) if present[oi][j] else 0.0
+                      for a, oi in enumerate(self._objects)))
 
     def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
         """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
@@ -664,17 +669,14 @@ class SampledWorld:
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
-        step = int(request_id)
-        after = (self.defined(step + 1), self.context(step + 1, seed, trial))
-        if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
-            return ActionOutcome(step, action, False, (), *after)
-        f = self.context(step, seed, trial)[action, :self._dims[action]]
-        if not np.isfinite(f).all():
-            return ActionOutcome(step, action, False, (), *after)
-        self.context(step, seed, trial)  # made with its block's success probabilities
-        p = self._success_p[(int(seed), int(trial), step)][action]
-        success = bool(self._draws(seed, trial, step)[1][action] < p)
-        return ActionOutcome(step, action, success, tuple(f.tolist()), *after)
+        step, seed, trial = int(request_id), int(seed), int(trial)
+        now, _, finite, success_p = self._step(step, seed, trial)
+        context, defined, _, _ = self._step(step + 1, seed, trial)  # = defined(step + 1), context(step + 1)
+        if action == len(self.behaviours) or not finite[action]:  # NOOP, or no stimulus: nothing measured
+            return ActionOutcome(step, action, False, (), defined, context)
+        success = bool(self._draws(seed, trial, step)[1][action] < success_p[action])
+        return ActionOutcome(step, action, success, tuple(now[action, :self._dims[action]].tolist()),
+                             defined, context)
 
 
 # -- refitting from robot runs --------------------------------------------------
