@@ -142,7 +142,7 @@ def _fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
 def _all_finite(a: np.ndarray) -> bool:
     """np.isfinite(a).all(), in one reduction when the sum is finite (a NaN or inf entry always
     makes it non-finite; a finite sum's overflow falls back to the test)."""
-    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+    return math.isfinite(sum(a.ravel().tolist())) or bool(np.isfinite(a).all())
 
 
 def _covariance(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: np.ndarray) -> np.ndarray:
@@ -542,15 +542,14 @@ def memory_to_vector(memory: MemoryState) -> np.ndarray:
 def model_into_vector(v: np.ndarray, m: GaussianAffordanceModel) -> None:
     """Writes the model's blocks of `memory_layout(m.dim)` (count to scatter, the vector's
     first `model_size(m.dim)` entries) into `v` in place; the memory's own blocks stay."""
-    layout = memory_layout(m.dim)
-    layout.set(v, "count", m.count)
-    layout.set(v, "magnitude", m.magnitude)
-    _optional(layout, v, "change_defined", "change", m.change)
-    layout.set(v, "rejected_updates", m.rejected_updates)
-    layout.set(v, "data_mean", m.data_mean)
-    layout.set(v, "scatter", m.scatter)
+    defined = math.isfinite(m.change)  # an undefined change is 0 with its flag 0
+    # memory_layout's order: count, magnitude, change_defined, change, rejected_updates, data_mean, scatter
+    v[:model_size(m.dim)] = np.concatenate((
+        (m.count, m.magnitude, float(defined), m.change if defined else 0.0, m.rejected_updates),
+        m.data_mean, m.scatter.reshape(-1)))
 
 
+@functools.lru_cache(maxsize=None)
 def model_size(dim: int) -> int:
     """How many leading entries of `memory_layout(dim)` hold the model (count to scatter)."""
     return memory_layout(dim).slice("scatter").stop

@@ -521,22 +521,20 @@ def program_changes_into(vector: np.ndarray, before: ExplorerState, after: Explo
 
 def _small_blocks_into(layout: StateLayout, v: np.ndarray, state: ExplorerState) -> None:
     """Writes every block of `program_layout` but the Q table: the blocks after it, at once."""
-    values = {"detectors": state.detectors.reshape(-1), "normaliser": (state.normaliser,),
-              "step": (state.step,), "state_key": [float(p) for p in parse_state(state.state_key)],
-              "action": (state.action,), "executions": state.executions,
-              "first_quiescence_execution": state.first_quiescence_execution,
-              "first_quiescence_step": state.first_quiescence_step,
-              "last_quiescence_execution": state.last_quiescence_execution,
-              "reward_scale": (state.reward_scale,), "model_normaliser": state.model_normaliser}
-    tail = _tail_blocks(layout)
-    v[layout.offset(tail[0]):] = np.concatenate([np.asarray(values[b], float) for b in tail])
+    n = state.detectors.shape[0]
+    values = (state.detectors.reshape(-1).tolist() + [state.normaliser, state.step]
+              + [_PREDICATE_VALUE[s] for s in state.state_key] + [state.action]
+              + state.executions.tolist() + state.first_quiescence_execution.tolist()
+              + state.first_quiescence_step.tolist() + state.last_quiescence_execution.tolist()
+              + [state.reward_scale] + state.model_normaliser.tolist())
+    start = layout.offset("detectors")
+    if len(values) != layout.size - start or len(state.state_key) != n:
+        raise ValueError(f"{layout.name}: the state does not fit the layout")
+    v[start:] = values  # the order of _program_layout's blocks after the Q table
 
 
-@functools.lru_cache(maxsize=None)
-def _tail_blocks(layout: StateLayout) -> tuple[str, ...]:
-    """The blocks of a program layout after its Q table, in order (they run to its end)."""
-    names = [b for b, _ in layout.blocks]
-    return tuple(names[names.index("q") + 1:])
+#: A state key's symbol -> the predicate's value as a float (`parse_state`, as floats).
+_PREDICATE_VALUE = {p.symbol: float(p) for p in Predicate}
 
 
 def program_from_vector(vector, config: ExplorerConfig,

@@ -119,6 +119,7 @@ class ModelExplorer(LeafSystem):
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._at_step = self.program_layout.offset("step")
+        self._at_action = self.program_layout.offset("action")
         # The last program and step record unpacked, keyed by their vectors' bytes (a Context
         # stays the whole truth: these only spare unpacking the same numbers again).
         self._known_program: tuple[bytes, ExplorerState] | None = None
@@ -258,9 +259,8 @@ class ModelExplorer(LeafSystem):
 
     def _calc_action_request(self, context, output):
         v = self._vector(context, self._program)
-        action = self.program_layout.scalar(v, "action") if self._agent is None \
-            else self._agent_choice(context)
-        output.SetFromVector([self.program_layout.scalar(v, "step"), action])
+        action = float(v[self._at_action]) if self._agent is None else self._agent_choice(context)
+        output.SetFromVector([float(v[self._at_step]), action])
 
     def _agent_choice(self, context) -> int:
         """The agent's action (-1: none given, which no world runs)."""

@@ -12,7 +12,8 @@ the outcome of a request depends only on (seed, trial, request_id, action).
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
@@ -55,10 +56,10 @@ class SampledWorldSystem(LeafSystem):
                                                     update=self._answer)
 
     def _answer(self, context, state):
-        request = self._request.Eval(context)
-        if not np.all(np.isfinite(request)):
+        request_id, action = self._request.Eval(context).tolist()
+        if not (math.isfinite(request_id) and math.isfinite(action)):
             return EventStatus.DidNothing()
-        request_id, action = int(request[0]), int(request[1])
+        request_id, action = int(request_id), int(action)
         last = context.get_abstract_state(self._outcome_index).get_value()
         if request_id <= last.request_id or action < 0:
             return EventStatus.DidNothing()
