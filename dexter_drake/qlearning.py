@@ -66,24 +66,30 @@ def seed_words(entropy: np.ndarray) -> np.ndarray:
     """SeedSequence(row).generate_state(4, uint64) for each row of 32-bit words, (m, 4).
 
     numpy's algorithm (hashmix into a pool of 4 words, mix every pair, mix in
-    the remaining entropy, then draw the state) vectorised over rows.
+    the remaining entropy, then draw the state) vectorised over rows, in uint32
+    arrays: their products and differences wrap modulo 2^32 as the algorithm's do.
     """
-    ent = np.asarray(entropy, dtype=np.uint64)
+    ent = np.asarray(entropy, dtype=np.uint64).astype(np.uint32)
     m, length = ent.shape
     h = _INIT_A
 
     def hashmix(v):
         nonlocal h
-        v = v ^ np.uint64(h)
+        v = v ^ np.uint32(h)
         h = (h * _MULT_A) & _M32
-        v = (v * np.uint64(h)) & np.uint64(_M32)
-        return v ^ (v >> np.uint64(16))
+        v *= np.uint32(h)
+        v ^= v >> np.uint32(16)
+        return v
+
+    left, right, shift = np.uint32(_MIX_L), np.uint32(_MIX_R), np.uint32(16)
 
     def mix(x, y):
-        r = (np.uint64(_MIX_L) * x - np.uint64(_MIX_R) * y) & np.uint64(_M32)
-        return r ^ (r >> np.uint64(16))
+        r = left * x
+        r -= right * y
+        r ^= r >> shift
+        return r
 
-    zero = np.zeros(m, np.uint64)
+    zero = np.zeros(m, np.uint32)
     pool = [hashmix(ent[:, i] if i < length else zero) for i in range(_POOL)]
     for src in range(_POOL):
         for dst in range(_POOL):
@@ -95,10 +101,10 @@ def seed_words(entropy: np.ndarray) -> np.ndarray:
     hb = _INIT_B
     out = np.empty((m, 2 * _POOL), np.uint32)
     for i in range(2 * _POOL):
-        v = pool[i % _POOL] ^ np.uint64(hb)
+        v = pool[i % _POOL] ^ np.uint32(hb)
         hb = (hb * _MULT_B) & _M32
-        v = (v * np.uint64(hb)) & np.uint64(_M32)
-        out[:, i] = v ^ (v >> np.uint64(16))
+        v *= np.uint32(hb)
+        out[:, i] = v ^ (v >> shift)
     return out.view("<u8").astype(np.uint64)
 
 
