@@ -320,7 +320,7 @@ class GaussianAffordanceModel:
             c = self._surprise_factor(regulariser)
         inverse, scale, mean = c[4:]
         r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
-        return float(chdtrc(self.dim, float(r.dot(inverse.dot(r)))))  # (the same products as r @ (inverse @ r))
+        return float(chdtrc(float(self.dim), float(r.dot(inverse.dot(r)))))  # = r @ (inverse @ r): the same products
 
     def _surprise_factor(self, regulariser: float) -> tuple:
         """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update

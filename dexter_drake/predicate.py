@@ -74,8 +74,8 @@ _BY_SYMBOL = {s: p for p, s in _SYMBOLS.items()}
 def state_symbol(predicates: Sequence[Predicate | int | float]) -> str:
     """A predicate vector as the paper writes states, e.g. (0, -) -> "0-"."""
     # A Predicate, int or float hashes as its value, so the table needs no conversion.
-    return "".join(_SYMBOL_BY_VALUE.get(p) or Predicate.from_value(float(p)).symbol
-                   for p in predicates)
+    return "".join([_SYMBOL_BY_VALUE.get(p) or Predicate.from_value(float(p)).symbol
+                    for p in predicates])
 
 
 def parse_state(symbols: str) -> tuple[Predicate, ...]:

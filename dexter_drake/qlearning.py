@@ -32,12 +32,26 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     128 consecutive steps (the second) are computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
+    try:  # a block already made (its keys were checked then)
+        trial, step = keys[0], keys[1]
+        block = _BLOCKS[(seed, trial // _TRIALS, step // _BLOCK, keys[2:])]
+        return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
+    except (KeyError, IndexError, TypeError):
+        pass
     if len(keys) >= 2 and 0 <= seed <= _M32 and 0 <= min(keys) and max(keys) <= _M32:
         trial, step = int(keys[0]), int(keys[1])
         t, s = trial % _TRIALS, step % _BLOCK
-        block = _seed_block(int(seed), trial - t, step - s, tuple(map(int, keys[2:])))
+        tail = tuple(map(int, keys[2:]))
+        block = _seed_block(int(seed), trial - t, step - s, tail)
+        if len(_BLOCKS) >= 256:
+            _BLOCKS.clear()
+        _BLOCKS[(int(seed), trial // _TRIALS, step // _BLOCK, tail)] = block
         return np.random.Generator(np.random.PCG64(_Words(block[t, s])))
     return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+
+
+#: (seed, trial // _TRIALS, step // _BLOCK, tail) -> its `_seed_block`, the blocks in use.
+_BLOCKS: dict[tuple, np.ndarray] = {}
 
 
 _M32 = 0xFFFFFFFF
@@ -161,7 +175,11 @@ class QTable:
             bootstrap = 0.0
         else:
             following = self.values.get(next_state)
-            best = float(self.initial) if following is None else float(following.max())
+            if following is None:
+                best = float(self.initial)
+            else:
+                values = following.tolist()
+                best = max(values) if not math.isnan(sum(values)) else float(following.max())
             bootstrap = discount * best
         delta = reward + bootstrap - row[action]
         row[action] += learning_rate * delta
