@@ -494,7 +494,6 @@ class SampledWorld:
         self._steps: dict[tuple[int, int, int], tuple] = {}
         self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
         self._laws = {oi: _gaussian_ball_law(scenario.objects[oi], self._top) for oi in set(self._objects)}
-        self._origins = [tuple(float(x) for x in o) for o in calibration.reach_origins]
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -625,11 +624,11 @@ class SampledWorld:
         block.flags.writeable = False
         finite = np.column_stack([np.isfinite(block[:, a, :dim]).all(axis=1)
                                   for a, dim in enumerate(self._dims)]).tolist()
+        defined = list(zip(*(present[oi] for oi in self._objects)))
+        success = np.column_stack([self._block_success(a, first, present[oi], positions[oi])
+                                   for a, oi in enumerate(self._objects)]).tolist()
         for j, k in enumerate(steps):
-            self._steps[(seed, trial, k)] = (
-                block[j], tuple(present[oi][j] for oi in self._objects), tuple(finite[j]),
-                tuple(self._success_at(a, k, positions[oi][j]) if present[oi][j] else 0.0
-                      for a, oi in enumerate(self._objects)))
+            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), tuple(success[j]))
 
     def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
         """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
@@ -647,25 +646,36 @@ class SampledWorld:
             (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
             d0, d1 = rng_stream(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
             x, y = nx + d0, ny + d1  # = relocation_draw's p[:2] += draw
-            if x0 <= x <= x1 and y0 <= y <= y1:  # the first draw fits (relocated_position)
-                pos[j] = (x, y, nz)
+            attempt = 1
+            while not (x0 <= x <= x1 and y0 <= y <= y1):  # off the usable top: drawn again
+                if attempt == MAX_ATTEMPTS - 1:  # the law's last draw, then its clamp
+                    pos[j] = relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top,
+                                                attempt)[0]
+                    break
+                d0, d1 = rng_stream(seed, trial, k, RNG_REDRAW, oi, attempt).normal(0.0, sd, 2).tolist()
+                x, y = nx + d0, ny + d1
+                attempt += 1
             else:
-                pos[j] = relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top, 1)[0]
+                pos[j] = (x, y, nz)
         return pos
 
-    def _success_at(self, action: int, step: int, position: np.ndarray) -> float:
-        """`success_probability` of a present object at `position` (its position before `step`)."""
+    def _block_success(self, action: int, first: int, present: list[bool], positions: np.ndarray) -> np.ndarray:
+        """(_CONTEXT_BLOCK,): `success_probability` of `action` before steps first, first + 1, ...
+        for its object's `positions` there (0 where absent)."""
         schema, _ = self._parsed[action]
         obj = self.scenario.objects[self._objects[action]]
         b = self.calibration.behaviour(schema)
         if schema == "SEARCHTRACK":
-            return b.success_in_range
-        if obj.shape == "table":
-            return self.success_probability(action, step, 0, 0)  # the table's near edge: no draw
-        x, y, z = position.tolist()
-        reach = min(math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)
-                    for ox, oy, oz in self._origins) <= self.calibration.reach_radius
-        return b.success_in_range if reach else b.success_out_of_range
+            out = np.full(_CONTEXT_BLOCK, b.success_in_range)
+        elif obj.shape == "table":  # the table's near edge: no draw
+            out = np.array([self.success_probability(action, first + j, 0, 0) for j in range(_CONTEXT_BLOCK)])
+        else:
+            distance = np.min([np.sqrt(((positions - np.asarray(o, float)) ** 2).sum(axis=1))
+                               for o in self.calibration.reach_origins], axis=0)
+            out = np.where(distance <= self.calibration.reach_radius, b.success_in_range,
+                           b.success_out_of_range)
+        out[~np.asarray(present, bool)] = 0.0
+        return out
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
