@@ -505,11 +505,9 @@ def program_changes_into(vector: np.ndarray, before: ExplorerState, after: Explo
     `after = explore_step(before, ...)[0]`: the Q rows that step can write (the joint row of
     `before.state_key`, or its factored components) and every block but the Q table, which is
     all a step changes. The result equals `program_to_vector(after, config)`, bit for bit."""
-    layout = program_layout(config)
-    index = key_index(q_keys(config))
+    layout, index, q, present, width = _row_places(len(config.actions), config.q_form)
     rows = ([before.state_key] if config.q_form == "joint"
             else [f"{i}:{c}" for i, c in enumerate(before.state_key)])
-    q, present, width = layout.offset("q"), layout.offset("q_row"), len(config.action_names)
     for key in rows:
         row = after.q.values.get(key)
         if row is not None:
@@ -517,6 +515,13 @@ def program_changes_into(vector: np.ndarray, before: ExplorerState, after: Explo
             vector[q + i * width:q + (i + 1) * width] = row
             vector[present + i] = 1.0
     _small_blocks_into(layout, vector, after)
+
+
+@functools.lru_cache(maxsize=None)
+def _row_places(n: int, q_form: str) -> tuple[StateLayout, dict[str, int], int, int, int]:
+    """(layout, row index of each Q key, offset of the Q block, of its presence flags, row width)."""
+    layout = _program_layout(n, q_form)
+    return layout, key_index(_q_keys(n, q_form)), layout.offset("q"), layout.offset("q_row"), n + 1
 
 
 def _small_blocks_into(layout: StateLayout, v: np.ndarray, state: ExplorerState) -> None:
@@ -569,12 +574,12 @@ def record_to_vector(record: StepRecord | None, n_models: int) -> np.ndarray:
     """`record` in `record_layout(n_models)` (all zeros for None)."""
     if record is None:
         return record_layout(n_models).zeros()
-    change, predicates = np.asarray(record.change, float), np.asarray(record.predicates, float)
-    if change.shape != (n_models,) or predicates.shape != (n_models,):
-        raise ValueError(f"a record of {n_models} models has {change.shape} changes, {predicates.shape} predicates")
+    change, predicates = np.asarray(record.change, float).tolist(), list(record.predicates)
+    if len(change) != n_models or len(predicates) != n_models:
+        raise ValueError(f"a record of {n_models} models has {len(change)} changes, {len(predicates)} predicates")
     # record_layout's order: has_record, step, action, success, reward, change, predicates, next_action
-    return np.concatenate(([1.0, record.step, record.action, float(record.success), record.reward],
-                           change, predicates, [record.next_action]))
+    return np.array([1.0, record.step, record.action, float(record.success), record.reward]
+                    + change + predicates + [record.next_action], float)
 
 
 def record_from_vector(vector, n_models: int) -> StepRecord | None:

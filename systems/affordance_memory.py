@@ -137,12 +137,12 @@ class AffordanceMemory(LeafSystem):
 
     def _learn(self, context, discrete_state):
         outcome: ActionOutcome = self._outcome.Eval(context)
-        v = context.get_discrete_state(self._state).get_value()
+        v = context.get_discrete_state_vector().get_value()  # (its one group)
         at = self._at
         if outcome.request_id <= int(v[at["outcome_id"]]):
             return EventStatus.DidNothing()
         model = self._model(v)
-        out = discrete_state.get_mutable_vector(self._state).get_mutable_value()  # holds v now
+        out = discrete_state.get_mutable_value(self._state)  # holds v now
         updated = False
         if outcome.action == self._action and outcome.success:
             f = np.asarray(outcome.features, float)

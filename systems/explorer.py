@@ -120,10 +120,9 @@ class ModelExplorer(LeafSystem):
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._at_step = self.program_layout.offset("step")
         self._at_action = self.program_layout.offset("action")
-        # The last program and step record unpacked, keyed by their vectors' bytes (a Context
-        # stays the whole truth: these only spare unpacking the same numbers again).
+        # The last program unpacked or written, keyed by its vector's bytes (a Context stays
+        # the whole truth: this only spares unpacking the same numbers again).
         self._known_program: tuple[bytes, ExplorerState] | None = None
-        self._known_record: tuple[bytes, StepRecord | None] | None = None
         self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
         self._record = self.DeclareDiscreteState(record_to_vector(None, n))
         program, record = {self.discrete_state_ticket(self._program)}, \
@@ -142,8 +141,9 @@ class ModelExplorer(LeafSystem):
             self.DeclareVectorOutputPort(f"quiescence_{i}", STATE_SIZE,
                                          lambda context, output, i=i: self._calc_quiescence(
                                              context, output, i), prerequisites_of_calc=program)
-        self.DeclareAbstractOutputPort("step_record", lambda: AbstractValue.Make(None),
-                                       self._calc_step_record, prerequisites_of_calc=record)
+        self._step_record = self.DeclareAbstractOutputPort(
+            "step_record", lambda: AbstractValue.Make(None), self._calc_step_record,
+            prerequisites_of_calc=record)
         self.DeclareStateOutputPort("program_state", self._program)
         self.DeclareStateOutputPort("step_state", self._record)
         if self._models:
@@ -184,17 +184,9 @@ class ModelExplorer(LeafSystem):
         return program
 
     def record(self, context) -> StepRecord | None:
-        """The last step held in `context` (None before the first); read-only arrays (the
-        record is shared while the state vector holds the same numbers)."""
-        v = self._vector(context, self._record)
-        key = v.tobytes()
-        known = self._known_record
-        if known is None or known[0] != key:
-            rec = record_from_vector(v, len(self._config.actions))
-            if rec is not None:
-                rec.change.flags.writeable = False
-            known = self._known_record = (key, rec)
-        return known[1]
+        """The last step held in `context` (None before the first): the `step_record` output,
+        which Drake's cache keeps until the step state changes (so its arrays are read-only)."""
+        return self._step_record.Eval(context)
 
     @staticmethod
     def _vector(context, group) -> np.ndarray:
@@ -249,10 +241,10 @@ class ModelExplorer(LeafSystem):
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
                                    context_p=context_p, reward_fn=self._reward, **models_kw)
-        out = discrete_state.get_mutable_vector(self._program).get_mutable_value()  # holds `program`
+        out = discrete_state.get_mutable_value(self._program)  # holds `program`
         program_changes_into(out, program, new, self._config)  # (but an agent's action: rewritten)
         self._known_program = (out.tobytes(), new)
-        discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
+        discrete_state.get_mutable_value(self._record)[:] = record_to_vector(record, len(reports))
         if state is not None:
             state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
         return EventStatus.Succeeded()
@@ -291,7 +283,10 @@ class ModelExplorer(LeafSystem):
                                                      "detectors")[i])
 
     def _calc_step_record(self, context, output):
-        output.set_value(self.record(context))
+        rec = record_from_vector(self._vector(context, self._record), len(self._config.actions))
+        if rec is not None:
+            rec.change.flags.writeable = False
+        output.set_value(rec)
 
 
 class _ModelRecord:
