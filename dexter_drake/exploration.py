@@ -584,12 +584,12 @@ def record_to_vector(record: StepRecord | None, n_models: int) -> np.ndarray:
 
 def record_from_vector(vector, n_models: int) -> StepRecord | None:
     """Inverse of `record_to_vector`."""
-    layout = record_layout(n_models)
-    v = layout.check(vector)
-    if layout.scalar(v, "has_record") < 0.5:
+    values = record_layout(n_models).check(vector).tolist()
+    if values[0] < 0.5:
         return None
-    return StepRecord(step=int(layout.scalar(v, "step")), action=int(layout.scalar(v, "action")),
-                      success=layout.scalar(v, "success") > 0.5, reward=layout.scalar(v, "reward"),
-                      change=np.array(layout.get(v, "change")),
-                      predicates=tuple(int(p) for p in layout.get(v, "predicates")),
-                      next_action=int(layout.scalar(v, "next_action")))
+    # record_layout's order: has_record, step, action, success, reward, change, predicates, next_action
+    n = n_models
+    return StepRecord(step=int(values[1]), action=int(values[2]), success=values[3] > 0.5,
+                      reward=values[4], change=np.array(values[5:5 + n]),
+                      predicates=tuple(int(p) for p in values[5 + n:5 + 2 * n]),
+                      next_action=int(values[5 + 2 * n]))

@@ -217,24 +217,31 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
     if allowed is None:  # every action allowed: the same draws, in Python floats
         values = q_values.tolist() if isinstance(q_values, np.ndarray) else [float(v) for v in q_values]
         if rng.random() < epsilon:
-            return int(rng.choice(np.arange(len(values))))
+            return uniform_pick(rng, range(len(values)))
         if not math.isnan(sum(values)):  # (a NaN value: numpy's reading below, no ties, an error)
             best = max(values)
             ties = [i for i, v in enumerate(values) if v == best]
-            return ties[0] if len(ties) == 1 else int(rng.choice(np.array(ties)))
+            return ties[0] if len(ties) == 1 else uniform_pick(rng, ties)
         q = np.asarray(values, dtype=float)
         ties = np.flatnonzero(q == q.max())
-        return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+        return int(ties[0] if len(ties) == 1 else uniform_pick(rng, ties))
     q = np.asarray(q_values, dtype=float)
     mask = np.asarray(allowed, bool)
     if not mask.any():
         raise ValueError("no allowed action")
     candidates = np.flatnonzero(mask)
     if rng.random() < epsilon:
-        return int(rng.choice(candidates))
+        return int(uniform_pick(rng, candidates))
     best = q[candidates].max()
     ties = candidates[q[candidates] == best]
-    return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+    return int(ties[0] if len(ties) == 1 else uniform_pick(rng, ties))
+
+
+def uniform_pick(rng: np.random.Generator, options: Sequence):
+    """`rng.choice(options)` for a sequence, the same draw bit for bit (an unweighted choice
+    with replacement is `options[rng.integers(0, len(options))]`; tested) without
+    `Generator.choice`'s argument handling, which costs ten integer draws. Empty: ValueError."""
+    return options[int(rng.integers(0, len(options)))]
 
 
 # ---------------------------------------------------------------------------

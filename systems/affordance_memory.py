@@ -196,7 +196,7 @@ class AffordanceMemory(LeafSystem):
         output.SetAtIndex(0, float(p))
 
     def _calc_report(self, context, output):
-        v = context.get_discrete_state(self._state).get_value()
+        v = context.get_discrete_state_vector().get_value()
         report = v[self._report_from]
         updated = report[REPORT_UPDATED] > 0.5 and v[self._change_defined] > 0.5
         report[REPORT_UPDATED] = float(updated)

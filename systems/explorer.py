@@ -119,7 +119,7 @@ class ModelExplorer(LeafSystem):
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._at_step = self.program_layout.offset("step")
-        self._at_action = self.program_layout.offset("action")
+        self._request_from = np.array([self._at_step, self.program_layout.offset("action")])
         # The last program unpacked or written, keyed by its vector's bytes (a Context stays
         # the whole truth: this only spares unpacking the same numbers again).
         self._known_program: tuple[bytes, ExplorerState] | None = None
@@ -251,8 +251,10 @@ class ModelExplorer(LeafSystem):
 
     def _calc_action_request(self, context, output):
         v = self._vector(context, self._program)
-        action = float(v[self._at_action]) if self._agent is None else self._agent_choice(context)
-        output.SetFromVector([float(v[self._at_step]), action])
+        if self._agent is None:
+            output.SetFromVector(v[self._request_from])  # [step, action]
+        else:
+            output.SetFromVector([float(v[self._at_step]), self._agent_choice(context)])
 
     def _agent_choice(self, context) -> int:
         """The agent's action (-1: none given, which no world runs)."""

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dexter_drake.qlearning import QTable, epsilon_greedy, rng_stream
+from dexter_drake.qlearning import QTable, epsilon_greedy, rng_stream, uniform_pick
 
 
 def test_two_state_backup_by_hand():
@@ -59,3 +59,15 @@ def test_rng_stream_is_numpys_seed_sequence_bit_for_bit():
         np.testing.assert_array_equal(rng_stream(*k).random(4), want, err_msg=str(k))
     # Steps in different cache blocks and the same block give independent streams.
     assert rng_stream(0, 1, 63, 5).random() != rng_stream(0, 1, 64, 5).random()
+
+
+def test_uniform_pick_is_generator_choice_bit_for_bit():
+    """epsilon_greedy's ties and exploration draw as Generator.choice does, and leave the stream
+    where choice leaves it."""
+    for seed in range(300):
+        for options in ([5], [0, 3], [2, 1, 0], list(range(7)), np.array([4, 9, 1, 6])):
+            a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+            assert uniform_pick(a, options) == b.choice(options)
+            assert a.random() == b.random()
+    with pytest.raises(ValueError):
+        uniform_pick(np.random.default_rng(0), [])
