@@ -427,8 +427,10 @@ def visible_area(obj: SceneObject, cam: CameraCalibration, point: np.ndarray, de
 
 
 def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
-    p = np.asarray(point, float)
-    return min(float(np.linalg.norm(p - np.asarray(o, float))) for o in cal.reach_origins) <= cal.reach_radius
+    """Whether `point` lies within `reach_radius` of a shoulder (Euclidean distance, m)."""
+    x, y, z = (float(v) for v in point)
+    return min(math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)
+               for ox, oy, oz in cal.reach_origins) <= cal.reach_radius
 
 
 @dataclasses.dataclass(frozen=True)
@@ -625,10 +627,10 @@ class SampledWorld:
         finite = np.column_stack([np.isfinite(block[:, a, :dim]).all(axis=1)
                                   for a, dim in enumerate(self._dims)]).tolist()
         defined = list(zip(*(present[oi] for oi in self._objects)))
-        success = np.column_stack([self._block_success(a, first, present[oi], positions[oi])
-                                   for a, oi in enumerate(self._objects)]).tolist()
+        success = list(zip(*(self._block_success(a, first, present[oi], positions[oi])
+                             for a, oi in enumerate(self._objects))))
         for j, k in enumerate(steps):
-            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), tuple(success[j]))
+            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), success[j])
 
     def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
         """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
@@ -659,23 +661,20 @@ class SampledWorld:
                 pos[j] = (x, y, nz)
         return pos
 
-    def _block_success(self, action: int, first: int, present: list[bool], positions: np.ndarray) -> np.ndarray:
-        """(_CONTEXT_BLOCK,): `success_probability` of `action` before steps first, first + 1, ...
-        for its object's `positions` there (0 where absent)."""
+    def _block_success(self, action: int, first: int, present: list[bool], positions: np.ndarray) -> list[float]:
+        """`success_probability` of `action` before steps first, first + 1, ... for its
+        object's `positions` there (0 where absent)."""
         schema, _ = self._parsed[action]
         obj = self.scenario.objects[self._objects[action]]
         b = self.calibration.behaviour(schema)
         if schema == "SEARCHTRACK":
-            out = np.full(_CONTEXT_BLOCK, b.success_in_range)
+            out = [b.success_in_range] * _CONTEXT_BLOCK
         elif obj.shape == "table":  # the table's near edge: no draw
-            out = np.array([self.success_probability(action, first + j, 0, 0) for j in range(_CONTEXT_BLOCK)])
+            out = [self.success_probability(action, first + j, 0, 0) for j in range(_CONTEXT_BLOCK)]
         else:
-            distance = np.min([np.sqrt(((positions - np.asarray(o, float)) ** 2).sum(axis=1))
-                               for o in self.calibration.reach_origins], axis=0)
-            out = np.where(distance <= self.calibration.reach_radius, b.success_in_range,
-                           b.success_out_of_range)
-        out[~np.asarray(present, bool)] = 0.0
-        return out
+            out = [b.success_in_range if in_reach(self.calibration, p) else b.success_out_of_range
+                   for p in positions.tolist()]
+        return [p if here else 0.0 for p, here in zip(out, present)]
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
