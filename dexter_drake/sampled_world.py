@@ -428,7 +428,7 @@ def visible_area(obj: SceneObject, cam: CameraCalibration, point: np.ndarray, de
 
 def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
     """Whether `point` lies within `reach_radius` of a shoulder (Euclidean distance, m)."""
-    x, y, z = (float(v) for v in point)
+    x, y, z = map(float, point)
     return min(math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)
                for ox, oy, oz in cal.reach_origins) <= cal.reach_radius
 

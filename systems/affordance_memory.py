@@ -81,8 +81,10 @@ class AffordanceMemory(LeafSystem):
         d = model.dim
         L = self.layout
         self._model_end = model_size(d)
-        self._at = {b: L.offset(b) for b in ("outcome_id", "updated", "defined", "predicted_defined",
-                                             "predicted_change", "context_p_defined", "context_p")}
+        self._at_outcome = L.offset("outcome_id")
+        if [b for b, _ in L.blocks][-7:] != ["outcome_id", "updated", "defined", "predicted_defined",
+                                             "predicted_change", "context_p_defined", "context_p"]:
+            raise AssertionError("memory_layout: what the memory saw is no longer its last seven blocks")
         # The report's entries, read from the state vector at once (updated and change fixed after).
         self._report_from = np.array([L.offset(b) for b in (
             "outcome_id", "count", "updated", "change", "predicted_defined", "predicted_change",
@@ -138,8 +140,7 @@ class AffordanceMemory(LeafSystem):
     def _learn(self, context, discrete_state):
         outcome: ActionOutcome = self._outcome.Eval(context)
         v = context.get_discrete_state_vector().get_value()  # (its one group)
-        at = self._at
-        if outcome.request_id <= int(v[at["outcome_id"]]):
+        if outcome.request_id <= int(v[self._at_outcome]):
             return EventStatus.DidNothing()
         model = self._model(v)
         out = discrete_state.get_mutable_value(self._state)  # holds v now
@@ -152,10 +153,7 @@ class AffordanceMemory(LeafSystem):
                 updated = True
                 model_into_vector(out, model)
                 self._known = (out[:self._model_end].tobytes(), model)
-        out[at["outcome_id"]] = outcome.request_id
-        out[at["updated"]] = float(updated)
-        out[at["defined"]] = float(bool(outcome.defined[self._action])
-                                   if len(outcome.defined) > self._action else True)
+        defined = bool(outcome.defined[self._action]) if len(outcome.defined) > self._action else True
         predicted, p = math.nan, math.nan
         if len(outcome.context) > self._action:
             perceived = outcome.context[self._action, :model.dim]
@@ -163,11 +161,12 @@ class AffordanceMemory(LeafSystem):
                 predicted = model.predicted_change(perceived)
             if self._surprise in (None, "likelihood"):
                 p = model.context_p_value(perceived)
-        for flag, block, value in (("predicted_defined", "predicted_change", predicted),
-                                   ("context_p_defined", "context_p", p)):
-            defined = math.isfinite(value)  # an undefined value is 0 with its flag 0
-            out[at[flag]] = float(defined)
-            out[at[block]] = value if defined else 0.0
+        # What the memory saw, the blocks after the model in memory_layout's order (an undefined
+        # value is 0 with its flag 0): outcome_id, updated, defined, predicted_defined,
+        # predicted_change, context_p_defined, context_p.
+        has_predicted, has_p = math.isfinite(predicted), math.isfinite(p)
+        out[self._model_end:] = (outcome.request_id, float(updated), float(defined), float(has_predicted),
+                                 predicted if has_predicted else 0.0, float(has_p), p if has_p else 0.0)
         return EventStatus.Succeeded()
 
     def _calc_model(self, context, output):
