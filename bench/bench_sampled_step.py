@@ -11,6 +11,9 @@ the number of processes per core; it also inflates CPU time (cache and frequency
 so compare rows of one run and quote the ratios.
 
     BENCH_BASELINE_TREE=/tmp/base python -m bench.run --only sampled_step [--quick]
+
+A baseline tree without git metadata (`git archive <commit> | tar -x -C /tmp/base`) is named
+by `BENCH_BASELINE_COMMIT`; the rows "this tree" and "baseline tree" record both commits.
 """
 
 from __future__ import annotations
@@ -69,6 +72,12 @@ def _measure(tree: str, trials: int) -> dict[str, float]:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _commit(tree: str) -> str:
+    """The tree's git commit (short), or "unknown" outside a git checkout."""
+    done = subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return done.stdout.strip() if done.returncode == 0 else "unknown"
+
+
 def run(quick: bool) -> list[dict]:
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     base_tree = os.environ.get("BENCH_BASELINE_TREE")
@@ -97,4 +106,8 @@ def run(quick: bool) -> list[dict]:
     rows.append({"name": "load average (1 min) at the end", "value": load, "unit": "",
                  "baseline": None, "ratio": None, "target": None})
     rows.append({"name": "wall time of the measurement", "value": time.perf_counter() - start, "unit": "s"})
+    rows.append({"name": "this tree", "value": _commit(here), "unit": "commit"})
+    if base_tree:
+        rows.append({"name": "baseline tree", "value": os.environ.get("BENCH_BASELINE_COMMIT") or _commit(base_tree),
+                     "unit": "commit"})
     return rows
