@@ -72,6 +72,74 @@ def _measure(tree: str, trials: int) -> dict[str, float]:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _empty_diagram_per_action(trials: int) -> float:
+    """CPU seconds per action of a Diagram shaped like the sampled exploration's (a world
+    answering at offset 0 into abstract state, three memories at 0.25 and an explorer at 0.5
+    with discrete state of the same sizes, the same ports and a monitor) whose events do
+    nothing but read their inputs: Drake's own cost of the event structure."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
+
+    class World(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.request = self.DeclareVectorInputPort("request", BasicVector(2))
+            self.answer = self.DeclareAbstractState(AbstractValue.Make(0))
+            self.DeclareStateOutputPort("outcome", self.answer)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(1.0, 0.0, self.update)
+
+        def update(self, context, state):
+            state.get_mutable_abstract_state(self.answer).set_value(int(self.request.Eval(context)[0]) + 1)
+            return EventStatus.Succeeded()
+
+    class Memory(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.outcome = self.DeclareAbstractInputPort("outcome", AbstractValue.Make(0))
+            self.x = self.DeclareDiscreteState(70)
+            self.DeclareVectorOutputPort("report", 8, lambda c, o: o.SetFromVector(
+                c.get_discrete_state_vector().get_value()[:8]), prerequisites_of_calc={self.xd_ticket()})
+            self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.25, self.update)
+
+        def update(self, context, discrete_state):
+            discrete_state.get_mutable_value(self.x)[0] = self.outcome.Eval(context)
+            return EventStatus.Succeeded()
+
+    class Explorer(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.outcome = self.DeclareAbstractInputPort("outcome", AbstractValue.Make(0))
+            self.reports = [self.DeclareVectorInputPort(f"report_{i}", BasicVector(8)) for i in range(3)]
+            self.x = self.DeclareDiscreteState(338)
+            self.DeclareVectorOutputPort("request", 2, lambda c, o: o.SetFromVector(
+                c.get_discrete_state_vector().get_value()[:2]), prerequisites_of_calc={self.xd_ticket()})
+            self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.5, self.update)
+
+        def update(self, context, discrete_state):
+            for port in self.reports:
+                port.Eval(context)
+            discrete_state.get_mutable_value(self.x)[0] = self.outcome.Eval(context)
+            return EventStatus.Succeeded()
+
+    builder = DiagramBuilder()
+    world, explorer = builder.AddSystem(World()), builder.AddSystem(Explorer())
+    for i in range(3):
+        memory = builder.AddSystem(Memory())
+        builder.Connect(world.get_output_port(), memory.get_input_port())
+        builder.Connect(memory.get_output_port(), explorer.reports[i])
+    builder.Connect(world.get_output_port(), explorer.outcome)
+    builder.Connect(explorer.get_output_port(), world.request)
+    diagram = builder.Build()
+    start = time.process_time()
+    for _ in range(trials):
+        simulator = Simulator(diagram)
+        simulator.set_monitor(lambda context: None)
+        simulator.Initialize()
+        simulator.AdvanceTo(ACTIONS - 0.375)
+    return (time.process_time() - start) / (trials * ACTIONS)
+
+
 def _commit(tree: str) -> str:
     """The tree's git commit (short), or "unknown" outside a git checkout."""
     done = subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
@@ -99,6 +167,8 @@ def run(quick: bool) -> list[dict]:
         if base_tree:
             row.update(baseline=base[k] * 1e6, ratio=now[k] / base[k])
         rows.append(row)
+    rows.append({"name": "a Diagram of the same shape whose events do nothing, CPU per action",
+                 "value": _empty_diagram_per_action(trials) * 1e6, "unit": "us"})
     try:
         load = os.getloadavg()[0]
     except OSError:
