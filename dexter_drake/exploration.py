@@ -32,10 +32,12 @@ import numpy as np
 
 from dexter_drake.change_noise import effective_dimension, log_trace_change_spread
 from dexter_drake.intrinsic_reward import IntrinsicReward, RewardInput, make_reward, prediction_error
-from dexter_drake.predicate import (STATE_SIZE, Predicate, QuiescenceConfig, initial_state,
-                                    parse_state, predicate_of, quiescence_step, state_symbol)
-from dexter_drake.qlearning import (QTable, epsilon_greedy, pack_qtable, predicate_state_keys,
-                                    qtable_blocks, unpack_qtable)
+from dexter_drake.predicate import (QUIESCENT, STATE_SIZE, TRANSIENT, UNDEFINED, Predicate,
+                                    QuiescenceConfig, initial_state, parse_state, predicate_of,
+                                    quiescence_step, state_symbol)
+from dexter_drake.predicate import _BY_VALUE
+from dexter_drake.qlearning import (QTable, epsilon_greedy, key_index, pack_qtable,
+                                    predicate_state_keys, qtable_blocks, unpack_qtable)
 from dexter_drake.scenario import Exploration
 from dexter_drake.state_layout import StateLayout
 
@@ -288,10 +290,12 @@ class StepRecord:
 
 def _predicates(detectors: np.ndarray, defined: Sequence[bool] | None) -> list[Predicate]:
     out = []
-    for i in range(detectors.shape[0]):
-        p = predicate_of(detectors[i])
+    for i, value in enumerate(detectors[:, _P_INDEX].tolist()):  # = predicate_of(detectors[i])
+        p = _BY_VALUE.get(value)
+        if p is None:
+            p = Predicate.from_value(value)
         if defined is not None and not defined[i]:
-            p = Predicate.UNDEFINED
+            p = UNDEFINED
         out.append(p)
     return out
 
@@ -418,17 +422,17 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         changes[a] = change
         if model_count < config.min_samples:
             new.detectors[a] = initial_state()
-            new.detectors[a][_P_INDEX] = Predicate.TRANSIENT
+            new.detectors[a][_P_INDEX] = TRANSIENT
         else:
             rate = raw if config.quiescence_on == "raw" else change
             detector = (config.quiescence() if config.quiescence_test == "threshold" else
                         config.quiescence_at(model_count, None if after is None else after.covariance()))
             new.detectors[a] = quiescence_step(new.detectors[a], 0.0, 1.0, detector, rate=rate)
-        now_quiet = predicate_of(new.detectors[a]) == Predicate.QUIESCENT
+        now_quiet = predicate_of(new.detectors[a]) == QUIESCENT
         if now_quiet and new.first_quiescence_execution[a] < 0:
             new.first_quiescence_execution[a] = new.executions[a]
             new.first_quiescence_step[a] = state.step
-        if now_quiet and predicate_of(state.detectors[a]) != Predicate.QUIESCENT:
+        if now_quiet and predicate_of(state.detectors[a]) != QUIESCENT:
             new.last_quiescence_execution[a] = new.executions[a]
     error = math.nan  # a prediction from data: the model before had at least one sample
     if updated and features is not None and before is not None and before.count >= 1:
@@ -461,18 +465,18 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
         raise ValueError(f"intrinsic reward {reward_fn.name} gave {reward}")
     preds = _predicates(new.detectors, defined)
     for i, p in enumerate(preds):
-        if p != Predicate.QUIESCENT:
+        if p != QUIESCENT:
             continue
         scale = (1.0 if config.normalisation == "none" or config.quiescence_on == "raw" else
                  new.model_normaliser[i] if config.normalisation == "per_model" else new.normaliser)
         if config.surprise == "change" and predicted is not None and scale > 0.0:
             c = float(predicted[i])
             if math.isfinite(c) and abs(c) / scale > config.epsilon_m:
-                preds[i] = Predicate.TRANSIENT
+                preds[i] = TRANSIENT
         elif config.surprise == "likelihood" and context_p is not None:
             q = float(context_p[i])
             if math.isfinite(q) and q < config.surprise_alpha:
-                preds[i] = Predicate.TRANSIENT
+                preds[i] = TRANSIENT
     new.state_key = state_symbol(preds)
     if config.q_form == "factored":
         _factored_update(new.q, state.state_key, a, reward, new.state_key, config)
@@ -537,17 +541,51 @@ def program_to_vector(state: ExplorerState, config: ExplorerConfig) -> np.ndarra
     n = len(config.actions)
     v = layout.zeros()
     pack_qtable(layout, v, state.q, q_keys(config))
-    layout.set(v, "detectors", state.detectors)
-    layout.set(v, "reward_scale", state.reward_scale)
-    layout.set(v, "model_normaliser", state.model_normaliser)
-    layout.set(v, "normaliser", state.normaliser)
-    layout.set(v, "step", state.step)
-    layout.set(v, "state_key", [float(p) for p in parse_state(state.state_key)])
-    layout.set(v, "action", state.action)
-    for block in ("executions", "first_quiescence_execution", "first_quiescence_step",
-                  "last_quiescence_execution"):
-        layout.set(v, block, getattr(state, block))
+    _small_blocks_into(layout, v, state)
     return v
+
+
+def program_changes_into(vector: np.ndarray, before: ExplorerState, after: ExplorerState,
+                         config: ExplorerConfig) -> None:
+    """Turns `vector`, `before` in `program_layout(config)`, into `after` in place, where
+    `after = explore_step(before, ...)[0]`: the Q rows that step can write (the joint row of
+    `before.state_key`, or its factored components) and every block but the Q table, which is
+    all a step changes. The result equals `program_to_vector(after, config)`, bit for bit."""
+    layout, index, q, present, width = _row_places(len(config.actions), config.q_form)
+    rows = ([before.state_key] if config.q_form == "joint"
+            else [f"{i}:{c}" for i, c in enumerate(before.state_key)])
+    for key in rows:
+        row = after.q.values.get(key)
+        if row is not None:
+            i = index[key]
+            vector[q + i * width:q + (i + 1) * width] = row
+            vector[present + i] = 1.0
+    _small_blocks_into(layout, vector, after)
+
+
+@functools.lru_cache(maxsize=None)
+def _row_places(n: int, q_form: str) -> tuple[StateLayout, dict[str, int], int, int, int]:
+    """(layout, row index of each Q key, offset of the Q block, of its presence flags, row width)."""
+    layout = _program_layout(n, q_form)
+    return layout, key_index(_q_keys(n, q_form)), layout.offset("q"), layout.offset("q_row"), n + 1
+
+
+def _small_blocks_into(layout: StateLayout, v: np.ndarray, state: ExplorerState) -> None:
+    """Writes every block of `program_layout` but the Q table: the blocks after it, at once."""
+    n = state.detectors.shape[0]
+    values = (state.detectors.reshape(-1).tolist() + [state.normaliser, state.step]
+              + [_PREDICATE_VALUE[s] for s in state.state_key] + [state.action]
+              + state.executions.tolist() + state.first_quiescence_execution.tolist()
+              + state.first_quiescence_step.tolist() + state.last_quiescence_execution.tolist()
+              + [state.reward_scale] + state.model_normaliser.tolist())
+    start = layout.offset("detectors")
+    if len(values) != layout.size - start or len(state.state_key) != n:
+        raise ValueError(f"{layout.name}: the state does not fit the layout")
+    v[start:] = values  # the order of _program_layout's blocks after the Q table
+
+
+#: A state key's symbol -> the predicate's value as a float (`parse_state`, as floats).
+_PREDICATE_VALUE = {p.symbol: float(p) for p in Predicate}
 
 
 def program_from_vector(vector, config: ExplorerConfig,
@@ -580,26 +618,24 @@ def record_layout(n_models: int) -> StateLayout:
 
 def record_to_vector(record: StepRecord | None, n_models: int) -> np.ndarray:
     """`record` in `record_layout(n_models)` (all zeros for None)."""
-    layout = record_layout(n_models)
-    v = layout.zeros()
     if record is None:
-        return v
-    for block, value in (("has_record", 1.0), ("step", record.step), ("action", record.action),
-                         ("success", float(record.success)), ("reward", record.reward),
-                         ("change", record.change), ("predicates", record.predicates),
-                         ("next_action", record.next_action)):
-        layout.set(v, block, value)
-    return v
+        return record_layout(n_models).zeros()
+    change, predicates = np.asarray(record.change, float).tolist(), list(record.predicates)
+    if len(change) != n_models or len(predicates) != n_models:
+        raise ValueError(f"a record of {n_models} models has {len(change)} changes, {len(predicates)} predicates")
+    # record_layout's order: has_record, step, action, success, reward, change, predicates, next_action
+    return np.array([1.0, record.step, record.action, float(record.success), record.reward]
+                    + change + predicates + [record.next_action], float)
 
 
 def record_from_vector(vector, n_models: int) -> StepRecord | None:
     """Inverse of `record_to_vector`."""
-    layout = record_layout(n_models)
-    v = layout.check(vector)
-    if layout.scalar(v, "has_record") < 0.5:
+    values = record_layout(n_models).check(vector).tolist()
+    if values[0] < 0.5:
         return None
-    return StepRecord(step=int(layout.scalar(v, "step")), action=int(layout.scalar(v, "action")),
-                      success=layout.scalar(v, "success") > 0.5, reward=layout.scalar(v, "reward"),
-                      change=np.array(layout.get(v, "change")),
-                      predicates=tuple(int(p) for p in layout.get(v, "predicates")),
-                      next_action=int(layout.scalar(v, "next_action")))
+    # record_layout's order: has_record, step, action, success, reward, change, predicates, next_action
+    n = n_models
+    return StepRecord(step=int(values[1]), action=int(values[2]), success=values[3] > 0.5,
+                      reward=values[4], change=np.array(values[5:5 + n]),
+                      predicates=tuple(int(p) for p in values[5 + n:5 + 2 * n]),
+                      next_action=int(values[5 + 2 * n]))

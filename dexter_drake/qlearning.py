@@ -32,14 +32,26 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     128 consecutive steps (the second) are computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
-    if len(keys) >= 2:
+    try:  # a block already made (its keys were checked then)
+        trial, step = keys[0], keys[1]
+        block = _BLOCKS[(seed, trial // _TRIALS, step // _BLOCK, keys[2:])]
+        return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
+    except (KeyError, IndexError, TypeError):
+        pass
+    if len(keys) >= 2 and 0 <= seed <= _M32 and 0 <= min(keys) and max(keys) <= _M32:
         trial, step = int(keys[0]), int(keys[1])
+        t, s = trial % _TRIALS, step % _BLOCK
         tail = tuple(map(int, keys[2:]))
-        seed = int(seed)
-        if 0 <= seed <= _M32 and 0 <= trial <= _M32 and 0 <= step <= _M32 and all(0 <= k <= _M32 for k in tail):
-            block = _seed_block(seed, trial - trial % _TRIALS, step - step % _BLOCK, tail)
-            return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
+        block = _seed_block(int(seed), trial - t, step - s, tail)
+        if len(_BLOCKS) >= 256:
+            _BLOCKS.clear()
+        _BLOCKS[(int(seed), trial // _TRIALS, step // _BLOCK, tail)] = block
+        return np.random.Generator(np.random.PCG64(_Words(block[t, s])))
     return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+
+
+#: (seed, trial // _TRIALS, step // _BLOCK, tail) -> its `_seed_block`, the blocks in use.
+_BLOCKS: dict[tuple, np.ndarray] = {}
 
 
 _M32 = 0xFFFFFFFF
@@ -61,31 +73,37 @@ class _Words(np.random.bit_generator.ISeedSequence):
     def generate_state(self, n_words, dtype=np.uint32):
         if n_words != 4 or dtype != np.uint64:  # only what PCG64 asks for
             raise ValueError("precomputed words serve PCG64 only")
-        return self.words.copy()
+        return self.words  # read-only (a cached block's row): PCG64 only reads it
 
 
 def seed_words(entropy: np.ndarray) -> np.ndarray:
     """SeedSequence(row).generate_state(4, uint64) for each row of 32-bit words, (m, 4).
 
     numpy's algorithm (hashmix into a pool of 4 words, mix every pair, mix in
-    the remaining entropy, then draw the state) vectorised over rows.
+    the remaining entropy, then draw the state) vectorised over rows, in uint32
+    arrays: their products and differences wrap modulo 2^32 as the algorithm's do.
     """
-    ent = np.asarray(entropy, dtype=np.uint64)
+    ent = np.asarray(entropy, dtype=np.uint64).astype(np.uint32)
     m, length = ent.shape
     h = _INIT_A
 
     def hashmix(v):
         nonlocal h
-        v = v ^ np.uint64(h)
+        v = v ^ np.uint32(h)
         h = (h * _MULT_A) & _M32
-        v = (v * np.uint64(h)) & np.uint64(_M32)
-        return v ^ (v >> np.uint64(16))
+        v *= np.uint32(h)
+        v ^= v >> np.uint32(16)
+        return v
+
+    left, right, shift = np.uint32(_MIX_L), np.uint32(_MIX_R), np.uint32(16)
 
     def mix(x, y):
-        r = (np.uint64(_MIX_L) * x - np.uint64(_MIX_R) * y) & np.uint64(_M32)
-        return r ^ (r >> np.uint64(16))
+        r = left * x
+        r -= right * y
+        r ^= r >> shift
+        return r
 
-    zero = np.zeros(m, np.uint64)
+    zero = np.zeros(m, np.uint32)
     pool = [hashmix(ent[:, i] if i < length else zero) for i in range(_POOL)]
     for src in range(_POOL):
         for dst in range(_POOL):
@@ -97,10 +115,10 @@ def seed_words(entropy: np.ndarray) -> np.ndarray:
     hb = _INIT_B
     out = np.empty((m, 2 * _POOL), np.uint32)
     for i in range(2 * _POOL):
-        v = pool[i % _POOL] ^ np.uint64(hb)
+        v = pool[i % _POOL] ^ np.uint32(hb)
         hb = (hb * _MULT_B) & _M32
-        v = (v * np.uint64(hb)) & np.uint64(_M32)
-        out[:, i] = v ^ (v >> np.uint64(16))
+        v *= np.uint32(hb)
+        out[:, i] = v ^ (v >> shift)
     return out.view("<u8").astype(np.uint64)
 
 
@@ -157,7 +175,11 @@ class QTable:
             bootstrap = 0.0
         else:
             following = self.values.get(next_state)
-            best = float(self.initial) if following is None else float(following.max())
+            if following is None:
+                best = float(self.initial)
+            else:
+                values = following.tolist()
+                best = max(values) if not math.isnan(sum(values)) else float(following.max())
             bootstrap = discount * best
         delta = reward + bootstrap - row[action]
         row[action] += learning_rate * delta
@@ -192,21 +214,34 @@ def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generato
                    allowed: Sequence[bool] | None = None) -> int:
     """Epsilon-greedy choice: with probability epsilon a uniformly random allowed
     action, otherwise a greedy one (ties broken uniformly at random)."""
-    q = np.asarray(q_values, dtype=float)
-    if allowed is None:  # every action allowed: the same draws, fewer array operations
+    if allowed is None:  # every action allowed: the same draws, in Python floats
+        values = q_values.tolist() if isinstance(q_values, np.ndarray) else [float(v) for v in q_values]
         if rng.random() < epsilon:
-            return int(rng.choice(np.arange(q.shape[0])))
+            return uniform_pick(rng, range(len(values)))
+        if not math.isnan(sum(values)):  # (a NaN value: numpy's reading below, no ties, an error)
+            best = max(values)
+            ties = [i for i, v in enumerate(values) if v == best]
+            return ties[0] if len(ties) == 1 else uniform_pick(rng, ties)
+        q = np.asarray(values, dtype=float)
         ties = np.flatnonzero(q == q.max())
-        return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+        return int(ties[0] if len(ties) == 1 else uniform_pick(rng, ties))
+    q = np.asarray(q_values, dtype=float)
     mask = np.asarray(allowed, bool)
     if not mask.any():
         raise ValueError("no allowed action")
     candidates = np.flatnonzero(mask)
     if rng.random() < epsilon:
-        return int(rng.choice(candidates))
+        return int(uniform_pick(rng, candidates))
     best = q[candidates].max()
     ties = candidates[q[candidates] == best]
-    return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+    return int(ties[0] if len(ties) == 1 else uniform_pick(rng, ties))
+
+
+def uniform_pick(rng: np.random.Generator, options: Sequence):
+    """`rng.choice(options)` for a sequence, the same draw bit for bit (an unweighted choice
+    with replacement is `options[rng.integers(0, len(options))]`; tested) without
+    `Generator.choice`'s argument handling, which costs ten integer draws. Empty: ValueError."""
+    return options[int(rng.integers(0, len(options)))]
 
 
 # ---------------------------------------------------------------------------
@@ -263,7 +298,7 @@ def pack_qtable(layout: StateLayout, vector: np.ndarray, table: QTable, keys: Se
     """Writes `table` into its blocks of `vector` (in place), row i holding state `keys[i]`;
     KeyError on a state that is not in `keys`."""
     layout.set(vector, f"{block}_initial", table.initial)
-    index = _key_index(tuple(keys))
+    index = key_index(tuple(keys))
     pack_rows(layout, vector, block, {index[key]: row for key, row in table.values.items()})
 
 
@@ -275,5 +310,6 @@ def unpack_qtable(layout: StateLayout, vector, actions: Sequence[str], keys: Seq
 
 
 @functools.lru_cache(maxsize=64)
-def _key_index(keys: tuple[str, ...]) -> dict[str, int]:
+def key_index(keys: tuple[str, ...]) -> dict[str, int]:
+    """Row index of each state key of a table laid out over `keys` (made once per key list)."""
     return {key: i for i, key in enumerate(keys)}

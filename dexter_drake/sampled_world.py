@@ -286,11 +286,7 @@ class TableTop:
         return c - h, c + h
 
     def contains(self, xy: Sequence[float], radius: float) -> bool:
-        try:
-            (x0, y0), (x1, y1) = _usable_bounds(self, float(radius))
-        except TypeError:  # fields given as lists: not hashable, so not cached
-            lo, hi = self.usable(radius)
-            (x0, y0), (x1, y1) = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+        (x0, y0), (x1, y1) = _bounds(self, radius)
         x, y = float(xy[0]), float(xy[1])
         return x0 <= x <= x1 and y0 <= y <= y1
 
@@ -356,18 +352,40 @@ def relocated_position(obj: SceneObject, index: int, step: int, seed: int, trial
         the last draw was moved to the nearest usable point).
     """
     attempt = start
+    if top is None or obj.shape != "ball":
+        return relocation_draw(obj, index, step, seed, trial, attempt), attempt, False
+    r = ball_radius(obj)
+    (x0, y0), (x1, y1) = _bounds(top, r)
     while True:
         p = relocation_draw(obj, index, step, seed, trial, attempt)
-        if top is None or obj.shape != "ball":
-            return p, attempt, False
-        r = ball_radius(obj)
-        if top.contains(p, r):
+        x, y = p[:2].tolist()
+        if x0 <= x <= x1 and y0 <= y <= y1:  # = top.contains(p, r)
             return p, attempt, False
         attempt += 1
         if attempt >= max_attempts or not relocates(obj):
             lo, hi = top.usable(r)
             p[:2] = np.clip(p[:2], lo, hi)
             return p, attempt, True
+
+
+def _bounds(top: TableTop, radius: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """`top.usable(radius)` as floats (cached when the top's fields are hashable)."""
+    try:
+        return _usable_bounds(top, float(radius))
+    except TypeError:  # fields given as lists: not hashable, so not cached
+        lo, hi = top.usable(radius)
+        return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+
+
+def _gaussian_ball_law(obj: SceneObject, top: TableTop | None):
+    """For a ball on `top` relocated by a Gaussian about a fixed nominal position: (nominal
+    (x, y, z), standard deviation, usable lower (x, y), upper (x, y)) as floats, what the short
+    way of its first draw needs; None for any other object or law."""
+    if (top is None or obj.shape != "ball" or obj.relocation_law != "gaussian" or obj.drift
+            or obj.displacements or relocation_variance_m2(obj) <= 0.0):
+        return None
+    return (tuple(float(v) for v in obj.position), math.sqrt(relocation_variance_m2(obj)),
+            *_bounds(top, ball_radius(obj)))
 
 
 def object_position(obj: SceneObject, index: int, step: int, seed: int, trial: int,
@@ -409,8 +427,10 @@ def visible_area(obj: SceneObject, cam: CameraCalibration, point: np.ndarray, de
 
 
 def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
-    p = np.asarray(point, float)
-    return min(float(np.linalg.norm(p - np.asarray(o, float))) for o in cal.reach_origins) <= cal.reach_radius
+    """Whether `point` lies within `reach_radius` of a shoulder (Euclidean distance, m)."""
+    x, y, z = map(float, point)
+    return min(math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)
+               for ox, oy, oz in cal.reach_origins) <= cal.reach_radius
 
 
 @dataclasses.dataclass(frozen=True)
@@ -471,8 +491,11 @@ class SampledWorld:
         self._volume = [object_volume(scenario.objects[i]) for i in self._objects]
         self._camera = _camera_frame(calibration.camera)
         self._half_image = 0.5 * np.asarray(calibration.camera.image_size, float)
-        self._contexts: dict[tuple[int, int, int], np.ndarray] = {}
+        # (seed, trial, step) -> (context, defined, features finite, success probability), the
+        # last few blocks' (`_context_block`).
+        self._steps: dict[tuple[int, int, int], tuple] = {}
         self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
+        self._laws = {oi: _gaussian_ball_law(scenario.objects[oi], self._top) for oi in set(self._objects)}
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -550,11 +573,15 @@ class SampledWorld:
         Read-only and cached for the last few steps: an outcome asks for the
         context after its action, and the next outcome runs in that context.
         """
-        key = (int(seed), int(trial), int(step))
-        out = self._contexts.get(key)
+        return self._step(int(step), int(seed), int(trial))[0]
+
+    def _step(self, step: int, seed: int, trial: int) -> tuple:
+        """What a step's outcome reads, made with its block: (context, defined, per behaviour
+        its features finite, per behaviour its success probability)."""
+        out = self._steps.get((seed, trial, step))
         if out is None:
-            self._context_block(key[0], key[1], key[2] - key[2] % _CONTEXT_BLOCK)
-            out = self._contexts[key]
+            self._context_block(seed, trial, step - step % _CONTEXT_BLOCK)
+            out = self._steps[(seed, trial, step)]
         return out
 
     def _context_block(self, seed: int, trial: int, first: int) -> None:
@@ -569,17 +596,13 @@ class SampledWorld:
         steps = range(first, first + _CONTEXT_BLOCK)
         nb = len(self.behaviours)
         block = np.full((_CONTEXT_BLOCK, nb, 7), np.nan)
-        if len(self._contexts) >= 8 * _CONTEXT_BLOCK:
-            self._contexts.clear()
+        if len(self._steps) >= 8 * _CONTEXT_BLOCK:
+            self._steps.clear()
         present, positions = {}, {}
         for oi in sorted(set(self._objects)):
             obj = self.scenario.objects[oi]
             present[oi] = [object_present(obj, k) for k in steps]
-            pos = np.zeros((_CONTEXT_BLOCK, 3))
-            for j, k in enumerate(steps):
-                if present[oi][j]:
-                    pos[j] = self._position(oi, k, seed, trial)
-            positions[oi] = pos
+            positions[oi] = self._block_positions(oi, first, present[oi], seed, trial)
         noise = None
         if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
             noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
@@ -601,21 +624,68 @@ class SampledWorld:
                 for j, k in enumerate(steps):
                     self._features_into(block[j, a], a, k, seed, trial)
         block.flags.writeable = False
+        finite = np.column_stack([np.isfinite(block[:, a, :dim]).all(axis=1)
+                                  for a, dim in enumerate(self._dims)]).tolist()
+        defined = list(zip(*(present[oi] for oi in self._objects)))
+        success = list(zip(*(self._block_success(a, first, present[oi], positions[oi])
+                             for a, oi in enumerate(self._objects))))
         for j, k in enumerate(steps):
-            self._contexts[(seed, trial, k)] = block[j]
+            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), success[j])
+
+    def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
+        """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
+        where absent), by `object_position`'s law. A ball relocated by a Gaussian about a fixed
+        nominal position takes the short way for its first draw (the same numbers)."""
+        pos = np.zeros((_CONTEXT_BLOCK, 3))
+        law = self._laws[oi]
+        for j in range(_CONTEXT_BLOCK):
+            if not present[j]:
+                continue
+            k = first + j
+            if law is None:
+                pos[j] = self._position(oi, k, seed, trial)
+                continue
+            (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
+            d0, d1 = rng_stream(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
+            x, y = nx + d0, ny + d1  # = relocation_draw's p[:2] += draw
+            attempt = 1
+            while not (x0 <= x <= x1 and y0 <= y <= y1):  # off the usable top: drawn again
+                if attempt == MAX_ATTEMPTS - 1:  # the law's last draw, then its clamp
+                    pos[j] = relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top,
+                                                attempt)[0]
+                    break
+                d0, d1 = rng_stream(seed, trial, k, RNG_REDRAW, oi, attempt).normal(0.0, sd, 2).tolist()
+                x, y = nx + d0, ny + d1
+                attempt += 1
+            else:
+                pos[j] = (x, y, nz)
+        return pos
+
+    def _block_success(self, action: int, first: int, present: list[bool], positions: np.ndarray) -> list[float]:
+        """`success_probability` of `action` before steps first, first + 1, ... for its
+        object's `positions` there (0 where absent)."""
+        schema, _ = self._parsed[action]
+        obj = self.scenario.objects[self._objects[action]]
+        b = self.calibration.behaviour(schema)
+        if schema == "SEARCHTRACK":
+            out = [b.success_in_range] * _CONTEXT_BLOCK
+        elif obj.shape == "table":  # the table's near edge: no draw
+            out = [self.success_probability(action, first + j, 0, 0) for j in range(_CONTEXT_BLOCK)]
+        else:
+            out = [b.success_in_range if in_reach(self.calibration, p) else b.success_out_of_range
+                   for p in positions.tolist()]
+        return [p if here else 0.0 for p, here in zip(out, present)]
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
-        step = int(request_id)
-        after = (self.defined(step + 1), self.context(step + 1, seed, trial))
-        if action == len(self.behaviours):  # NOOP: time passes, nothing is measured
-            return ActionOutcome(step, action, False, (), *after)
-        f = self.context(step, seed, trial)[action, :self._dims[action]]
-        if not np.isfinite(f).all():
-            return ActionOutcome(step, action, False, (), *after)
-        p = self.success_probability(action, step, seed, trial)
-        success = bool(self._draws(seed, trial, step)[1][action] < p)
-        return ActionOutcome(step, action, success, tuple(f.tolist()), *after)
+        step, seed, trial = int(request_id), int(seed), int(trial)
+        now, _, finite, success_p = self._step(step, seed, trial)
+        context, defined, _, _ = self._step(step + 1, seed, trial)  # = defined(step + 1), context(step + 1)
+        if action == len(self.behaviours) or not finite[action]:  # NOOP, or no stimulus: nothing measured
+            return ActionOutcome(step, action, False, (), defined, context)
+        success = bool(self._draws(seed, trial, step)[1][action] < success_p[action])
+        return ActionOutcome(step, action, success, tuple(now[action, :self._dims[action]].tolist()),
+                             defined, context)
 
 
 # -- refitting from robot runs --------------------------------------------------

@@ -66,7 +66,8 @@ class StepColumns:
     """Per-step arrays of one trial of `actions` actions and `n` models.
 
     Attributes:
-        action, success, reward: (actions,) per step (with a folder: the current chunk).
+        action, success, reward: (actions,) per step (with a folder: the current chunk),
+            filled a batch of steps at a time: read them through `arrays()`.
         change, predicates: (actions, n) per step and model (likewise).
         count: steps recorded so far.
         last_step: the `step` of the latest record (-1: none).
@@ -78,12 +79,17 @@ class StepColumns:
                  chunk_rows: int | None = None):
         self.actions, self.n = actions, n
         self.folder = None if folder is None else Path(folder)
-        rows = actions if self.folder is None else min(actions, chunk_rows or CHUNK_ROWS)
+        self._batch = min(actions, chunk_rows or CHUNK_ROWS)  # steps kept as Python values at most
+        rows = actions if self.folder is None else self._batch
         for name, (dtype, per_model) in COLUMNS.items():
             setattr(self, name, np.zeros((rows, n) if per_model else rows, dtype))
         self.count = 0
         self.last_step = -1
-        self._flushed = 0
+        self._settled = 0  # steps in the arrays (or the files)
+        self._flushed = 0  # steps in the files
+        # Steps not yet in the arrays, one list per column: a list append costs half
+        # a numpy element store, and a batch is stored at once (the same values).
+        self._pending: tuple[list, ...] = tuple([] for _ in COLUMNS)
         if self.folder is not None:
             self.folder.mkdir(parents=True, exist_ok=True)
             for name in COLUMNS:
@@ -100,31 +106,39 @@ class StepColumns:
         k = self.count
         if k >= self.actions:
             raise IndexError(f"StepColumns: more than {self.actions} steps")
-        if self.folder is not None and k - self._flushed == self.action.shape[0]:
-            self._flush()
-        i = k - self._flushed
-        self.action[i] = record.action
-        self.success[i] = record.success
-        self.reward[i] = record.reward
-        self.change[i] = record.change
-        self.predicates[i] = record.predicates
+        action, success, reward, change, predicates = self._pending
+        action.append(record.action)
+        success.append(record.success)
+        reward.append(record.reward)
+        change.append(record.change)
+        predicates.append(record.predicates)
         self.count = k + 1
         self.last_step = record.step
+        if len(action) == self._batch:
+            self._settle()
 
-    def _flush(self) -> None:
-        """Appends the buffered steps to the columns' files."""
-        rows = self.count - self._flushed
-        for name in COLUMNS:
-            with open(self._path(name), "ab") as f:
-                f.write(np.ascontiguousarray(getattr(self, name)[:rows]).tobytes())
-        self._flushed = self.count
+    def _settle(self) -> None:
+        """Moves the pending steps into the arrays; with a folder, appends them to the files."""
+        m = len(self._pending[0])
+        start = self._settled - self._flushed
+        for name, values in zip(COLUMNS, self._pending):
+            if m:
+                getattr(self, name)[start:start + m] = values
+            values.clear()
+        self._settled += m
+        if self.folder is not None:
+            rows = self._settled - self._flushed
+            for name in COLUMNS:
+                with open(self._path(name), "ab") as f:
+                    f.write(np.ascontiguousarray(getattr(self, name)[:rows]).tobytes())
+            self._flushed = self._settled
 
     def arrays(self) -> dict[str, np.ndarray | ColumnFile]:
         """The filled part of each column: views (in memory), or `ColumnFile`s (on disk)."""
         k = self.count
+        self._settle()
         if self.folder is None:
             return {name: getattr(self, name)[:k] for name in COLUMNS}
-        self._flush()
         return {name: ColumnFile(self._path(name), dtype, (k, self.n) if per_model else (k,))
                 for name, (dtype, per_model) in COLUMNS.items()}
 

@@ -54,9 +54,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState, StepRecord,
-                                      explore_step, first_action, needs_models, program_from_vector,
-                                      program_layout, program_to_vector, record_from_vector,
-                                      record_layout, record_to_vector)
+                                      explore_step, first_action, needs_models, program_changes_into,
+                                      program_from_vector, program_layout, program_to_vector,
+                                      record_from_vector, record_layout, record_to_vector)
 from dexter_drake.predicate import STATE_SIZE
 from dexter_drake.qlearning import rng_stream
 from dexter_drake.sampled_world import ActionOutcome
@@ -119,6 +119,11 @@ class ModelExplorer(LeafSystem):
             self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
+        self._at_step = self.program_layout.offset("step")
+        self._request_from = np.array([self._at_step, self.program_layout.offset("action")])
+        # The last program unpacked or written, keyed by its vector's bytes (a Context stays
+        # the whole truth: this only spares unpacking the same numbers again).
+        self._known_program: tuple[bytes, ExplorerState] | None = None
         self._record_has, self._record_step = (self.record_layout.offset(b) for b in ("has_record", "step"))
         self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
         self._record = self.DeclareDiscreteState(record_to_vector(None, n))
@@ -138,8 +143,9 @@ class ModelExplorer(LeafSystem):
             self.DeclareVectorOutputPort(f"quiescence_{i}", STATE_SIZE,
                                          lambda context, output, i=i: self._calc_quiescence(
                                              context, output, i), prerequisites_of_calc=program)
-        self.DeclareAbstractOutputPort("step_record", lambda: AbstractValue.Make(None),
-                                       self._calc_step_record, prerequisites_of_calc=record)
+        self._step_record = self.DeclareAbstractOutputPort(
+            "step_record", lambda: AbstractValue.Make(None), self._calc_step_record,
+            prerequisites_of_calc=record)
         self.DeclareStateOutputPort("program_state", self._program)
         self.DeclareStateOutputPort("step_state", self._record)
         if self._models:
@@ -165,9 +171,24 @@ class ModelExplorer(LeafSystem):
         errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
         return program_from_vector(self._vector(context, self._program), self._config, errors)
 
+    def _program_now(self, context) -> ExplorerState:
+        """`program(context)`, not to be changed: the last one unpacked or written is reused
+        while the state vector (and, with models, the error histories) are the same."""
+        v = self._vector(context, self._program)
+        key = v.tobytes()
+        known = self._known_program
+        if known is not None and known[0] == key and (
+                self._held is None
+                or context.get_abstract_state(self._held).get_value().errors is known[1].errors):
+            return known[1]
+        program = self.program(context)
+        self._known_program = (key, program)
+        return program
+
     def record(self, context) -> StepRecord | None:
-        """The last step held in `context` (None before the first)."""
-        return record_from_vector(self._vector(context, self._record), len(self._config.actions))
+        """The last step held in `context` (None before the first): the `step_record` output,
+        which Drake's cache keeps until the step state changes (so its arrays are read-only)."""
+        return self._step_record.Eval(context)
 
     def record_step(self, context) -> int:
         """The `step` of the last record held in `context` (-1 before the first), read without
@@ -194,16 +215,14 @@ class ModelExplorer(LeafSystem):
 
     def _step(self, context, discrete_state, state):
         """One decision: writes the discrete state (and, with models, the model record in `state`)."""
-        L = self.program_layout
-        v = self._vector(context, self._program)
-        step = int(L.scalar(v, "step"))
+        step = int(self._vector(context, self._program)[self._at_step])
         outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id != step:
             return EventStatus.DidNothing()  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
-        program = self.program(context)
+        program = self._program_now(context)
         if self._agent is not None:  # evaluate the action the world ran (the agent's)
             program = dataclasses.replace(program, action=int(outcome.action))
         a = program.action
@@ -230,17 +249,20 @@ class ModelExplorer(LeafSystem):
         new, record = explore_step(program, self._config, success=success, raw_change=raw,
                                    defined=defined, rng=rng, model_count=count, predicted=predicted,
                                    context_p=context_p, reward_fn=self._reward, **models_kw)
-        discrete_state.set_value(self._program, program_to_vector(new, self._config))
-        discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
+        out = discrete_state.get_mutable_value(self._program)  # holds `program`
+        program_changes_into(out, program, new, self._config)  # (but an agent's action: rewritten)
+        self._known_program = (out.tobytes(), new)
+        discrete_state.get_mutable_value(self._record)[:] = record_to_vector(record, len(reports))
         if state is not None:
             state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
         return EventStatus.Succeeded()
 
     def _calc_action_request(self, context, output):
         v = self._vector(context, self._program)
-        action = self.program_layout.scalar(v, "action") if self._agent is None \
-            else self._agent_choice(context)
-        output.SetFromVector([self.program_layout.scalar(v, "step"), action])
+        if self._agent is None:
+            output.SetFromVector(v[self._request_from])  # [step, action]
+        else:
+            output.SetFromVector([float(v[self._at_step]), self._agent_choice(context)])
 
     def _agent_choice(self, context) -> int:
         """The agent's action (-1: none given, which no world runs)."""
@@ -271,7 +293,10 @@ class ModelExplorer(LeafSystem):
                                                      "detectors")[i])
 
     def _calc_step_record(self, context, output):
-        output.set_value(self.record(context))
+        rec = record_from_vector(self._vector(context, self._record), len(self._config.actions))
+        if rec is not None:
+            rec.change.flags.writeable = False
+        output.set_value(rec)
 
 
 class _ModelRecord:
