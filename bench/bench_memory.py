@@ -17,9 +17,9 @@ Diagram built, an entry and a folder written):
 and, per path, the growth of `run` in bytes per action between sizes.
 
 Paths: `diagram` is the Drake Diagram every run uses
-(`diagrams.sampled_exploration.run_trial`, over 1 ms per action); `plain` the
+(`diagrams.sampled_exploration.run_trial`, about 0.5 ms per action); `plain` the
 library's plain loop (`exploration_loop.run_trial_plain`, a `plain` task: the same
-algorithm step for step, tests/test_exploration_loop.py, about 5x faster); `records`
+algorithm step for step, tests/test_exploration_loop.py, about 2.7x faster); `records`
 the same record keeping and everything after it with seeded draws in place of the
 simulation (`StepColumns` fed one `StepRecord` per action, streamed as a worker
 streams), the fastest. DEFAULT = False: run with `--only memory`.
