@@ -125,7 +125,7 @@ def _trial(spec, actions: int, profile: bool):
     t0 = time.perf_counter()
     built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
     build_s = time.perf_counter() - t0
-    profiler = cProfile.Profile() if profile else None
+    profiler = cProfile.Profile(time.process_time) if profile else None  # CPU time: shares stay true under load
     cpu0 = time.process_time()
     if profiler:
         profiler.enable()
