@@ -5,10 +5,10 @@ the speed-up of `--jobs 2` over `--jobs 1`.
 Issue 14: both configurations run in one process, one after the other, on one
 core: "sampled cameras (before)" (`cameras.render_on_demand: false`, both colour
 cameras sampled at 10 Hz throughout) and "render on demand (now)"; each "now" row
-carries the "before" figure as `baseline` and their `ratio`. The other two
-speed-ups are bit-identical and always on: idle controllers' predicates no longer
-compute phi (in both configurations' figures), and the monitor's per-step record
-check (its own row).
+carries the "before" figure as `baseline` and their `ratio`. The other
+speed-ups are bit-identical and always on, so in both configurations' figures:
+idle controllers' predicates no longer compute phi, and the trial's monitor
+asks the director only in the SCENE phase.
 
 The profile: the Python callbacks are timed with cProfile and attributed by the
 module they live in (perception, control, learning), with the numpy and other
@@ -198,26 +198,6 @@ def _figures(m: dict, actions: int) -> dict:
             "frames": m["frames_per_sim_s"]}
 
 
-def _monitor_rows() -> list[dict]:
-    """The trial monitor's question "is there a new step record?", asked after every plant
-    step (500 times per simulated second): the whole record decoded (before) against its
-    one `step` element (now), CPU microseconds per call on a built diagram."""
-    from dexter_drake.diagrams.exploration import build_exploration
-
-    spec = _spec(1)
-    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
-    context = built.explorer.GetMyContextFromRoot(built.diagram.CreateDefaultContext())
-    n = 20000
-    costs = []
-    for ask in (built.explorer.record, built.explorer.record_step):
-        t0 = time.process_time()
-        for _ in range(n):
-            ask(context)
-        costs.append(1e6 * (time.process_time() - t0) / n)
-    return [{"name": "monitor: new-record check per plant step", "value": costs[1], "unit": "us",
-             "baseline": costs[0], "ratio": costs[1] / costs[0]}]
-
-
 def run(quick: bool) -> list[dict]:
     """Measures physics-mode trials of three-objects, before and now; returns benchmark rows."""
     from dexter_drake.app.runner import Runner, RunnerOptions
@@ -240,7 +220,6 @@ def run(quick: bool) -> list[dict]:
             rows.append({"name": "same outcomes as before (actions, successes)", "unit": "",
                          "value": [(o.action, o.success) for o in m["trial"].outcomes] == before_outcomes})
         before_outcomes = [(o.action, o.success) for o in m["trial"].outcomes]
-    rows += _monitor_rows()
     rows.append({"name": "diagram build per trial", "value": m["build_s"], "unit": "s"})
     rows.append({"name": "schema policies", "value": m["trial"].policy_source, "unit": ""})
     if not quick:

@@ -285,9 +285,8 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
         if s.outcome.request_id >= 0 and (not outcomes or outcomes[-1].request_id != s.outcome.request_id):
             outcomes.append(s.outcome)
             durations.append(root_context.get_time() - started.get(s.outcome.request_id, 0.0))
-        step = built.explorer.record_step(explorer_context)  # one element: the full record only when new
-        if step >= 0 and (not records or step != records[-1].step):
-            rec = built.explorer.record(explorer_context)
+        rec = built.explorer.record(explorer_context)  # a cached output: recomputed only when it changes
+        if rec is not None and (not records or rec.step != records[-1].step):
             records.append(rec)
             if on_action is not None:
                 on_action(len(records), rec)

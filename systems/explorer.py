@@ -124,7 +124,6 @@ class ModelExplorer(LeafSystem):
         # The last program unpacked or written, keyed by its vector's bytes (a Context stays
         # the whole truth: this only spares unpacking the same numbers again).
         self._known_program: tuple[bytes, ExplorerState] | None = None
-        self._record_has, self._record_step = (self.record_layout.offset(b) for b in ("has_record", "step"))
         self._program = self.DeclareDiscreteState(program_to_vector(initial, config))
         self._record = self.DeclareDiscreteState(record_to_vector(None, n))
         program, record = {self.discrete_state_ticket(self._program)}, \
@@ -189,12 +188,6 @@ class ModelExplorer(LeafSystem):
         """The last step held in `context` (None before the first): the `step_record` output,
         which Drake's cache keeps until the step state changes (so its arrays are read-only)."""
         return self._step_record.Eval(context)
-
-    def record_step(self, context) -> int:
-        """The `step` of the last record held in `context` (-1 before the first), read without
-        unpacking the record (a trial's monitor asks after every plant step)."""
-        v = self._vector(context, self._record)
-        return int(v[self._record_step]) if v[self._record_has] > 0.5 else -1
 
     @staticmethod
     def _vector(context, group) -> np.ndarray:

@@ -131,3 +131,10 @@ def test_the_ablation_runs_each_configuration_once_and_picks_by_the_declared_sco
     assert len(calls) == len(claims_mod.READINGS)  # "same" is scale_free spelt out: not run again
     assert result["best"] == "scale_free"  # ties sampling_noise, declared earlier
     assert result["rows"]["same"]["score"] == result["rows"]["scale_free"]["score"] == [2, 9]
+
+
+def test_claims_json_keeps_small_p_values_and_six_significant_digits():
+    from dexter_drake.app.claims import _finite
+
+    assert _finite({"p_value": 2.7e-07, "estimate": 21.73456789, "ci": [float("nan"), 1e-12]}) == \
+        {"p_value": 2.7e-07, "estimate": 21.7346, "ci": [None, 1e-12]}

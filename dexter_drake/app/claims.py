@@ -173,13 +173,14 @@ def run_claims(experiments: Sequence[str], seeds: Sequence[int], mode: str = "sa
 
 
 def _finite(x):
-    """NaN and inf become None (JSON null), floats rounded to 6 decimals (byte-stable)."""
+    """NaN and inf become None (JSON null), floats rounded to 6 significant digits (byte-stable;
+    a p-value of 3e-7 stays 3e-7, not 0)."""
     if isinstance(x, dict):
         return {k: _finite(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_finite(v) for v in x]
     if isinstance(x, (float, np.floating)):
-        return round(float(x), 6) if np.isfinite(x) else None
+        return float(f"{float(x):.6g}") if np.isfinite(x) else None
     if isinstance(x, np.integer):
         return int(x)
     return x
