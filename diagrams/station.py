@@ -221,22 +221,18 @@ def _camera_unit(name: str, model: StationCamera, parent_id, X_PB, sample_depth:
     sensor = builder.AddNamedSystem("rgbd_sensor", RgbdSensor(
         parent_id, X_PB, ColorRenderCamera(core, False),
         DepthRenderCamera(core, DepthRange(model.near, model.far))))
-    period = 1.0 / model.rate
     builder.ExportInput(sensor.query_object_input_port(), "query_object")
-    if sample_colour:
-        colour = builder.AddNamedSystem("rgb_sample", ZeroOrderHold(
-            period, AbstractValue.Make(ImageRgba8U(model.width, model.height))))
-        builder.Connect(sensor.color_image_output_port(), colour.get_input_port())
-        builder.ExportOutput(colour.get_output_port(), "rgb_image")
-    else:
-        builder.ExportOutput(sensor.color_image_output_port(), "rgb_image")
-    if sample_depth:
-        depth = builder.AddNamedSystem("depth_sample", ZeroOrderHold(
-            period, AbstractValue.Make(ImageDepth32F(model.width, model.height))))
-        builder.Connect(sensor.depth_image_32F_output_port(), depth.get_input_port())
-        builder.ExportOutput(depth.get_output_port(), "depth_image")
-    else:
-        builder.ExportOutput(sensor.depth_image_32F_output_port(), "depth_image")
+
+    def export(port, name: str, sample: bool, image) -> None:
+        if sample:  # held between samples at the camera rate
+            hold = builder.AddNamedSystem(f"{name.split('_')[0]}_sample", ZeroOrderHold(
+                1.0 / model.rate, AbstractValue.Make(image(model.width, model.height))))
+            builder.Connect(port, hold.get_input_port())
+            port = hold.get_output_port()
+        builder.ExportOutput(port, name)
+
+    export(sensor.color_image_output_port(), "rgb_image", sample_colour, ImageRgba8U)
+    export(sensor.depth_image_32F_output_port(), "depth_image", sample_depth, ImageDepth32F)
     builder.ExportOutput(sensor.body_pose_in_world_output_port(), "pose")
     diagram = builder.Build()
     diagram.set_name(name)
