@@ -98,7 +98,11 @@ def bootstrap_interval(values: Sequence[float]) -> tuple[float, float]:
 
 
 def _trial_interval(claim: Claim, trials: Trials) -> tuple[float, float]:
-    """One seed: percentile bootstrap of the estimate over its trials."""
+    """One seed: percentile bootstrap of the estimate over its trials (NaN if < 2 trials: a
+    one-trial robot run has no spread to resample)."""
+    if trials.count < 2:
+        return math.nan, math.nan
+
     def statistic(index):
         return claim.estimate(trials.subset(index.astype(int)))
 

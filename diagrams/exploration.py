@@ -53,7 +53,6 @@ from dexter_drake.schema_learning import LearningParams, reference_learner
 from dexter_drake.systems.affordance_memory import AffordanceMemory
 from dexter_drake.systems.explorer import ModelExplorer
 from dexter_drake.systems.perception import SIGMA_PORTS
-from dexter_drake.systems.perception_demand import PerceptionDemand
 from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
 from dexter_drake.systems.scenario_director import ScenarioDirector
 
@@ -127,7 +126,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     # Perception segments colour (paper, Sec. IV-A); it reads depth only for
     # extended blobs (surfaces), so depth is rendered on demand, never at the
     # camera rate. With `cameras.render_on_demand` colour is too, and only while
-    # perception's output is used (systems/perception_demand.py).
+    # perception's output is used (the robot world's `perception_active`).
     on_demand = scenario.cameras.render_on_demand
     station = make_station(dataclasses.replace(scenario, cameras=dataclasses.replace(
         scenario.cameras, sample_depth=False)), meshcat, sample_colour=not on_demand)
@@ -164,14 +163,13 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     if world_params is None:
         lp = LearningParams()
         world_params = WorldParams(limits=tuple((s, lp.limit(get_schema(s))) for s in behaviours.schemas))
-    world = builder.AddNamedSystem("robot_world", RobotWorld(behaviours, world_params))
+    world = builder.AddNamedSystem("robot_world", RobotWorld(behaviours, world_params,
+                                                             latches=len(latches) if on_demand else 0))
     builder.Connect(world.GetOutputPort("colour_index"), selector.GetInputPort("colour_index"))
-    if on_demand:
-        demand = builder.AddSystem(PerceptionDemand(len(latches)))
-        builder.Connect(world.GetOutputPort("phase"), demand.GetInputPort("world_phase"))
+    if on_demand:  # perception looks only while its output is read (systems/robot_world.py)
         for k, latched in enumerate(latches):
-            builder.Connect(latched, demand.GetInputPort(f"latched_{k}"))
-        builder.Connect(demand.GetOutputPort("active"), seen.GetInputPort("active"))
+            builder.Connect(latched, world.GetInputPort(f"latched_{k}"))
+        builder.Connect(world.GetOutputPort("perception_active"), seen.GetInputPort("active"))
     builder.Connect(rows.GetOutputPort("sigma_rows"), world.GetInputPort("sigma_rows"))
     for schema, policy in policies.items():
         if schema in behaviours.schemas:

@@ -130,10 +130,16 @@ class RobotWorld(LeafSystem):
         colour_index (output, 1): to `SigmaSelector`.
         scene_request (output, 1): the scene step wanted of the director.
         phase (output, 1): `dexter_drake.robot_world.Phase` (for loggers).
+        latched_<k> (inputs, 1 each, k < `latches`): the approach references'
+            latches (unconnected: not latched).
+        perception_active (output, 1): 1.0 while anything reads perception's
+            output (`dexter_drake.robot_world.perception_needed`), for a gated
+            `StereoPerception`: rendering two colour images costs about 20 ms
+            each on Mesa's software rasteriser, a third of a robot trial's CPU.
     """
 
     def __init__(self, behaviours: W.Behaviours, params: W.WorldParams | None = None,
-                 period: float = WORLD_PERIOD):
+                 period: float = WORLD_PERIOD, latches: int = 0):
         super().__init__()
         self._b = behaviours
         self._params = params or W.WorldParams()
@@ -157,6 +163,8 @@ class RobotWorld(LeafSystem):
                                      prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetAtIndex(0, float(self.world_state(c).phase)),
                                      prerequisites_of_calc=ticket)
+        self._latched = [self.DeclareVectorInputPort(f"latched_{k}", 1) for k in range(latches)]
+        self.DeclareVectorOutputPort("perception_active", 1, self._calc_perception_active)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=0.0, update=self._tick)
 
     @property
@@ -192,6 +200,10 @@ class RobotWorld(LeafSystem):
             return EventStatus.DidNothing()
         state.get_mutable_abstract_state(self._state).set_value(new)
         return EventStatus.Succeeded()
+
+    def _calc_perception_active(self, context, output) -> None:
+        latched = any(p.HasValue(context) and p.Eval(context)[0] > 0.5 for p in self._latched)
+        output.SetAtIndex(0, float(W.perception_needed(self.world_state(context).phase, latched)))
 
     def _calc_outcome(self, context, output) -> None:
         output.set_value(self.world_state(context).outcome)

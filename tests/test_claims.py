@@ -127,3 +127,15 @@ def test_habituation_claim_measures_the_step_and_tests_the_level():
     assert rows[0]["seeds_holding"] == 10
     late = evaluate([hab], {"table": [run(s) for s in (45, 46, 47, 48, 49, 50, 45, 46, 47, 48)]})
     assert late[0]["verdict"] == "not reproduced"  # reward over actions 31-40 is not negligible
+
+
+def test_a_one_trial_run_has_an_estimate_but_no_interval_and_no_verdict_beyond_its_evidence():
+    """A physics run of one trial per experiment (robot time is dear): every claim is
+    measured, its interval is undefined rather than an error, and nothing is 'reproduced'
+    on one trial's evidence."""
+    rng = np.random.default_rng(5)
+    rows = evaluate([claim("novel.novelty")], {"novel-surprise": [_novel_trials(rng, 0.4, trials=1)]})
+    row = rows[0]
+    assert np.isfinite(row["estimate"]) and row["seeds"] == 1
+    assert np.isnan(row["ci_low"]) and np.isnan(row["ci_high"])
+    assert row["verdict"] != "reproduced"

@@ -1,5 +1,5 @@
 """Perception only when its output is used (issue 14): the demand rule, the gated
-StereoPerception, the demand system and the on-demand colour camera of the station."""
+StereoPerception, the robot world's `perception_active` and the on-demand colour camera."""
 
 import numpy as np
 import pytest
@@ -66,22 +66,31 @@ def test_gated_perception_reads_no_image_holds_its_features_and_resets_its_veloc
     assert dut.GetOutputPort("red_stereo").Eval(context)[P.STEREO_FOUND] == 0.0
 
 
-def test_perception_demand_follows_the_phase_and_any_latch():
-    from dexter_drake.systems.perception_demand import PerceptionDemand
+def test_robot_world_asks_for_perception_by_its_phase_and_any_latch():
+    from dexter_drake.robot_world import Behaviours, WorldState, initial_state
+    from dexter_drake.systems.robot_world import RobotWorld
 
-    dut = PerceptionDemand(2)
+    import dataclasses
+
+    dut = RobotWorld(Behaviours(("REACHTOUCH(red)",)), latches=2)
     context = dut.CreateDefaultContext()
-    out = dut.GetOutputPort("active")
-    dut.GetInputPort("world_phase").FixValue(context, [float(Phase.RUNNING)])
+    out = dut.GetOutputPort("perception_active")
+
+    def at(phase):
+        state = dataclasses.replace(initial_state(dut.behaviours), phase=phase)
+        context.get_mutable_abstract_state(0).set_value(state)
+
+    at(Phase.RUNNING)
     assert out.Eval(context)[0] == 1.0  # unconnected latches: not latched
     dut.GetInputPort("latched_0").FixValue(context, [0.0])
     dut.GetInputPort("latched_1").FixValue(context, [1.0])
     assert out.Eval(context)[0] == 0.0
-    dut.GetInputPort("world_phase").FixValue(context, [float(Phase.SETTLE)])
+    at(Phase.SETTLE)
     assert out.Eval(context)[0] == 1.0
-    dut.GetInputPort("world_phase").FixValue(context, [float(Phase.NOOP)])
+    at(Phase.NOOP)
     dut.GetInputPort("latched_1").FixValue(context, [0.0])
     assert out.Eval(context)[0] == 0.0
+    assert isinstance(context.get_abstract_state(0).get_value(), WorldState)
 
 
 def test_approach_reference_reports_its_latch():

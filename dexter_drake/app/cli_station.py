@@ -77,12 +77,12 @@ def diagram_graph_bytes(diagram, suffix: str, depth: int | None = None, rank: st
     """The diagram's graph in the format named by `suffix` (".svg", ".png", ".dot").
 
     `rank`: the layout direction, "LR" (Drake's, left to right) or "TB" (top to
-    bottom: a wide, flat diagram becomes about square; its ranks are set 0.3 in apart
+    bottom: a wide, flat diagram becomes about square; its ranks are set 0.25 in apart
     instead of graphviz's 0.5 in, since the blocks' port tables already separate them).
     """
     dot = diagram.GetGraphvizString() if depth is None else diagram.GetGraphvizString(max_depth=depth)
     if rank is not None:
-        dot = dot.replace("rankdir=LR", f"rankdir={rank}" + ("; ranksep=0.3" if rank == "TB" else ""), 1)
+        dot = dot.replace("rankdir=LR", f"rankdir={rank}" + ("; ranksep=0.25" if rank == "TB" else ""), 1)
     if suffix == ".dot":
         return dot.encode("utf-8")
     import pydot
