@@ -214,12 +214,12 @@ def run(quick: bool) -> list[dict]:
     for label, on_demand in CONFIGS:
         m = _measure(actions, on_demand)
         rows += _config_rows(label, m, actions, before)
+        outcomes = [(o.action, o.success) for o in m["trial"].outcomes]
         if before is None:
-            before = _figures(m, actions)
+            before = dict(_figures(m, actions), outcomes=outcomes)
         else:
             rows.append({"name": "same outcomes as before (actions, successes)", "unit": "",
-                         "value": [(o.action, o.success) for o in m["trial"].outcomes] == before_outcomes})
-        before_outcomes = [(o.action, o.success) for o in m["trial"].outcomes]
+                         "value": outcomes == before["outcomes"]})
     rows.append({"name": "diagram build per trial", "value": m["build_s"], "unit": "s"})
     rows.append({"name": "schema policies", "value": m["trial"].policy_source, "unit": ""})
     if not quick:
