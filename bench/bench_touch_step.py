@@ -4,7 +4,7 @@ REACHTOUCH(red) with the shipped learned policy on the station scenario, from fo
 placements, with the touch's per-joint step limit (`control.arm.touch.max_step`) at
 today's 0.03 rad per control period and at 0.06 rad (both under the 2 rad/s joint
 speed of dexter_parameters.md at 25 Hz). Rows: outcome, simulated seconds and the
-predicate states visited, per placement and limit. DEFAULT = False: about three
+predicate states visited with the simulated time spent in each, per placement and limit. DEFAULT = False: about three
 CPU minutes; `python -m bench.run --only touch_step`.
 """
 
@@ -31,7 +31,7 @@ def run(quick: bool) -> list[dict]:
         runner = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", scenario)
         for placement in PLACEMENTS[:1] if quick else PLACEMENTS:
             r = runner.run(placement=placement)
-            states = " ".join(t.next_state for t in r.transitions)
+            states = " ".join(f"{t.state}->{t.next_state} {t.duration:.2f} s" for t in r.transitions)
             rows.append({"name": f"max_step {limit} rad, ball at ({placement[0]:.3f}, {placement[1]:.3f}): "
                                  f"{r.outcome.value} via {states}", "value": r.duration_s, "unit": "s simulated"})
     return rows
