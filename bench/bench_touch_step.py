@@ -1,37 +1,127 @@
-"""Issue 14: does a faster touch back-off shorten REACHTOUCH without losing the touch?
+"""Issue 14: the simulated time a REACHTOUCH takes, before and after the landing change.
 
-REACHTOUCH(red) with the shipped learned policy on the station scenario, from four
-placements, with the touch's per-joint step limit (`control.arm.touch.max_step`) at
-today's 0.03 rad per control period and at 0.06 rad (both under the 2 rad/s joint
-speed of dexter_parameters.md at 25 Hz). Rows: outcome, simulated seconds and the
-predicate states visited with the simulated time spent in each, per placement and limit. DEFAULT = False: about three
-CPU minutes; `python -m bench.run --only touch_step`.
+REACHTOUCH with the shipped learned policy on the station scenario, for each ball
+from `PER_BALL` placements drawn over its three-objects relocation spread (red
+1 cm, yellow 5 cm, blue 25 cm per axis, `placements`), REACHTOUCH(red) from the
+four placements of the earlier step-limit bench (`EARLIER`), and REACHTOUCH(green) on
+the `table` scenario (the table touch), in two configurations of `control.arm`
+built in one run:
+
+* "before": the control block as it was until the seventh session: reach gain
+  0.3, a finger in its guarded move stepping 0.03 rad per period like every other
+  touch joint, closing lever 5 mm;
+* "now": the shipped defaults (`control_config.ArmControl`).
+
+Rows: per run the outcome, simulated seconds and the predicate states visited
+with the simulated time in each; per configuration the successes, the mean
+simulated seconds of a success and of its two phases (reach: start to the first
+fingertip contact, the first state whose touch predicate is 0 or 1; touch: from
+there to the end), and the CPU seconds. DEFAULT = False: about five CPU minutes;
+`python -m bench.run --only touch_step`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
+
+import numpy as np
 
 DEFAULT = False
-PLACEMENTS = ([0.5, 0.22, 0.79], [0.488, 0.151, 0.79], [0.55, 0.3, 0.79], [0.45, 0.1, 0.79])
-LIMITS = (0.03, 0.06)
+PER_BALL = 4
+BALLS = ("red", "yellow", "blue")
+#: The red placements of this bench's first version (the touch step-limit measurement).
+EARLIER = ([0.5, 0.22, 0.79], [0.488, 0.151, 0.79], [0.55, 0.3, 0.79], [0.45, 0.1, 0.79])
+
+#: `control.arm` fields of the configuration before this change (the rest as shipped).
+BEFORE = {"reach_gain": 0.3, "closing_max_step": 0.03, "closing_lever": 0.005}
+
+
+def before(arm):
+    """The arm block `arm` with the fields of `BEFORE`."""
+    return dataclasses.replace(arm, reach=dataclasses.replace(arm.reach, gain=BEFORE["reach_gain"]),
+                               closing_max_step=BEFORE["closing_max_step"],
+                               closing_lever=BEFORE["closing_lever"])
+
+
+def placements(colour: str, n: int) -> list[list[float]]:
+    """`n` seeded placements of the `colour` ball: its nominal position plus a Gaussian
+    of its three-objects spread per horizontal axis, on the table's usable top and
+    at least 10 cm from the other balls' nominal positions (redrawn otherwise)."""
+    from dexter_drake.scenario import resolve_scenario
+
+    sc = resolve_scenario("three-objects")
+    balls = {o.colour: o for o in sc.objects if o.shape == "ball"}
+    table = next(o for o in sc.objects if o.shape == "table")
+    ball = balls[colour]
+    radius = ball.size[0]
+    lo = np.asarray(table.position[:2]) - 0.5 * np.asarray(table.size[:2]) + radius
+    hi = np.asarray(table.position[:2]) + 0.5 * np.asarray(table.size[:2]) - radius
+    others = [np.asarray(o.position[:2]) for c, o in balls.items() if c != colour]
+    rng = np.random.default_rng(1400 + BALLS.index(colour))
+    out = []
+    while len(out) < n:
+        xy = np.asarray(ball.position[:2]) + rng.normal(0.0, ball.relocation_variance, 2)
+        if np.all(xy >= lo) and np.all(xy <= hi) and all(np.linalg.norm(xy - p) >= 0.1 for p in others):
+            out.append([round(float(xy[0]), 3), round(float(xy[1]), 3), float(ball.position[2])])
+    return out
+
+
+def phases(result) -> tuple[float, float]:
+    """(reach, touch) simulated seconds of an execution: start to the first state with
+    a fingertip in contact (touch predicate 0 or 1), and from there to the end."""
+    t, reach = 0.0, None
+    for tr in result.transitions:
+        t += tr.duration
+        if reach is None and tr.next_state[-1] in "01":
+            reach = t
+    reach = result.duration_s if reach is None else reach
+    return reach, result.duration_s - reach
 
 
 def run(quick: bool) -> list[dict]:
     from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
     from dexter_drake.policy_io import load_shipped_policy
+
     from dexter_drake.scenario import resolve_scenario
 
-    base = resolve_scenario("station")
+    policy = load_shipped_policy("REACHTOUCH")
+    n = 1 if quick else PER_BALL
+    jobs = ([("station", "red", p) for p in EARLIER[:n]] + [("station", c, p) for c in BALLS for p in placements(c, n)]
+            + [("table", "green", None)])
     rows = []
-    for limit in LIMITS:
-        arm = dataclasses.replace(base.control.arm, touch=dataclasses.replace(base.control.arm.touch,
-                                                                                max_step=limit))
-        scenario = dataclasses.replace(base, control=dataclasses.replace(base.control, arm=arm))
-        runner = RobotSchemaRunner(load_shipped_policy("REACHTOUCH"), "red", scenario)
-        for placement in PLACEMENTS[:1] if quick else PLACEMENTS:
-            r = runner.run(placement=placement)
+    for label, change in (("before", before), ("now", lambda arm: arm)):
+        cpu = time.process_time()
+        outcomes = []
+        runners = {}
+        for scenario_name, colour, placement in jobs:
+            if (scenario_name, colour) not in runners:
+                base = resolve_scenario(scenario_name)
+                sc = dataclasses.replace(base, control=dataclasses.replace(base.control,
+                                                                           arm=change(base.control.arm)))
+                runners[(scenario_name, colour)] = RobotSchemaRunner(policy, colour, sc)
+            r = runners[(scenario_name, colour)].run(placement=placement)
+            reach, touch = phases(r)
+            outcomes.append((r, reach, touch))
+            where = "the table" if placement is None else f"({placement[0]:.3f}, {placement[1]:.3f})"
             states = " ".join(f"{t.state}->{t.next_state} {t.duration:.2f} s" for t in r.transitions)
-            rows.append({"name": f"max_step {limit} rad, ball at ({placement[0]:.3f}, {placement[1]:.3f}): "
-                                 f"{r.outcome.value} via {states}", "value": r.duration_s, "unit": "s simulated"})
+            rows.append({"name": f"{label}: REACHTOUCH({colour}) at {where}: {r.outcome.value} via {states}",
+                         "value": round(r.duration_s, 3), "unit": "s simulated",
+                         "reach_s": round(reach, 3), "touch_s": round(touch, 3)})
+        cpu = time.process_time() - cpu
+        ok = [(r, a, b) for r, a, b in outcomes if r.outcome.value == "success"]
+        rows.append({"name": f"{label}: successes", "value": len(ok), "unit": f"of {len(outcomes)}"})
+        for colour in (*BALLS, "green"):
+            mine = [r for r, _, _ in outcomes if r.schema == f"REACHTOUCH({colour})"]
+            rows.append({"name": f"{label}: REACHTOUCH({colour}) successes", "value":
+                         sum(r.outcome.value == "success" for r in mine), "unit": f"of {len(mine)}"})
+        if ok:
+            for key, k in (("simulated seconds of a success", 0), ("reach phase of a success", 1),
+                           ("touch phase of a success", 2)):
+                values = [r.duration_s if k == 0 else (a if k == 1 else b) for r, a, b in ok]
+                rows.append({"name": f"{label}: mean {key}", "value": round(float(np.mean(values)), 3),
+                             "unit": "s simulated"})
+        rows.append({"name": f"{label}: simulated seconds, all runs", "value":
+                     round(sum(r.duration_s for r, _, _ in outcomes), 3), "unit": "s simulated"})
+        rows.append({"name": f"{label}: CPU seconds, all runs", "value": round(cpu, 1), "unit": "s CPU"})
     return rows

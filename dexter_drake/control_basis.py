@@ -97,21 +97,24 @@ def saturate(delta: np.ndarray, max_step: float | None) -> np.ndarray:
     return delta * (max_step / biggest)
 
 
-def saturate_each(delta: np.ndarray, max_step: float | None) -> np.ndarray:
-    """Clips each entry of `delta` to [-max_step, max_step] (for decoupled joints, e.g. fingers)."""
+def saturate_each(delta: np.ndarray, max_step) -> np.ndarray:
+    """Clips each entry of `delta` to [-max_step, max_step] (for decoupled joints, e.g. fingers).
+
+    `max_step` is one bound (rad) for every entry, or one per entry (a sequence), or None."""
     if max_step is None:
         return delta
     out = np.array(delta, copy=True)
+    limits = np.broadcast_to(np.asarray(max_step, dtype=float), (len(out),))
     for i, d in enumerate(out):
-        if _value(d) > max_step:
-            out[i] = d * 0.0 + max_step
-        elif _value(d) < -max_step:
-            out[i] = d * 0.0 - max_step
+        if _value(d) > limits[i]:
+            out[i] = d * 0.0 + limits[i]
+        elif _value(d) < -limits[i]:
+            out[i] = d * 0.0 - limits[i]
     return out
 
 
 def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: float,
-                         max_step: float | None = None, per_joint: bool = False,
+                         max_step=None, per_joint: bool = False,
                          weights: np.ndarray | None = None) -> np.ndarray:
     """The controller law delta_tau = -gain * J# grad_y phi, saturated to `max_step`.
 
@@ -122,7 +125,8 @@ def controller_increment(J: np.ndarray, grad: np.ndarray, gain: float, damping: 
             period (0 < kappa < 2 is stable for an exact model; see
             docs/control_basis.md).
         damping: lambda of `damped_pinv`.
-        max_step: largest joint increment per control period (rad), or None.
+        max_step: largest joint increment per control period (rad), or None;
+            with `per_joint` also one bound per joint (a sequence of n).
         per_joint: clip each joint separately instead of scaling the whole
             increment (keeps decoupled fingers from slowing each other down).
         weights: w, n (> 0), or None: the weighted pseudo-inverse

@@ -151,6 +151,9 @@ class ArmControl:
         contact_threshold: |f| above which a fingertip is in contact, N.
         contact_stiffness: the touch's estimate of the fingertip contact, N/m.
         closing_lever: guarded-move sensitivity of a free fingertip, m.
+        closing_max_step: largest increment per control period of the flexion
+            joint of a finger not in contact (its guarded move), rad; the
+            touch's `max_step` bounds every other joint.
         arm_max_lead, hand_max_lead: how far the references may lead the
             measured positions, rad (the hand's PD is soft: pressing needs lead).
         approach: the reach's reference.
@@ -159,7 +162,7 @@ class ArmControl:
 
     period: float = 0.04
     offset: float = 0.0
-    reach: Gains = dataclasses.field(default_factory=lambda: Gains(0.3, 0.03, 0.02))
+    reach: Gains = dataclasses.field(default_factory=lambda: Gains(0.15, 0.03, 0.02))
     touch: Gains = dataclasses.field(default_factory=lambda: Gains(0.08, 0.5, 0.03, True))
     composition_ratio: float = 0.0
     touch_moves_arm: bool = True
@@ -167,7 +170,8 @@ class ArmControl:
     reference_force: float = 2.0
     contact_threshold: float = 0.3
     contact_stiffness: float = 5000.0
-    closing_lever: float = 0.005
+    closing_lever: float = 0.001
+    closing_max_step: float = 0.08
     arm_max_lead: float = 0.3
     hand_max_lead: float = 0.6
     approach: Approach = dataclasses.field(default_factory=Approach)
@@ -238,7 +242,7 @@ def validate_control(control: ControlConfig, file: str = "<scenario>", at: str =
     if a.composition_ratio < 0.0:
         fail("arm.composition_ratio", f"must be >= 0, got {a.composition_ratio}")
     for name in ("touch_arm_weight", "reference_force", "contact_stiffness", "closing_lever",
-                 "arm_max_lead", "hand_max_lead"):
+                 "closing_max_step", "arm_max_lead", "hand_max_lead"):
         if not getattr(a, name) > 0.0:
             fail(f"arm.{name}", f"must be > 0, got {getattr(a, name)}")
     if not 0.0 <= a.contact_threshold < a.reference_force:

@@ -91,6 +91,11 @@ class ControlLaw:
         """Returns (defined, phi, grad (m), J (m x jacobian_columns)) for inputs `u`."""
         raise NotImplementedError
 
+    def step_limit(self, u: dict[str, np.ndarray]):
+        """The largest joint increment per control period for inputs `u`, rad: the
+        gains' `max_step` (one bound; a law may give one per motor variable)."""
+        return self.gains.max_step
+
     def initial_state(self) -> np.ndarray:
         return np.zeros(self.state_size)
 
@@ -265,13 +270,19 @@ class TouchLaw(ControlLaw):
     smaller share of each increment than the fingers (a weighted
     pseudo-inverse), so the fingers regulate quickly and the arm relieves
     only what they cannot.
+
+    `closing_max_step` (rad per control period) bounds the guarded move of a
+    finger not in contact instead of the gains' `max_step`: a finger closing
+    on nothing is a position move in free space, not a force regulation, so
+    it may run at the hand's joint speed while fingers in contact (and the
+    arm) keep the smaller step that regulates their force.
     """
 
     def __init__(self, n: int, closing_joints: Sequence[int], sigma: str = "fingertips.right",
                  tau: str = "right_hand", params: potentials.TouchParameters | None = None,
                  gains: Gains | None = None, n_base: int = 0,
                  closed: Sequence[float] = (2.44, 2.44, 2.44), drive_base: bool = False,
-                 base_weight: float = 1.0):
+                 base_weight: float = 1.0, closing_max_step: float | None = None):
         if drive_base and not n_base:
             raise ValueError("TouchLaw: drive_base needs the base's joints (n_base > 0)")
         self.name = f"touch(sigma={sigma}, tau={tau})"
@@ -289,10 +300,25 @@ class TouchLaw(ControlLaw):
         if n_base:
             self.inputs.update({f"tip{i + 1}_base_jacobian": 6 * n_base for i in range(self.fingers)})
         self.gains = gains if gains is not None else _ARM.touch
+        self.closing_max_step = _ARM.closing_max_step if closing_max_step is None else closing_max_step
 
     @property
     def jacobian_columns(self) -> int:
         return self.n_hand + self.n_base
+
+    def step_limit(self, u):
+        """Per motor variable: `closing_max_step` on the flexion joint of each finger
+        not in contact (|f_i| <= the contact threshold), the gains' `max_step` elsewhere."""
+        g = self.gains.max_step
+        if g is None or not self.gains.per_joint or self.closing_max_step == g:
+            return g
+        limits = np.full(self.n, float(g))
+        f = u["sigma"]
+        for i, joint in enumerate(self.closing_joints):
+            fi = f[3 * i:3 * i + 3]
+            if sum(scalar_value(x) ** 2 for x in fi) <= self.params.contact_threshold ** 2:
+                limits[joint] = self.closing_max_step
+        return limits
 
     def evaluate(self, u, state):
         rows = []

@@ -327,7 +327,7 @@ def add_limb_layer(builder, config: ArmControl, *, plant, side: str, reach_keys:
     touch = builder.AddSystem(Controller(TouchLaw(
         nh, closing_joints=[1, 2, 3], sigma=f"fingertips.{side}", tau=f"{hand}+{arm}" if moves_arm else hand,
         params=params, gains=config.touch, n_base=na, closed=closed, drive_base=moves_arm,
-        base_weight=config.touch_arm_weight), period, offset))
+        base_weight=config.touch_arm_weight, closing_max_step=config.closing_max_step), period, offset))
     builder.Connect(fingertip_forces, touch.GetInputPort("sigma"))
     builder.Connect(hand_position, touch.GetInputPort("position"))
     for i in (1, 2, 3):

@@ -139,7 +139,8 @@ def Controller_(T):
                 if defined and all_finite(grad) and all_finite(J) and all_finite([phi]):
                     g = law.gains
                     delta = control_basis.controller_increment(J[:, :law.n], grad, g.gain, g.damping,
-                                                               g.max_step, g.per_joint, law.increment_weights)
+                                                               law.step_limit(u), g.per_joint,
+                                                               law.increment_weights)
                     if all_finite(delta):
                         result = _Result(True, phi, delta, J)
             abstract.set_value(result)
