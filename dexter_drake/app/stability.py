@@ -418,22 +418,30 @@ def _ball_in_hand(plant, q_arm) -> np.ndarray:
 
 
 def _first_contact(plant, q_arm, ball) -> np.ndarray:
-    """Hand posture where fingers closed uniformly from open first press on the ball.
+    """Hand posture where each finger, closed from open on its own, first presses on the ball.
 
     Touch is undefined ("-") until a fingertip is in contact, so the analysis
-    starts where the hand, closing, first touches.
+    starts where the closing fingers touch. Each finger stops at its own first
+    contact (a guarded move that stops on contact, as the station's rigid ball
+    stops it): a finger closed on towards the ball at the guarded move's speed
+    would carry the motor units' reference lag (about 0.2 s of motion) into this
+    model's soft ball and, with its ideal servos, pass through it. The settled
+    grip, the attractor analysed, is the same (docs/control_basis.md).
     """
     context = plant.CreateDefaultContext()
     L.set_arm(plant, context, q_arm)
     inst = plant.GetModelInstanceByName("right_hand")
-    for closing in np.linspace(0.0, 1.5, 301):
-        q = np.array([0.0, closing, closing, closing])
-        L.set_hand(plant, context, q)
-        for i in (1, 2, 3):
+    q = np.zeros(4)
+    for i in (1, 2, 3):
+        for closing in np.linspace(0.0, 1.5, 301):
+            q[i] = closing
+            L.set_hand(plant, context, q)
             tip = plant.GetFrameByName(f"finger{i}_tip", inst).CalcPoseInWorld(context).multiply([0, 0, 0.006])
             if np.linalg.norm(tip - ball) < L.BALL_RADIUS + L.TIP_RADIUS - 0.001:
-                return q
-    raise RuntimeError("the closing fingers never meet the analysis ball")
+                break
+        else:
+            raise RuntimeError(f"closing finger {i} never meets the analysis ball")
+    return q
 
 
 def _arm_samples(plant, count: int, seed: int):
