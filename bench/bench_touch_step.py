@@ -8,15 +8,15 @@ the `table` scenario (the table touch), in two configurations of `control.arm`
 built in one run:
 
 * "before": the control block as it was until the seventh session: reach gain
-  0.3, a finger in its guarded move stepping 0.03 rad per period like every other
-  touch joint, closing lever 5 mm;
+  0.3 and step 0.02 rad, a finger in its guarded move stepping 0.03 rad per period
+  like every other touch joint, closing lever 5 mm;
 * "now": the shipped defaults (`control_config.ArmControl`).
 
 Rows: per run the outcome, simulated seconds and the predicate states visited
-with the simulated time in each; per configuration the successes, the mean
-simulated seconds of a success and of its two phases (reach: start to the first
-fingertip contact, the first state whose touch predicate is 0 or 1; touch: from
-there to the end), and the CPU seconds. DEFAULT = False: about five CPU minutes;
+with the simulated time in each; per configuration the successes, the mean and
+median simulated seconds of a success and of its two phases (reach: start to the
+first fingertip contact, the first state whose touch predicate is 0 or 1; touch:
+from there to the end), and the CPU seconds. DEFAULT = False: about five CPU minutes;
 `python -m bench.run --only touch_step`.
 """
 
@@ -34,12 +34,13 @@ BALLS = ("red", "yellow", "blue")
 EARLIER = ([0.5, 0.22, 0.79], [0.488, 0.151, 0.79], [0.55, 0.3, 0.79], [0.45, 0.1, 0.79])
 
 #: `control.arm` fields of the configuration before this change (the rest as shipped).
-BEFORE = {"reach_gain": 0.3, "closing_max_step": 0.03, "closing_lever": 0.005}
+BEFORE = {"reach_gain": 0.3, "reach_max_step": 0.02, "closing_max_step": 0.03, "closing_lever": 0.005}
 
 
 def before(arm):
     """The arm block `arm` with the fields of `BEFORE`."""
-    return dataclasses.replace(arm, reach=dataclasses.replace(arm.reach, gain=BEFORE["reach_gain"]),
+    reach = dataclasses.replace(arm.reach, gain=BEFORE["reach_gain"], max_step=BEFORE["reach_max_step"])
+    return dataclasses.replace(arm, reach=reach,
                                closing_max_step=BEFORE["closing_max_step"],
                                closing_lever=BEFORE["closing_lever"])
 
@@ -119,8 +120,9 @@ def run(quick: bool) -> list[dict]:
             for key, k in (("simulated seconds of a success", 0), ("reach phase of a success", 1),
                            ("touch phase of a success", 2)):
                 values = [r.duration_s if k == 0 else (a if k == 1 else b) for r, a, b in ok]
-                rows.append({"name": f"{label}: mean {key}", "value": round(float(np.mean(values)), 3),
-                             "unit": "s simulated"})
+                for stat in ("mean", "median"):
+                    rows.append({"name": f"{label}: {stat} {key}", "unit": "s simulated",
+                                 "value": round(float(getattr(np, stat)(values)), 3)})
         rows.append({"name": f"{label}: simulated seconds, all runs", "value":
                      round(sum(r.duration_s for r, _, _ in outcomes), 3), "unit": "s simulated"})
         rows.append({"name": f"{label}: CPU seconds, all runs", "value": round(cpu, 1), "unit": "s CPU"})

@@ -162,7 +162,7 @@ class ArmControl:
 
     period: float = 0.04
     offset: float = 0.0
-    reach: Gains = dataclasses.field(default_factory=lambda: Gains(0.15, 0.03, 0.02))
+    reach: Gains = dataclasses.field(default_factory=lambda: Gains(0.15, 0.03, 0.03))
     touch: Gains = dataclasses.field(default_factory=lambda: Gains(0.08, 0.5, 0.03, True))
     composition_ratio: float = 0.0
     touch_moves_arm: bool = True

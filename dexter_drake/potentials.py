@@ -108,8 +108,10 @@ class TouchParameters:
         closing_lever: for a fingertip not yet in contact, the assumed
             sensitivity of its force to its own flexion joint, m (force grows
             as k * lever per rad of closing), so the finger closes until it
-            meets the surface: a guarded move. It sets the closing speed,
-            about gain * reference_force / (k * lever) rad per control period.
+            meets the surface: a guarded move. The closing step per control
+            period is gain * (gap + reference_force / (k * lever)) rad, bounded by
+            the touch law's step for a free finger (`TouchLaw.closing_max_step`):
+            a small lever keeps it large up to the closed position.
         base_servo_stiffness: the servo stiffness (kp, N m/rad) of each joint
             carrying the hand (the arm), for Jacobians with base columns after
             the hand's: a fingertip pinned against something fixed is then
