@@ -2,11 +2,12 @@
 a profile split between physics, rendering, perception, control and learning, and
 the speed-up of `--jobs 2` over `--jobs 1`.
 
-Issue 14: both configurations run in one process, one after the other, on one
-core: "sampled cameras (before)" (`cameras.render_on_demand: false`, both colour
-cameras sampled at 10 Hz throughout) and "render on demand (now)"; each "now" row
-carries the "before" figure as `baseline` and their `ratio`. The other
-speed-ups are bit-identical and always on, so in both configurations' figures:
+Issue 14: the configurations of `bench.physics_configs.CONFIGS` run in one process,
+one after the other, on one core, from the one before issue 14 (both colour cameras
+sampled at 10 Hz throughout) to today's defaults, one speed-up at a time; each row
+carries the previous configuration's figure as `baseline` and their `ratio`, so
+each speed-up is measured alone, and the last rows compare today with the first.
+The bit-identical speed-ups are always on, so in every configuration's figures:
 idle controllers' predicates no longer compute phi, and the trial's monitor
 asks the director only in the SCENE phase.
 
@@ -27,7 +28,7 @@ import pstats
 import time
 
 import numpy as np
-from bench import pin_one_core
+from bench import physics_configs, pin_one_core
 
 #: Module path fragments -> profile category (first match wins).
 CATEGORIES = (
@@ -43,16 +44,16 @@ CATEGORIES = (
 )
 
 
-def _spec(actions: int, seed: int = 0, render_on_demand: bool = True):
+def _spec(actions: int, seed: int = 0, overrides: dict | None = None, experiment: str = "three-objects"):
+    """The run spec of `experiment` with a configuration's `overrides` (`physics_configs`)."""
     import dataclasses
 
     from dexter_drake.app.run_config import prepare
     from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
 
-    spec = prepare("three-objects", resolve_scenario("three-objects"),
-                   str(shipped_scenario_path("three-objects")), seed, actions).spec
-    cameras = dataclasses.replace(spec.scenario.cameras, render_on_demand=render_on_demand)
-    return dataclasses.replace(spec, scenario=dataclasses.replace(spec.scenario, cameras=cameras))
+    spec = prepare(experiment, resolve_scenario(experiment), str(shipped_scenario_path(experiment)), seed,
+                   actions).spec
+    return dataclasses.replace(spec, scenario=physics_configs.apply(spec.scenario, overrides or {}))
 
 
 def _category(filename: str) -> str | None:
@@ -136,14 +137,10 @@ def _trial(spec, actions: int, profile: bool):
     return t, build_s, time.process_time() - cpu0, (pstats.Stats(profiler) if profiler else None)
 
 
-#: The configurations compared, in one run: before issue 14 (both colour cameras sampled at
-#: their rate throughout) and today's default (`cameras.render_on_demand`).
-CONFIGS = (("sampled cameras (before)", False), ("render on demand (now)", True))
-
-
-def _measure(actions: int, render_on_demand: bool) -> dict:
+def _measure(actions: int, overrides: dict) -> dict:
     """Wall, simulated and CPU figures and the profile's shares of one configuration."""
-    spec = _spec(actions, render_on_demand=render_on_demand)
+    spec = _spec(actions, overrides=overrides)
+    render_on_demand = spec.scenario.cameras.render_on_demand
     trial, build_s, cpu_plain, _ = _trial(spec, actions, profile=False)  # wall figures, no profiler
     profiled, _, cpu, stats = _trial(spec, actions, profile=True)  # the same trial again, for the split
     cats = _category_times(stats)
@@ -210,16 +207,19 @@ def run(quick: bool) -> list[dict]:
     actions = 3 if quick else 12
     pin_one_core()
     rows: list[dict] = []
-    before = None
-    for label, on_demand in CONFIGS:
-        m = _measure(actions, on_demand)
+    before = first = None
+    for label, overrides in physics_configs.CONFIGS:
+        m = _measure(actions, overrides)
         rows += _config_rows(label, m, actions, before)
         outcomes = [(o.action, o.success) for o in m["trial"].outcomes]
-        if before is None:
-            before = dict(_figures(m, actions), outcomes=outcomes)
-        else:
-            rows.append({"name": "same outcomes as before (actions, successes)", "unit": "",
-                         "value": outcomes == before["outcomes"]})
+        if before is not None:
+            rows.append({"name": f"{label}: same actions and outcomes as the configuration before it",
+                         "unit": "", "value": outcomes == before["outcomes"]})
+        before = dict(_figures(m, actions), outcomes=outcomes)
+        first = first or before
+    for key, name in (("cpu", "CPU per physics action"), ("sim", "simulated time per action")):
+        rows.append({"name": f"today against before issue 14: {name}", "value": before[key], "unit": "s",
+                     "baseline": first[key], "ratio": before[key] / first[key]})
     rows.append({"name": "diagram build per trial", "value": m["build_s"], "unit": "s"})
     rows.append({"name": "schema policies", "value": m["trial"].policy_source, "unit": ""})
     if not quick:

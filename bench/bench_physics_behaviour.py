@@ -1,10 +1,9 @@
 """Issue 14's behaviour check: the same robot trials before and after the speed-ups.
 
 For each experiment (table, three-objects, novel-surprise) one trial of `ACTIONS`
-actions (seed 0, trial 0) runs in each configuration of `bench_physics.CONFIGS`
-("sampled cameras (before)": `cameras.render_on_demand: false`; "render on
-demand (now)"). Rows per behaviour and configuration: executions, the MMI
-success rate with its 95 % Wilson interval, and the share of steps whose context
+actions (seed 0, trial 0) runs in the first and the last configuration of
+`bench.physics_configs.CONFIGS` (before issue 14, and today's defaults). Rows per
+behaviour and configuration: executions, the MMI success rate with its 95 % Wilson interval, and the share of steps whose context
 had the behaviour's features defined; plus the wall, CPU and simulated seconds
 per action. The two configurations choose the same actions until their outcomes
 differ (the explorer's draws are keyed by seed, trial and step), so the rates
@@ -14,7 +13,6 @@ DEFAULT = False: about an hour of CPU; run with `python -m bench.run --only phys
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -34,18 +32,14 @@ def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return centre - half, centre + half
 
 
-def _trial(job: tuple[str, bool, int]) -> dict:
-    from dexter_drake.app.run_config import prepare
+def _trial(job: tuple[str, str, dict, int]) -> dict:
+    from bench.bench_physics import _spec
     from dexter_drake.diagrams.exploration import run_physics_trial
-    from dexter_drake.scenario import resolve_scenario, shipped_scenario_path
 
-    experiment, on_demand, actions = job
-    spec = prepare(experiment, resolve_scenario(experiment), str(shipped_scenario_path(experiment)), 0,
-                   actions).spec
-    scenario = dataclasses.replace(spec.scenario, cameras=dataclasses.replace(
-        spec.scenario.cameras, render_on_demand=on_demand))
+    experiment, label, overrides, actions = job
+    spec = _spec(actions, overrides=overrides, experiment=experiment)
     cpu = time.process_time()
-    t = run_physics_trial(scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions)
+    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions)
     cpu = time.process_time() - cpu
     names = list(spec.config.actions)
     per = {}
@@ -55,24 +49,24 @@ def _trial(job: tuple[str, bool, int]) -> dict:
         defined = sum(bool(o.defined[i]) for o in t.outcomes if len(o.defined) > i)
         per[name] = {"executions": len(executed), "successes": ok,
                      "defined_share": defined / max(len(t.outcomes), 1)}
-    return {"experiment": experiment, "render_on_demand": on_demand, "actions": actions,
+    return {"experiment": experiment, "config": label, "actions": actions,
             "wall_per_action": t.wall_s / actions, "cpu_per_action": cpu / actions,
             "sim_per_action": t.sim_s / actions, "behaviours": per,
             "sequence": [(int(o.action), bool(o.success)) for o in t.outcomes]}
 
 
 def run(quick: bool) -> list[dict]:
-    from bench.bench_physics import CONFIGS
+    from bench.physics_configs import CONFIGS
 
     actions = 4 if quick else ACTIONS
-    jobs = [(e, on_demand, actions) for e in EXPERIMENTS for _, on_demand in CONFIGS]
+    ends = (CONFIGS[0], CONFIGS[-1])  # before issue 14, today
+    jobs = [(e, label, overrides, actions) for e in EXPERIMENTS for label, overrides in ends]
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_trial, jobs))
-    label = {on_demand: name for name, on_demand in CONFIGS}
     rows = []
     for e in EXPERIMENTS:
-        before, now = (next(r for r in results if r["experiment"] == e and r["render_on_demand"] is d)
-                       for d in (False, True))
+        before, now = (next(r for r in results if r["experiment"] == e and r["config"] == label)
+                       for label, _ in ends)
         for key, unit in (("wall_per_action", "s"), ("cpu_per_action", "s"), ("sim_per_action", "s")):
             rows.append({"name": f"{e}: {key.replace('_', ' ')}", "value": now[key], "unit": unit,
                          "baseline": before[key], "ratio": now[key] / before[key]})
@@ -83,9 +77,9 @@ def run(quick: bool) -> list[dict]:
             for name, b in r["behaviours"].items():
                 lo, hi = wilson(b["successes"], b["executions"])
                 rate = b["successes"] / b["executions"] if b["executions"] else math.nan
-                rows.append({"name": f"{e}, {label[r['render_on_demand']]}: {name} MMI success rate "
+                rows.append({"name": f"{e}, {r['config']}: {name} MMI success rate "
                                      f"({b['successes']}/{b['executions']}, 95 % CI [{lo:.2f}, {hi:.2f}])",
                              "value": rate, "unit": "rate"})
-                rows.append({"name": f"{e}, {label[r['render_on_demand']]}: {name} features defined",
+                rows.append({"name": f"{e}, {r['config']}: {name} features defined",
                              "value": b["defined_share"], "unit": "share of steps"})
     return rows

@@ -1,0 +1,40 @@
+"""The physics-mode configurations that issue 14's benches compare, as scenario overrides.
+
+Each configuration is today's scenario with some fields set back to what they were
+before a speed-up (dotted field paths into `Scenario`, e.g. "cameras.render_on_demand").
+The chain runs from the configuration before issue 14 to today's defaults, one
+speed-up at a time, so each speed-up is measured alone against the one before it
+(`bench_physics.py`), and the behaviour check compares the ends of the chain
+(`bench_physics_behaviour.py`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+#: Before the touch-landing work (issue 14, seventh session): the free fingers' guarded move
+#: bounded by the touch's 0.03 rad step, its 5 mm lever, the reach's gain 0.3.
+_TOUCH_BEFORE = {"control.arm.closing_max_step": 0.03, "control.arm.closing_lever": 0.005,
+                 "control.arm.reach.gain": 0.3}
+
+#: (label, overrides), oldest first; the last is today's default (no overrides).
+CONFIGS: tuple[tuple[str, dict], ...] = (
+    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **_TOUCH_BEFORE}),
+    ("render on demand (sixth session)", dict(_TOUCH_BEFORE)),
+    ("touch landing (now)", {}),
+)
+
+
+def apply(scenario, overrides: dict):
+    """`scenario` with each dotted field of `overrides` replaced (nested dataclasses copied)."""
+    for path, value in overrides.items():
+        scenario = _replace(scenario, path.split("."), value)
+    return scenario
+
+
+def _replace(obj, keys: list[str], value):
+    if not hasattr(obj, keys[0]):
+        raise KeyError(f"no field {keys[0]!r} in {type(obj).__name__}")
+    if len(keys) == 1:
+        return dataclasses.replace(obj, **{keys[0]: value})
+    return dataclasses.replace(obj, **{keys[0]: _replace(getattr(obj, keys[0]), keys[1:], value)})
