@@ -17,11 +17,15 @@ import dataclasses
 _TOUCH_BEFORE = {"control.arm.closing_max_step": 0.03, "control.arm.closing_lever": 0.005,
                  "control.arm.reach.gain": 0.3}
 
+#: The plant's step before it was doubled (seventh session), s.
+_STEP_BEFORE = {"time_step": 0.002}
+
 #: (label, overrides), oldest first; the last is today's default (no overrides).
 CONFIGS: tuple[tuple[str, dict], ...] = (
-    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **_TOUCH_BEFORE}),
-    ("render on demand (sixth session)", dict(_TOUCH_BEFORE)),
-    ("touch landing (now)", {}),
+    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **_TOUCH_BEFORE, **_STEP_BEFORE}),
+    ("render on demand (sixth session)", {**_TOUCH_BEFORE, **_STEP_BEFORE}),
+    ("touch landing", dict(_STEP_BEFORE)),
+    ("plant step 4 ms (now)", {}),
 )
 
 
