@@ -58,13 +58,17 @@ def _trial(job: tuple[str, str, dict, int]) -> dict:
 def run(quick: bool) -> list[dict]:
     from bench.physics_configs import CONFIGS
 
-    actions = 4 if quick else ACTIONS
-    ends = (CONFIGS[0], CONFIGS[-1])  # before issue 14, today
-    jobs = [(e, label, overrides, actions) for e in EXPERIMENTS for label, overrides in ends]
+    return compare(EXPERIMENTS, (CONFIGS[0], CONFIGS[-1]), 4 if quick else ACTIONS)  # before issue 14, today
+
+
+def compare(experiments, ends, actions: int) -> list[dict]:
+    """Rows comparing one trial of each experiment in the two configurations `ends`
+    ((label, overrides) pairs, older first), run two at a time."""
+    jobs = [(e, label, overrides, actions) for e in experiments for label, overrides in ends]
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_trial, jobs))
     rows = []
-    for e in EXPERIMENTS:
+    for e in experiments:
         before, now = (next(r for r in results if r["experiment"] == e and r["config"] == label)
                        for label, _ in ends)
         for key, unit in (("wall_per_action", "s"), ("cpu_per_action", "s"), ("sim_per_action", "s")):

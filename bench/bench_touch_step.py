@@ -22,10 +22,10 @@ from there to the end), and the CPU seconds. DEFAULT = False: about five CPU min
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
+from bench import physics_configs
 
 DEFAULT = False
 PER_BALL = 4
@@ -33,16 +33,9 @@ BALLS = ("red", "yellow", "blue")
 #: The red placements of this bench's first version (the touch step-limit measurement).
 EARLIER = ([0.5, 0.22, 0.79], [0.488, 0.151, 0.79], [0.55, 0.3, 0.79], [0.45, 0.1, 0.79])
 
-#: `control.arm` fields of the configuration before this change (the rest as shipped).
-BEFORE = {"reach_gain": 0.3, "reach_max_step": 0.02, "closing_max_step": 0.03, "closing_lever": 0.005}
-
-
-def before(arm):
-    """The arm block `arm` with the fields of `BEFORE`."""
-    reach = dataclasses.replace(arm.reach, gain=BEFORE["reach_gain"], max_step=BEFORE["reach_max_step"])
-    return dataclasses.replace(arm, reach=reach,
-                               closing_max_step=BEFORE["closing_max_step"],
-                               closing_lever=BEFORE["closing_lever"])
+def before(scenario):
+    """`scenario` with the control fields of before this change (`physics_configs.TOUCH_BEFORE`)."""
+    return physics_configs.apply(scenario, physics_configs.TOUCH_BEFORE)
 
 
 def placements(colour: str, n: int) -> list[list[float]]:
@@ -91,15 +84,13 @@ def run(quick: bool) -> list[dict]:
     jobs = ([("station", "red", p) for p in EARLIER[:n]] + [("station", c, p) for c in BALLS for p in placements(c, n)]
             + [("table", "green", None)])
     rows = []
-    for label, change in (("before", before), ("now", lambda arm: arm)):
+    for label, change in (("before", before), ("now", lambda scenario: scenario)):
         cpu = time.process_time()
         outcomes = []
         runners = {}
         for scenario_name, colour, placement in jobs:
             if (scenario_name, colour) not in runners:
-                base = resolve_scenario(scenario_name)
-                sc = dataclasses.replace(base, control=dataclasses.replace(base.control,
-                                                                           arm=change(base.control.arm)))
+                sc = change(resolve_scenario(scenario_name))
                 runners[(scenario_name, colour)] = RobotSchemaRunner(policy, colour, sc)
             r = runners[(scenario_name, colour)].run(placement=placement)
             reach, touch = phases(r)

@@ -12,20 +12,17 @@ from __future__ import annotations
 
 import dataclasses
 
-#: Before the touch-landing work (issue 14, seventh session): the free fingers' guarded move
-#: bounded by the touch's 0.03 rad step, its 5 mm lever, the reach's gain 0.3.
-_TOUCH_BEFORE = {"control.arm.closing_max_step": 0.03, "control.arm.closing_lever": 0.005,
-                 "control.arm.reach.gain": 0.3}
-
-#: The plant's step before it was doubled (seventh session), s.
-_STEP_BEFORE = {"time_step": 0.002}
+#: Before the touch-landing work (issue 14, seventh session; docs/schemas.md "The touch
+#: landing"): the reach's gain 0.3 and step 0.02 rad, a free finger's guarded move bounded
+#: by the touch's 0.03 rad step, its 5 mm closing lever.
+TOUCH_BEFORE = {"control.arm.reach.gain": 0.3, "control.arm.reach.max_step": 0.02,
+                "control.arm.closing_max_step": 0.03, "control.arm.closing_lever": 0.005}
 
 #: (label, overrides), oldest first; the last is today's default (no overrides).
 CONFIGS: tuple[tuple[str, dict], ...] = (
-    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **_TOUCH_BEFORE, **_STEP_BEFORE}),
-    ("render on demand (sixth session)", {**_TOUCH_BEFORE, **_STEP_BEFORE}),
-    ("touch landing", dict(_STEP_BEFORE)),
-    ("plant step 4 ms (now)", {}),
+    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **TOUCH_BEFORE}),
+    ("render on demand (sixth session)", dict(TOUCH_BEFORE)),
+    ("touch landing (now)", {}),
 )
 
 

@@ -262,7 +262,7 @@ class Scenario:
     """
 
     name: str = "scenario"
-    time_step: float = 0.004
+    time_step: float = 0.002
     layout: Layout = dataclasses.field(default_factory=Layout)
     cameras: Cameras = dataclasses.field(default_factory=Cameras)
     objects: list[SceneObject] = dataclasses.field(default_factory=list)
