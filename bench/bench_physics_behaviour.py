@@ -80,7 +80,7 @@ def compare(experiments, ends, actions: int) -> list[dict]:
         for r in (before, now):
             for name, b in r["behaviours"].items():
                 lo, hi = wilson(b["successes"], b["executions"])
-                rate = b["successes"] / b["executions"] if b["executions"] else math.nan
+                rate = b["successes"] / b["executions"] if b["executions"] else None  # JSON: no NaN
                 rows.append({"name": f"{e}, {r['config']}: {name} MMI success rate "
                                      f"({b['successes']}/{b['executions']}, 95 % CI [{lo:.2f}, {hi:.2f}])",
                              "value": rate, "unit": "rate"})
