@@ -25,6 +25,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
 from bench import physics_configs
 
 DEFAULT = False
@@ -32,6 +33,7 @@ PER_BALL = 4
 BALLS = ("red", "yellow", "blue")
 #: The red placements of this bench's first version (the touch step-limit measurement).
 EARLIER = ([0.5, 0.22, 0.79], [0.488, 0.151, 0.79], [0.55, 0.3, 0.79], [0.45, 0.1, 0.79])
+
 
 def before(scenario):
     """`scenario` with the control fields of before this change (`physics_configs.TOUCH_BEFORE`)."""
@@ -76,7 +78,6 @@ def phases(result) -> tuple[float, float]:
 def run(quick: bool) -> list[dict]:
     from dexter_drake.diagrams.schema_runs import RobotSchemaRunner
     from dexter_drake.policy_io import load_shipped_policy
-
     from dexter_drake.scenario import resolve_scenario
 
     policy = load_shipped_policy("REACHTOUCH")
