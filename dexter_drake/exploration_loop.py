@@ -24,7 +24,7 @@ import numpy as np
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
 from dexter_drake.exploration import RNG_CHOICE, ExplorerConfig, explore_step, first_action, needs_models
 from dexter_drake.predicate import QUIESCENT
-from dexter_drake.qlearning import rng_stream
+from dexter_drake.qlearning import ReusedStream
 from dexter_drake.sampled_world import Calibration, SampledWorld
 from dexter_drake.scenario import Scenario
 from dexter_drake.step_columns import StepColumns
@@ -78,7 +78,8 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
                                       ModelConfig(model_config.prior, model_config.prior_weight,
                                                   model_config.magnitude, world.model_scale(i)))
               for i in range(n)]
-    state = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
+    choice = ReusedStream()  # the explorer's choice stream of each step, rng_stream(seed, trial, step, RNG_CHOICE)
+    state = first_action(config, choice.at(seed, trial, 0, RNG_CHOICE))
     reward_fn = config.make_reward()
     reads_models = needs_models(config, reward_fn)
     columns = StepColumns(actions, n, columns_folder, chunk_rows)
@@ -106,7 +107,7 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
         was_quiet = a < n and float(state.detectors[a][4]) == _QUIET
         normaliser = state.normaliser
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
-                                  defined=out.defined, rng=rng_stream(seed, trial, k + 1, RNG_CHOICE),
+                                  defined=out.defined, rng=choice.at(seed, trial, k + 1, RNG_CHOICE),
                                   model_count=count, predicted=predicted, context_p=context_p,
                                   reward_fn=reward_fn, **kw)
         columns.append(rec)

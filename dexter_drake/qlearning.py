@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 from typing import Sequence
 
 import numpy as np
@@ -32,29 +33,103 @@ def rng_stream(seed: int, *keys: int) -> np.random.Generator:
     128 consecutive steps (the second) are computed at once in numpy (`seed_words`) and cached,
     and the PCG64 is seeded from those words. Keys outside [0, 2^32) go the slow way.
     """
+    block = _block_of(seed, keys)
+    if block is None:
+        return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+    return np.random.Generator(np.random.PCG64(_Words(block[0][int(keys[0]) % _TRIALS, int(keys[1]) % _BLOCK])))
+
+
+def _block_of(seed: int, keys: tuple) -> tuple[np.ndarray, np.ndarray] | None:
+    """The cached (seed words, PCG64 states) block holding stream (seed, *keys), made if need
+    be; None for keys the blocks do not cover (fewer than two, or outside [0, 2^32))."""
     try:  # a block already made (its keys were checked then)
-        trial, step = keys[0], keys[1]
-        block = _BLOCKS[(seed, trial // _TRIALS, step // _BLOCK, keys[2:])]
-        return np.random.Generator(np.random.PCG64(_Words(block[trial % _TRIALS, step % _BLOCK])))
+        return _BLOCKS[(seed, keys[0] // _TRIALS, keys[1] // _BLOCK, keys[2:])]
     except (KeyError, IndexError, TypeError):
         pass
-    if len(keys) >= 2 and 0 <= seed <= _M32 and 0 <= min(keys) and max(keys) <= _M32:
-        trial, step = int(keys[0]), int(keys[1])
-        t, s = trial % _TRIALS, step % _BLOCK
-        tail = tuple(map(int, keys[2:]))
-        block = _seed_block(int(seed), trial - t, step - s, tail)
-        if len(_BLOCKS) >= 256:
-            _BLOCKS.clear()
-        _BLOCKS[(int(seed), trial // _TRIALS, step // _BLOCK, tail)] = block
-        return np.random.Generator(np.random.PCG64(_Words(block[t, s])))
-    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+    if not (len(keys) >= 2 and 0 <= seed <= _M32 and 0 <= min(keys) and max(keys) <= _M32):
+        return None
+    trial, step = int(keys[0]), int(keys[1])
+    tail = tuple(map(int, keys[2:]))
+    words = _seed_block(int(seed), trial - trial % _TRIALS, step - step % _BLOCK, tail)
+    if len(_BLOCKS) >= 256:
+        _BLOCKS.clear()
+    block = _BLOCKS[(int(seed), trial // _TRIALS, step // _BLOCK, tail)] = (words, _state_block(words))
+    return block
 
 
-#: (seed, trial // _TRIALS, step // _BLOCK, tail) -> its `_seed_block`, the blocks in use.
-_BLOCKS: dict[tuple, np.ndarray] = {}
+class ReusedStream:
+    """One Generator, moved in place onto `rng_stream(seed, *keys)`'s stream by `at`.
+
+    Constructing a PCG64 and its Generator is most of what a short stream costs (about
+    3 µs against 0.6 µs for setting a state); the sampled step opens about seven streams.
+    `at` instead writes the stream's initial PCG64 state (`pcg64_states`, computed per
+    cached block) into this object's own PCG64, and clears its buffered 32-bit half, so
+    the draws that follow are bit for bit those of a fresh `rng_stream(seed, *keys)`.
+    The Generator returned is valid until the next `at` on the same object: use one
+    object per purpose and draw at once. Where the PCG64's memory is not laid out as
+    numpy 1.17 to 2.x lay it out (checked against its public `state` when made), or for
+    keys outside the cached blocks, `at` returns a fresh `rng_stream` instead.
+    """
+
+    def __init__(self):
+        self._bits = np.random.PCG64(0)
+        self._generator = np.random.Generator(self._bits)
+        self._state, self._flags = _state_views(self._bits)
+
+    def at(self, seed: int, *keys: int) -> np.random.Generator:
+        """The Generator, positioned at the start of stream (seed, *keys)."""
+        try:
+            row = _BLOCKS[(seed, keys[0] // _TRIALS, keys[1] // _BLOCK, keys[2:])][1][
+                keys[0] % _TRIALS, keys[1] % _BLOCK]
+        except (KeyError, IndexError, TypeError):
+            block = _block_of(seed, keys)
+            if block is None or self._state is None:
+                return rng_stream(seed, *keys)
+            row = block[1][int(keys[0]) % _TRIALS, int(keys[1]) % _BLOCK]
+        state = self._state
+        if state is None:
+            return rng_stream(seed, *keys)
+        state[:] = row
+        self._flags[0] = 0  # has_uint32: no buffered half of an earlier 64-bit draw
+        return self._generator
+
+
+def _state_views(bits: np.random.PCG64) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Writable views of `bits`' 128-bit state and increment (4 uint64, low word first) and of
+    its (has_uint32, uinteger) pair, or (None, None) unless both are where numpy keeps them:
+    `pcg64_state` = {pcg64_random_t *pcg_state; int has_uint32; uint32_t uinteger}, inside the
+    PCG64 object, holding the values its public `state` reports (probed with distinct values)."""
+    try:
+        import ctypes
+        import sys
+
+        address = int(bits.ctypes.state_address)
+        low, high = id(bits), id(bits) + sys.getsizeof(bits)
+        if not low <= address <= high - 16:
+            return None, None
+        pointer = ctypes.c_void_p.from_address(address).value or 0
+        if not low <= pointer <= high - 32:
+            return None, None
+        state = np.ctypeslib.as_array((ctypes.c_uint64 * 4).from_address(pointer))
+        flags = np.ctypeslib.as_array((ctypes.c_uint32 * 2).from_address(address + 8))
+        probe_state, probe_inc = (0x0123456789ABCDEF << 64) | 0xFEDCBA9876543210, (0x1111 << 64) | 0x2223
+        bits.state = {"bit_generator": "PCG64", "state": {"state": probe_state, "inc": probe_inc},
+                      "has_uint32": 1, "uinteger": 0x89ABCDEF}
+        want = [probe_state & _M64, probe_state >> 64, probe_inc & _M64, probe_inc >> 64]
+        if state.tolist() != want or flags.tolist() != [1, 0x89ABCDEF]:
+            return None, None
+        return state, flags
+    except Exception:  # any other layout or platform: the construction path
+        return None, None
+
+
+#: (seed, trial // _TRIALS, step // _BLOCK, tail) -> its (`_seed_block`, `_state_block`), the
+#: blocks in use.
+_BLOCKS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 
 _M32 = 0xFFFFFFFF
+_M64 = 0xFFFFFFFFFFFFFFFF
 _BLOCK = 128  # steps per cached block of seed words (a trial of 100 actions: one block)
 _TRIALS = 8  # trials per cached block (hashing 8 x 128 rows costs about what 64 rows do)
 # numpy's SeedSequence constants (numpy/random/bit_generator.pyx, after M. O'Neill's seed_seq_fe).
@@ -133,6 +208,62 @@ def _seed_block(seed: int, first_trial: int, first_step: int, tail: tuple[int, .
     words = seed_words(rows).reshape(_TRIALS, _BLOCK, 4)
     words.flags.writeable = False
     return words
+
+
+#: PCG64's multiplier (numpy/random/src/pcg64: PCG_DEFAULT_MULTIPLIER_128), high and low words.
+_PCG_MULT_HIGH, _PCG_MULT_LOW = 0x2360ED051FC65DA4, 0x4385DF649FCCF645
+
+
+def pcg64_states(words: np.ndarray) -> np.ndarray:
+    """The initial PCG64 (state, increment) that seed words give, (m, 4) uint64, each 128-bit
+    number low word first: PCG64(words[i]) holds these after its construction.
+
+    numpy seeds PCG64 from 4 words (s_hi, s_lo, i_hi, i_lo) by pcg_setseq_128_srandom_r:
+    inc = (i << 1) | 1, state = 0, one LCG step, state += s, one LCG step; that is
+    state = (inc + s) * MULT + inc modulo 2^128. Here in uint64 arrays (wrapping modulo 2^64)
+    with explicit carries, the 128-bit product's high word from 32-bit halves.
+    """
+    w = np.asarray(words, dtype=np.uint64).reshape(-1, 4)
+    one, shift = np.uint64(1), np.uint64(63)
+    inc_high = (w[:, 2] << one) | (w[:, 3] >> shift)
+    inc_low = (w[:, 3] << one) | one
+    a_low = inc_low + w[:, 1]
+    a_high = inc_high + w[:, 0] + (a_low < inc_low).astype(np.uint64)
+    m_low, m_high = np.uint64(_PCG_MULT_LOW), np.uint64(_PCG_MULT_HIGH)
+    b_low = a_low * m_low
+    b_high = a_high * m_low + a_low * m_high + _high_word(a_low, _PCG_MULT_LOW)
+    state_low = b_low + inc_low
+    state_high = b_high + inc_high + (state_low < b_low).astype(np.uint64)
+    return np.column_stack([state_low, state_high, inc_low, inc_high])
+
+
+def _high_word(x: np.ndarray, y: int) -> np.ndarray:
+    """The high 64 bits of the 128-bit products x * y (x uint64 array, y a 64-bit constant)."""
+    half, mask = np.uint64(32), np.uint64(_M32)
+    x0, x1 = x & mask, x >> half
+    y0, y1 = np.uint64(y & _M32), np.uint64(y >> 32)
+    p00, p01, p10, p11 = x0 * y0, x0 * y1, x1 * y0, x1 * y1
+    middle = (p00 >> half) + (p01 & mask) + (p10 & mask)
+    return p11 + (p01 >> half) + (p10 >> half) + (middle >> half)
+
+
+def _state_block(words: np.ndarray) -> np.ndarray:
+    """`pcg64_states` of a cached block of seed words, in the block's shape, read-only."""
+    out = pcg64_states(words).reshape(words.shape)
+    out.flags.writeable = False
+    return out
+
+
+_THREAD = threading.local()
+
+
+def rng_draws(seed: int, *keys: int) -> np.random.Generator:
+    """`rng_stream(seed, *keys)` for draws made at once: this thread's one `ReusedStream`
+    positioned there, valid until the thread's next `rng_draws` call."""
+    stream = getattr(_THREAD, "stream", None)
+    if stream is None:
+        stream = _THREAD.stream = ReusedStream()
+    return stream.at(seed, *keys)
 
 
 @dataclasses.dataclass

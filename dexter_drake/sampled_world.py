@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.errors import ConfigError
-from dexter_drake.qlearning import rng_stream
+from dexter_drake.qlearning import rng_draws, rng_stream
 from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
@@ -60,7 +60,7 @@ _CONTEXT_BLOCK = 8  # steps whose contexts `SampledWorld.context` computes toget
 
 @functools.lru_cache(maxsize=64)
 def _relocation(seed: int, trial: int, step: int, index: int, variance: float) -> np.ndarray:
-    out = rng_stream(seed, trial, step, RNG_RELOCATE, index).normal(0.0, math.sqrt(variance), 2)
+    out = rng_draws(seed, trial, step, RNG_RELOCATE, index).normal(0.0, math.sqrt(variance), 2)
     out.flags.writeable = False
     return out
 
@@ -68,7 +68,7 @@ def _relocation(seed: int, trial: int, step: int, index: int, variance: float) -
 @functools.lru_cache(maxsize=64)
 def _uniform_relocation(seed: int, trial: int, step: int, index: int,
                         extent: tuple[float, float]) -> np.ndarray:
-    out = rng_stream(seed, trial, step, RNG_RELOCATE, index).uniform(-1.0, 1.0, 2) * np.asarray(extent)
+    out = rng_draws(seed, trial, step, RNG_RELOCATE, index).uniform(-1.0, 1.0, 2) * np.asarray(extent)
     out.flags.writeable = False
     return out
 
@@ -81,8 +81,8 @@ def step_draws(seed: int, trial: int, step: int, n_behaviours: int) -> tuple[np.
         noise (n_behaviours, 7) standard normals and success (n_behaviours,)
         uniforms, read-only (cached: a step is asked for its context, then run).
     """
-    noise = rng_stream(seed, trial, step, RNG_NOISE).standard_normal((n_behaviours, _MAX_DIM))
-    success = rng_stream(seed, trial, step, RNG_SUCCESS).random(n_behaviours)
+    noise = rng_draws(seed, trial, step, RNG_NOISE).standard_normal((n_behaviours, _MAX_DIM))
+    success = rng_draws(seed, trial, step, RNG_SUCCESS).random(n_behaviours)
     noise.flags.writeable = False
     success.flags.writeable = False
     return noise, success
@@ -329,7 +329,7 @@ def relocation_draw(obj: SceneObject, index: int, step: int, seed: int, trial: i
         else:
             p[:2] += _relocation(int(seed), int(trial), int(step), int(index), relocation_variance_m2(obj))
         return p
-    rng = rng_stream(seed, trial, step, RNG_REDRAW, index, attempt)
+    rng = rng_draws(seed, trial, step, RNG_REDRAW, index, attempt)  # drawn at once below
     if uniform:
         p[:2] += rng.uniform(-1.0, 1.0, 2) * np.asarray(obj.relocation_extent, float)
     else:
@@ -646,7 +646,7 @@ class SampledWorld:
                 pos[j] = self._position(oi, k, seed, trial)
                 continue
             (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
-            d0, d1 = rng_stream(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
+            d0, d1 = rng_draws(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
             x, y = nx + d0, ny + d1  # = relocation_draw's p[:2] += draw
             attempt = 1
             while not (x0 <= x <= x1 and y0 <= y <= y1):  # off the usable top: drawn again
@@ -654,7 +654,7 @@ class SampledWorld:
                     pos[j] = relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top,
                                                 attempt)[0]
                     break
-                d0, d1 = rng_stream(seed, trial, k, RNG_REDRAW, oi, attempt).normal(0.0, sd, 2).tolist()
+                d0, d1 = rng_draws(seed, trial, k, RNG_REDRAW, oi, attempt).normal(0.0, sd, 2).tolist()
                 x, y = nx + d0, ny + d1
                 attempt += 1
             else:

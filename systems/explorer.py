@@ -58,7 +58,7 @@ from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState,
                                       program_from_vector, program_layout, program_to_vector,
                                       record_from_vector, record_layout, record_to_vector)
 from dexter_drake.predicate import STATE_SIZE
-from dexter_drake.qlearning import rng_stream
+from dexter_drake.qlearning import ReusedStream, rng_stream
 from dexter_drake.sampled_world import ActionOutcome
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
                                                     REPORT_CONTEXT_P_DEFINED, REPORT_COUNT,
@@ -118,6 +118,7 @@ class ModelExplorer(LeafSystem):
             self._held = self.DeclareAbstractState(AbstractValue.Make(_ModelRecord((), ((),) * n)))
             self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
+        self._choice = ReusedStream()  # each decision's rng_stream(seed, trial, step, RNG_CHOICE)
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._at_step = self.program_layout.offset("step")
         self._request_from = np.array([self._at_step, self.program_layout.offset("action")])
@@ -230,7 +231,7 @@ class ModelExplorer(LeafSystem):
         context_p = [float(r[REPORT_CONTEXT_P]) if r[REPORT_CONTEXT_P_DEFINED] else float("nan")
                      for r in reports]
         defined = list(outcome.defined) if len(outcome.defined) == len(reports) else [True] * len(reports)
-        rng = rng_stream(self._seed, self._trial, program.step + 1, RNG_CHOICE)
+        rng = self._choice.at(self._seed, self._trial, program.step + 1, RNG_CHOICE)
         models, models_kw = (), {}
         if self._models:
             held = context.get_abstract_state(self._held).get_value().models

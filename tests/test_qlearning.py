@@ -71,3 +71,37 @@ def test_uniform_pick_is_generator_choice_bit_for_bit():
             assert a.random() == b.random()
     with pytest.raises(ValueError):
         uniform_pick(np.random.default_rng(0), [])
+
+
+def test_pcg64_states_are_what_pcg64_seeds_itself_to():
+    """The vectorised 128-bit seeding equals PCG64's own, on random words and the extremes
+    (every carry of the 128-bit sums and of the product's high word)."""
+    from dexter_drake.qlearning import _Words, pcg64_states
+
+    words = np.random.default_rng(1).integers(0, 2 ** 64, (300, 4), dtype=np.uint64, endpoint=False)
+    words[0], words[1], words[2] = 2 ** 64 - 1, 0, [2 ** 64 - 1, 2 ** 64 - 1, 0, 2 ** 63]
+    states = pcg64_states(words)
+    for row, got in zip(words, states.tolist()):
+        want = np.random.PCG64(_Words(row)).state["state"]
+        low = 2 ** 64 - 1
+        assert got == [want["state"] & low, want["state"] >> 64, want["inc"] & low, want["inc"] >> 64]
+
+
+def test_reused_stream_draws_as_a_fresh_seed_sequence_stream():
+    """A ReusedStream moved from stream to stream gives each stream's draws bit for bit, also
+    after a draw that left half of a 64-bit output buffered (float32 and uint32 draws)."""
+    from dexter_drake.qlearning import ReusedStream, rng_draws
+
+    stream = ReusedStream()
+    assert stream._state is not None  # the fast path is what is tested (numpy 2's layout)
+    keys = np.random.default_rng(5)
+    for _ in range(600):
+        high = 2 ** 32 if keys.random() < 0.3 else 300
+        k = [int(x) for x in keys.integers(0, high, int(keys.integers(2, 6)))]
+        for g in (stream.at(*k), rng_draws(*k)):
+            want = np.random.default_rng(np.random.SeedSequence(k))
+            assert g.random(dtype=np.float32) == want.random(dtype=np.float32)  # leaves a half buffered
+            assert g.integers(0, 3) == want.integers(0, 3)
+            assert g.standard_normal(3).tolist() == want.standard_normal(3).tolist()
+            assert g.random(2).tolist() == want.random(2).tolist()
+            g.random(dtype=np.float32)  # the next `at` must not see this buffered half
