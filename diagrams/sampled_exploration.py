@@ -13,6 +13,7 @@ the explorer's state in the simulator's monitor.
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -26,7 +27,7 @@ from dexter_drake.scenario import Scenario
 from dexter_drake.step_columns import StepColumns
 from dexter_drake.systems.affordance_memory import AffordanceMemory
 from dexter_drake.systems.explorer import ModelExplorer
-from dexter_drake.systems.sampled_world import EXPLORER_OFFSET, SampledWorldSystem
+from dexter_drake.systems.sampled_world import EXPLORER_OFFSET, WORLD_OFFSET, SampledWorldSystem
 
 
 @dataclasses.dataclass
@@ -78,8 +79,10 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         else:
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
+        # The memories poll with the world (after its unrestricted update; `AffordanceMemory`'s
+        # `offset`): two event times an action, the explorer's after them.
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, period, config.surprise))
+            i, model, period, config.surprise, offset=WORLD_OFFSET))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
         if explorer.model_port(i) is not None:  # a reward family that reads models
@@ -158,15 +161,20 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
               on_action=None, columns_folder: str | None = None, chunk_rows: int | None = None) -> TrialResult:
     """Simulates one trial of `actions` actions with a Drake Simulator.
 
+    The Diagram is built once per (scenario, calibration, config, model_config) and reused
+    (`trial_diagram`); each trial runs in a fresh Context made the start of (seed, trial) by the
+    world's and the explorer's `set_trial`.
     `on_action`, if given, is called with (step, StepRecord) after each step (progress).
     `columns_folder`: stream the per-step columns to files there, `chunk_rows` steps
     (default `step_columns.CHUNK_ROWS`) at a time (the result's five per-step fields are
     then `step_columns.ColumnFile`s); None: keep them in memory.
     """
-    built = build_sampled_exploration(scenario, calibration, config, model_config, seed, trial)
+    built = trial_diagram(scenario, calibration, config, model_config)
     simulator = Simulator(built.diagram)
     context = simulator.get_mutable_context()
     explorer_context = built.explorer.GetMyContextFromRoot(context)
+    built.world.set_trial(built.world.GetMyContextFromRoot(context), seed, trial)
+    built.explorer.set_trial(explorer_context, seed, trial)
     records = StepColumns(actions, len(built.memories), columns_folder, chunk_rows)  # 65 B an action, or a chunk
 
     def monitor(root_context):
@@ -184,3 +192,24 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
     if len(records) != actions:
         raise RuntimeError(f"trial {trial}: {len(records)} steps recorded, expected {actions}")
     return trial_result(built, context, explorer_context, records)
+
+
+#: This thread's Diagrams by their settings (`trial_diagram`).
+_DIAGRAMS = threading.local()
+
+
+def trial_diagram(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
+                  model_config: ModelConfig) -> ExplorationDiagram:
+    """The exploration Diagram of these settings, built on the first call and kept (per thread,
+    the last few settings, keyed by their reprs: equal settings share it): building one costs
+    about as much as 40 sampled actions, and a trial needs only a fresh Context."""
+    key = (repr(scenario), repr(calibration), repr(config), repr(model_config))
+    cache = getattr(_DIAGRAMS, "cache", None)
+    if cache is None:
+        cache = _DIAGRAMS.cache = {}
+    built = cache.get(key)
+    if built is None:
+        if len(cache) >= 4:
+            cache.clear()
+        built = cache[key] = build_sampled_exploration(scenario, calibration, config, model_config, 0, 0)
+    return built

@@ -51,6 +51,10 @@ class AffordanceMemory(LeafSystem):
             "change" or "none", `exploration.SURPRISES`): only that one is
             evaluated on the perceived context (the others report undefined);
             None: both.
+        offset: the poll's offset in the period, s (default `MEMORY_OFFSET`, after the
+            world's poll). A world whose answer is an unrestricted update may poll at the
+            same time: Drake applies a time's unrestricted updates before it computes its
+            discrete ones, so the memory then learns from the answer just given.
 
     Ports:
         action_outcome (input, abstract ActionOutcome).
@@ -72,7 +76,7 @@ class AffordanceMemory(LeafSystem):
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, period: float = 1.0,
-                 surprise: str | None = None):
+                 surprise: str | None = None, offset: float = MEMORY_OFFSET):
         super().__init__()
         self._surprise = surprise
         self._action = int(action)
@@ -111,8 +115,7 @@ class AffordanceMemory(LeafSystem):
         self.DeclareAbstractOutputPort("model", lambda: AbstractValue.Make(model.copy()),
                                        self._calc_model, prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("memory_state", self._state)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
-                                                update=self._learn)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._learn)
 
     def memory(self, context) -> MemoryState:
         """The memory held in `context` (a copy, unpacked from the discrete state)."""
@@ -139,11 +142,10 @@ class AffordanceMemory(LeafSystem):
 
     def _learn(self, context, discrete_state):
         outcome: ActionOutcome = self._outcome.Eval(context)
-        v = context.get_discrete_state_vector().get_value()  # (its one group)
-        if outcome.request_id <= int(v[self._at_outcome]):
+        out = discrete_state.get_mutable_value(self._state)  # holds the state now: read, then written
+        if outcome.request_id <= int(out[self._at_outcome]):
             return EventStatus.DidNothing()
-        model = self._model(v)
-        out = discrete_state.get_mutable_value(self._state)  # holds v now
+        model = self._model(out)
         updated = False
         if outcome.action == self._action and outcome.success:
             f = np.asarray(outcome.features, float)

@@ -73,7 +73,8 @@ class ModelExplorer(LeafSystem):
 
     Args:
         config: the program's parameters (actions, epsilon, rho, epsilon_m, ...).
-        seed, trial: keys of the random streams (rng_stream(seed, trial, step, RNG_CHOICE)).
+        seed, trial: keys of the random streams (rng_stream(seed, trial, step, RNG_CHOICE)): the
+            defaults of the numeric parameter [seed, trial] (`set_trial`: one Diagram, many trials).
         period: poll period, s.
         agent_action: the actions come from the `agent_action` input instead
             of the program's epsilon-greedy choice (an outside agent, e.g. the
@@ -103,7 +104,7 @@ class ModelExplorer(LeafSystem):
                  agent_action: bool = False):
         super().__init__()
         self._config = config
-        self._seed, self._trial = int(seed), int(trial)
+        self._keys = self.DeclareNumericParameter(BasicVector([float(seed), float(trial)]))
         self._reward = config.make_reward()
         n = len(config.actions)
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
@@ -159,6 +160,14 @@ class ModelExplorer(LeafSystem):
     def config(self) -> ExplorerConfig:
         return self._config
 
+    def set_trial(self, context, seed: int, trial: int) -> None:
+        """Makes `context` (this system's) the start of trial `trial` of seed `seed`: its
+        parameters, the initial program with its first action, and no step yet."""
+        context.get_mutable_numeric_parameter(self._keys).SetFromVector([float(seed), float(trial)])
+        initial = first_action(self._config, rng_stream(int(seed), int(trial), 0, RNG_CHOICE))
+        context.SetDiscreteState(self._program, program_to_vector(initial, self._config))
+        context.SetDiscreteState(self._record, record_to_vector(None, len(self._config.actions)))
+
     def model_report_port(self, i: int):
         return self._reports[i]
 
@@ -171,17 +180,17 @@ class ModelExplorer(LeafSystem):
         errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
         return program_from_vector(self._vector(context, self._program), self._config, errors)
 
-    def _program_now(self, context) -> ExplorerState:
-        """`program(context)`, not to be changed: the last one unpacked or written is reused
-        while the state vector (and, with models, the error histories) are the same."""
-        v = self._vector(context, self._program)
+    def _program_now(self, context, v: np.ndarray) -> ExplorerState:
+        """`program(context)`, not to be changed, `v` its program vector: the last one unpacked
+        or written is reused while the vector (and, with models, the error histories) are the same."""
         key = v.tobytes()
         known = self._known_program
         if known is not None and known[0] == key and (
                 self._held is None
                 or context.get_abstract_state(self._held).get_value().errors is known[1].errors):
             return known[1]
-        program = self.program(context)
+        errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
+        program = program_from_vector(v, self._config, errors)
         self._known_program = (key, program)
         return program
 
@@ -209,14 +218,15 @@ class ModelExplorer(LeafSystem):
 
     def _step(self, context, discrete_state, state):
         """One decision: writes the discrete state (and, with models, the model record in `state`)."""
-        step = int(self._vector(context, self._program)[self._at_step])
+        v = self._vector(context, self._program)
+        step = int(v[self._at_step])
         outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id != step:
             return EventStatus.DidNothing()  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
             return EventStatus.DidNothing()  # a memory has not learned from it yet
-        program = self._program_now(context)
+        program = self._program_now(context, v)
         if self._agent is not None:  # evaluate the action the world ran (the agent's)
             program = dataclasses.replace(program, action=int(outcome.action))
         a = program.action
@@ -231,7 +241,8 @@ class ModelExplorer(LeafSystem):
         context_p = [float(r[REPORT_CONTEXT_P]) if r[REPORT_CONTEXT_P_DEFINED] else float("nan")
                      for r in reports]
         defined = list(outcome.defined) if len(outcome.defined) == len(reports) else [True] * len(reports)
-        rng = self._choice.at(self._seed, self._trial, program.step + 1, RNG_CHOICE)
+        seed, trial = context.get_numeric_parameter(self._keys).get_value().tolist()
+        rng = self._choice.at(int(seed), int(trial), program.step + 1, RNG_CHOICE)
         models, models_kw = (), {}
         if self._models:
             held = context.get_abstract_state(self._held).get_value().models

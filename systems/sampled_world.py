@@ -34,10 +34,13 @@ class SampledWorldSystem(LeafSystem):
 
     Args:
         world: the generative model (scenario + calibration + behaviours).
-        seed: the run's seed.
-        trial: the trial index (second key of every random stream).
+        seed: the run's seed (the default of the `trial` parameter's first entry).
+        trial: the trial index (second key of every random stream; the parameter's second entry).
         period: seconds between polls of `action_request` (one sampled action
             takes one period).
+
+    Parameters: [seed, trial] (numeric), the random streams' first keys, so that one Diagram
+    serves every trial of a run (`set_trial`).
 
     Ports:
         action_request (input, 2): [request_id, action index].
@@ -47,7 +50,7 @@ class SampledWorldSystem(LeafSystem):
     def __init__(self, world: SampledWorld, seed: int, trial: int, period: float = 1.0):
         super().__init__()
         self._world = world
-        self._seed, self._trial = int(seed), int(trial)
+        self._keys = self.DeclareNumericParameter(BasicVector([float(seed), float(trial)]))
         self._request = self.DeclareVectorInputPort("action_request", BasicVector(2))
         self._outcome_index = self.DeclareAbstractState(
             AbstractValue.Make(_no_outcome(world, seed, trial)))
@@ -55,16 +58,22 @@ class SampledWorldSystem(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=WORLD_OFFSET,
                                                     update=self._answer)
 
+    def set_trial(self, context, seed: int, trial: int) -> None:
+        """Makes `context` (this system's) the start of trial `trial` of seed `seed`: its
+        parameters and the outcome before any request."""
+        context.get_mutable_numeric_parameter(self._keys).SetFromVector([float(seed), float(trial)])
+        context.SetAbstractState(self._outcome_index, _no_outcome(self._world, int(seed), int(trial)))
+
     def _answer(self, context, state):
         request_id, action = self._request.Eval(context).tolist()
         if not (math.isfinite(request_id) and math.isfinite(action)):
             return EventStatus.DidNothing()
         request_id, action = int(request_id), int(action)
-        last = context.get_abstract_state(self._outcome_index).get_value()
-        if request_id <= last.request_id or action < 0:
+        answer = state.get_mutable_abstract_state(self._outcome_index)  # holds the outcome now
+        if request_id <= answer.get_value().request_id or action < 0:
             return EventStatus.DidNothing()
         if action > len(self._world.behaviours):
             return EventStatus.Failed(self, f"action index {action} out of range")
-        outcome = self._world.outcome(request_id, action, self._seed, self._trial)
-        state.get_mutable_abstract_state(self._outcome_index).set_value(outcome)
+        seed, trial = context.get_numeric_parameter(self._keys).get_value().tolist()
+        answer.set_value(self._world.outcome(request_id, action, int(seed), int(trial)))
         return EventStatus.Succeeded()
