@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.errors import ConfigError
-from dexter_drake.qlearning import rng_draws, rng_stream
+from dexter_drake.qlearning import ReusedStream, rng_draws
 from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
@@ -496,6 +496,8 @@ class SampledWorld:
         self._steps: dict[tuple[int, int, int], tuple] = {}
         self._dims = [FEATURE_DIMS[sc] for sc, _ in self._parsed]
         self._laws = {oi: _gaussian_ball_law(scenario.objects[oi], self._top) for oi in set(self._objects)}
+        self._reach = ([tuple(map(float, o)) for o in calibration.reach_origins], calibration.reach_radius)
+        self._stream = ReusedStream()  # every draw of a context block, made at once
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -577,7 +579,8 @@ class SampledWorld:
 
     def _step(self, step: int, seed: int, trial: int) -> tuple:
         """What a step's outcome reads, made with its block: (context, defined, per behaviour
-        its features finite, per behaviour its success probability)."""
+        its features finite, per behaviour its success probability, the step's success
+        uniforms: `step_draws`' second array)."""
         out = self._steps.get((seed, trial, step))
         if out is None:
             self._context_block(seed, trial, step - step % _CONTEXT_BLOCK)
@@ -603,11 +606,12 @@ class SampledWorld:
             obj = self.scenario.objects[oi]
             present[oi] = [object_present(obj, k) for k in steps]
             positions[oi] = self._block_positions(oi, first, present[oi], seed, trial)
-        noise = None
+        noise = None  # `step_draws`' numbers, drawn here into one array
         if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
             noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
             for j, k in enumerate(steps):
-                noise[j] = self._draws(seed, trial, k)[0]
+                self._stream.at(seed, trial, k, RNG_NOISE).standard_normal(out=noise[j])
+        uniforms = [self._stream.at(seed, trial, k, RNG_SUCCESS).random(nb).tolist() for k in steps]
         for a, (schema, _) in enumerate(self._parsed):
             oi = self._objects[a]
             if not any(present[oi]):
@@ -630,36 +634,41 @@ class SampledWorld:
         success = list(zip(*(self._block_success(a, first, present[oi], positions[oi])
                              for a, oi in enumerate(self._objects))))
         for j, k in enumerate(steps):
-            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), success[j])
+            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), success[j], uniforms[j])
 
     def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
         """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
         where absent), by `object_position`'s law. A ball relocated by a Gaussian about a fixed
         nominal position takes the short way for its first draw (the same numbers)."""
-        pos = np.zeros((_CONTEXT_BLOCK, 3))
         law = self._laws[oi]
+        if law is None:
+            pos = np.zeros((_CONTEXT_BLOCK, 3))
+            for j in range(_CONTEXT_BLOCK):
+                if present[j]:
+                    pos[j] = self._position(oi, first + j, seed, trial)
+            return pos
+        (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
+        stream = self._stream
+        rows = []
         for j in range(_CONTEXT_BLOCK):
             if not present[j]:
+                rows.append((0.0, 0.0, 0.0))
                 continue
             k = first + j
-            if law is None:
-                pos[j] = self._position(oi, k, seed, trial)
-                continue
-            (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
-            d0, d1 = rng_draws(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
+            d0, d1 = stream.at(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
             x, y = nx + d0, ny + d1  # = relocation_draw's p[:2] += draw
             attempt = 1
             while not (x0 <= x <= x1 and y0 <= y <= y1):  # off the usable top: drawn again
                 if attempt == MAX_ATTEMPTS - 1:  # the law's last draw, then its clamp
-                    pos[j] = relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top,
-                                                attempt)[0]
+                    rows.append(tuple(relocated_position(self.scenario.objects[oi], oi, k, seed, trial, self._top,
+                                                         attempt)[0].tolist()))
                     break
-                d0, d1 = rng_draws(seed, trial, k, RNG_REDRAW, oi, attempt).normal(0.0, sd, 2).tolist()
+                d0, d1 = stream.at(seed, trial, k, RNG_REDRAW, oi, attempt).normal(0.0, sd, 2).tolist()
                 x, y = nx + d0, ny + d1
                 attempt += 1
             else:
-                pos[j] = (x, y, nz)
-        return pos
+                rows.append((x, y, nz))
+        return np.array(rows)
 
     def _block_success(self, action: int, first: int, present: list[bool], positions: np.ndarray) -> list[float]:
         """`success_probability` of `action` before steps first, first + 1, ... for its
@@ -671,19 +680,21 @@ class SampledWorld:
             out = [b.success_in_range] * _CONTEXT_BLOCK
         elif obj.shape == "table":  # the table's near edge: no draw
             out = [self.success_probability(action, first + j, 0, 0) for j in range(_CONTEXT_BLOCK)]
-        else:
-            out = [b.success_in_range if in_reach(self.calibration, p) else b.success_out_of_range
-                   for p in positions.tolist()]
+        else:  # = in_reach(self.calibration, p) for each position p, the same arithmetic inline
+            origins, radius = self._reach
+            out = [b.success_in_range
+                   if min([math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2) for ox, oy, oz in origins]) <= radius
+                   else b.success_out_of_range for x, y, z in positions.tolist()]
         return [p if here else 0.0 for p, here in zip(out, present)]
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
         step, seed, trial = int(request_id), int(seed), int(trial)
-        now, _, finite, success_p = self._step(step, seed, trial)
-        context, defined, _, _ = self._step(step + 1, seed, trial)  # = defined(step + 1), context(step + 1)
+        now, _, finite, success_p, uniforms = self._step(step, seed, trial)
+        context, defined = self._step(step + 1, seed, trial)[:2]  # = context(step + 1), defined(step + 1)
         if action == len(self.behaviours) or not finite[action]:  # NOOP, or no stimulus: nothing measured
             return ActionOutcome(step, action, False, (), defined, context)
-        success = bool(self._draws(seed, trial, step)[1][action] < success_p[action])
+        success = uniforms[action] < success_p[action]
         return ActionOutcome(step, action, success, tuple(now[action, :self._dims[action]].tolist()),
                              defined, context)
 
