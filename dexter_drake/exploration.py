@@ -630,12 +630,13 @@ def record_to_vector(record: StepRecord | None, n_models: int) -> np.ndarray:
 
 def record_from_vector(vector, n_models: int) -> StepRecord | None:
     """Inverse of `record_to_vector`."""
-    values = record_layout(n_models).check(vector).tolist()
+    if type(vector) is np.ndarray and vector.shape == (3 + 2 * n_models + 3,) and vector.dtype == np.float64:
+        values = vector.tolist()  # (a state vector as it is: record_layout(n_models).check's result)
+    else:
+        values = record_layout(n_models).check(vector).tolist()
     if values[0] < 0.5:
         return None
     # record_layout's order: has_record, step, action, success, reward, change, predicates, next_action
     n = n_models
-    return StepRecord(step=int(values[1]), action=int(values[2]), success=values[3] > 0.5,
-                      reward=values[4], change=np.array(values[5:5 + n]),
-                      predicates=tuple(int(p) for p in values[5 + n:5 + 2 * n]),
-                      next_action=int(values[5 + 2 * n]))
+    return StepRecord(int(values[1]), int(values[2]), values[3] > 0.5, values[4], np.array(values[5:5 + n]),
+                      tuple(map(int, values[5 + n:5 + 2 * n])), int(values[5 + 2 * n]))

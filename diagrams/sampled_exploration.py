@@ -21,7 +21,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from dexter_drake.affordance import GaussianAffordanceModel, ModelConfig
-from dexter_drake.exploration import ExplorerConfig
+from dexter_drake.exploration import ExplorerConfig, record_from_vector
 from dexter_drake.sampled_world import Calibration, SampledWorld
 from dexter_drake.scenario import Scenario
 from dexter_drake.step_columns import StepColumns
@@ -177,9 +177,14 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
     built.explorer.set_trial(explorer_context, seed, trial)
     records = StepColumns(actions, len(built.memories), columns_folder, chunk_rows)  # 65 B an action, or a chunk
 
+    n = len(built.memories)
+
     def monitor(root_context):
-        rec = built.explorer.record(explorer_context)
-        if rec is not None and rec.step != records.last_step:
+        # The explorer's step state, read as a vector (its `step_record` output would make a
+        # StepRecord at every event time): a record is new when its step is.
+        v = built.explorer.record_vector(explorer_context)
+        if v[0] > 0.5 and v[1] != records.last_step:  # record_layout: has_record, step, ...
+            rec = record_from_vector(v, n)
             records.append(rec)
             if on_action is not None:
                 on_action(len(records), rec)

@@ -98,8 +98,12 @@ class AffordanceMemory(LeafSystem):
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
             ActionOutcome(-1, -1, False, (), ())))
         self._quiescence = self.DeclareVectorInputPort("quiescence", BasicVector(STATE_SIZE))
-        self._state = self.DeclareDiscreteState(memory_to_vector(MemoryState(model.copy())))
-        ticket = {self.xd_ticket()}
+        initial = memory_to_vector(MemoryState(model.copy()))
+        self._state = self.DeclareDiscreteState(initial)
+        # The report, kept as a second discrete group written with the first (`_report_of`), so
+        # that the explorer reads it without a Python computation (it reads all n at every step).
+        self._report_state = self.DeclareDiscreteState(self._report_of(initial))
+        ticket = {self.discrete_state_ticket(self._state)}
         self.DeclareVectorOutputPort("mean", d, self._calc_mean, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("covariance", d * d, self._calc_covariance,
                                      prerequisites_of_calc=ticket)
@@ -108,10 +112,9 @@ class AffordanceMemory(LeafSystem):
         self.DeclareVectorOutputPort("variance_change", 1, self._calc_change,
                                      prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate,
-                                     prerequisites_of_calc={self.xd_ticket(),
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._state),
                                                             self._quiescence.ticket()})
-        self.DeclareVectorOutputPort("report", REPORT_SIZE, self._calc_report,
-                                     prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("report", self._report_state)
         self.DeclareAbstractOutputPort("model", lambda: AbstractValue.Make(model.copy()),
                                        self._calc_model, prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("memory_state", self._state)
@@ -126,7 +129,9 @@ class AffordanceMemory(LeafSystem):
         """Writes `memory` into `context` (e.g. a loaded model into a fresh context)."""
         if memory.model.dim != self._dim or memory.model.config != self._config:
             raise ValueError("the memory's model has another dimension or configuration")
-        context.SetDiscreteState(self._state, memory_to_vector(memory))
+        v = memory_to_vector(memory)
+        context.SetDiscreteState(self._state, v)
+        context.SetDiscreteState(self._report_state, self._report_of(v))
 
     def _value(self, context, block: str) -> float:
         return self.layout.scalar(context.get_discrete_state(self._state).get_value(), block)
@@ -144,7 +149,7 @@ class AffordanceMemory(LeafSystem):
         outcome: ActionOutcome = self._outcome.Eval(context)
         out = discrete_state.get_mutable_value(self._state)  # holds the state now: read, then written
         if outcome.request_id <= int(out[self._at_outcome]):
-            return EventStatus.DidNothing()
+            return _DID_NOTHING
         model = self._model(out)
         updated = False
         if outcome.action == self._action and outcome.success:
@@ -169,7 +174,8 @@ class AffordanceMemory(LeafSystem):
         has_predicted, has_p = math.isfinite(predicted), math.isfinite(p)
         out[self._model_end:] = (outcome.request_id, float(updated), float(defined), float(has_predicted),
                                  predicted if has_predicted else 0.0, float(has_p), p if has_p else 0.0)
-        return EventStatus.Succeeded()
+        discrete_state.get_mutable_value(self._report_state)[:] = self._report_of(out)
+        return _SUCCEEDED
 
     def _calc_model(self, context, output):
         output.set_value(self.memory(context).model)  # a fresh copy each time
@@ -196,11 +202,16 @@ class AffordanceMemory(LeafSystem):
             p = predicate_of(np.asarray(self._quiescence.Eval(context), dtype=float))
         output.SetAtIndex(0, float(p))
 
-    def _calc_report(self, context, output):
-        v = context.get_discrete_state_vector().get_value()
+    def _report_of(self, v: np.ndarray) -> np.ndarray:
+        """The `report` of memory state vector `v` (the report's layout, REPORT_*): "updated"
+        only when the change is defined, and the change 0 unless updated."""
         report = v[self._report_from]
         updated = report[REPORT_UPDATED] > 0.5 and v[self._change_defined] > 0.5
         report[REPORT_UPDATED] = float(updated)
         if not updated:
             report[REPORT_CHANGE] = 0.0
-        output.SetFromVector(report)
+        return report
+
+
+#: The event status of an update that ran (a value: one object serves every event).
+_SUCCEEDED, _DID_NOTHING = EventStatus.Succeeded(), EventStatus.DidNothing()

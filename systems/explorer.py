@@ -122,7 +122,6 @@ class ModelExplorer(LeafSystem):
         self._choice = ReusedStream()  # each decision's rng_stream(seed, trial, step, RNG_CHOICE)
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._at_step = self.program_layout.offset("step")
-        self._request_from = np.array([self._at_step, self.program_layout.offset("action")])
         # The last program unpacked or written, keyed by its vector's bytes (a Context stays
         # the whole truth: this only spares unpacking the same numbers again).
         self._known_program: tuple[bytes, ExplorerState] | None = None
@@ -132,9 +131,13 @@ class ModelExplorer(LeafSystem):
             {self.discrete_state_ticket(self._record)}
         self._agent = (self.DeclareVectorInputPort("agent_action", BasicVector(1))
                        if agent_action else None)
-        request_ticket = program | ({self._agent.ticket()} if self._agent else set())
-        self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
-                                     prerequisites_of_calc=request_ticket)
+        if self._agent is None:  # [step, action] of the program, kept as its own group (read each step)
+            self._request = self.DeclareDiscreteState(np.array([initial.step, initial.action], float))
+            self.DeclareStateOutputPort("action_request", self._request)
+        else:
+            self._request = None
+            self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
+                                         prerequisites_of_calc=program | {self._agent.ticket()})
         self.DeclareVectorOutputPort("predicates", n, self._calc_predicates,
                                      prerequisites_of_calc=record)
         self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=record)
@@ -167,6 +170,8 @@ class ModelExplorer(LeafSystem):
         initial = first_action(self._config, rng_stream(int(seed), int(trial), 0, RNG_CHOICE))
         context.SetDiscreteState(self._program, program_to_vector(initial, self._config))
         context.SetDiscreteState(self._record, record_to_vector(None, len(self._config.actions)))
+        if self._request is not None:
+            context.SetDiscreteState(self._request, np.array([initial.step, initial.action], float))
 
     def model_report_port(self, i: int):
         return self._reports[i]
@@ -199,6 +204,11 @@ class ModelExplorer(LeafSystem):
         which Drake's cache keeps until the step state changes (so its arrays are read-only)."""
         return self._step_record.Eval(context)
 
+    def record_vector(self, context) -> np.ndarray:
+        """The last step as held in `context`: the `step_state` group (`record_layout(n)`; read
+        it at once, it is the Context's own memory). Cheaper to poll than `record`."""
+        return context.get_discrete_state(self._record).get_value()
+
     @staticmethod
     def _vector(context, group) -> np.ndarray:
         return context.get_discrete_state(group).get_value()
@@ -222,10 +232,10 @@ class ModelExplorer(LeafSystem):
         step = int(v[self._at_step])
         outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id != step:
-            return EventStatus.DidNothing()  # the world has not answered yet
+            return _DID_NOTHING  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
-            return EventStatus.DidNothing()  # a memory has not learned from it yet
+            return _DID_NOTHING  # a memory has not learned from it yet
         program = self._program_now(context, v)
         if self._agent is not None:  # evaluate the action the world ran (the agent's)
             program = dataclasses.replace(program, action=int(outcome.action))
@@ -258,16 +268,15 @@ class ModelExplorer(LeafSystem):
         program_changes_into(out, program, new, self._config)  # (but an agent's action: rewritten)
         self._known_program = (out.tobytes(), new)
         discrete_state.get_mutable_value(self._record)[:] = record_to_vector(record, len(reports))
+        if self._request is not None:
+            discrete_state.get_mutable_value(self._request)[:] = (new.step, new.action)
         if state is not None:
             state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
-        return EventStatus.Succeeded()
+        return _SUCCEEDED
 
-    def _calc_action_request(self, context, output):
+    def _calc_action_request(self, context, output):  # (an agent's: the program's own is state)
         v = self._vector(context, self._program)
-        if self._agent is None:
-            output.SetFromVector(v[self._request_from])  # [step, action]
-        else:
-            output.SetFromVector([float(v[self._at_step]), self._agent_choice(context)])
+        output.SetFromVector([float(v[self._at_step]), self._agent_choice(context)])
 
     def _agent_choice(self, context) -> int:
         """The agent's action (-1: none given, which no world runs)."""
@@ -302,6 +311,10 @@ class ModelExplorer(LeafSystem):
         if rec is not None:
             rec.change.flags.writeable = False
         output.set_value(rec)
+
+
+#: Event statuses (values: one object serves every event).
+_SUCCEEDED, _DID_NOTHING = EventStatus.Succeeded(), EventStatus.DidNothing()
 
 
 class _ModelRecord:

@@ -76,4 +76,8 @@ class SampledWorldSystem(LeafSystem):
             return EventStatus.Failed(self, f"action index {action} out of range")
         seed, trial = context.get_numeric_parameter(self._keys).get_value().tolist()
         answer.set_value(self._world.outcome(request_id, action, int(seed), int(trial)))
-        return EventStatus.Succeeded()
+        return _SUCCEEDED
+
+
+#: The event status of an answer given (a value: one object serves every event).
+_SUCCEEDED = EventStatus.Succeeded()
