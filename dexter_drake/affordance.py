@@ -127,31 +127,16 @@ def fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
 
 
 def _fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
-             x: np.ndarray | list[float]) -> tuple[int, np.ndarray, np.ndarray] | None:
-    """`fold_in` without its floating-point error state (which it does not need).
-
-    In Python floats, entry by entry, the IEEE operations of the array expressions
-    delta = x - mean, mean + delta / n, S + delta[:, None] * (x - new_mean) and
-    0.5 * (S + S^T), each in the same order (so the same bits; a 7-vector costs a
-    dozen numpy calls otherwise). Python's float arithmetic overflows to inf and NaN
-    silently, as the arrays do under the caller's error state."""
+             x: np.ndarray) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """`fold_in` without its floating-point error state (the caller sets it)."""
     n = count + 1
-    xs = x.tolist() if isinstance(x, np.ndarray) else x
-    old = mean.tolist()
-    delta = [a - b for a, b in zip(xs, old)]
-    new_mean = [m + d / n for m, d in zip(old, delta)]
-    residual = [a - b for a, b in zip(xs, new_mean)]
-    grown = [[v + d * r for v, r in zip(row, residual)] for row, d in zip(scatter.tolist(), delta)]
-    symmetric = [[0.5 * (a + b) for a, b in zip(row, column)] for row, column in zip(grown, zip(*grown))]
-    if not (_finite(new_mean) and all(_finite(row) for row in symmetric)):
+    delta = x - mean
+    new_mean = mean + delta / n
+    new_scatter = scatter + delta[:, None] * (x - new_mean)  # = np.outer(delta, x - new_mean)
+    new_scatter = 0.5 * (new_scatter + new_scatter.T)
+    if not (_all_finite(new_mean) and _all_finite(new_scatter)):
         return None
-    return n, np.array(new_mean), np.array(symmetric)
-
-
-def _finite(values: list[float]) -> bool:
-    """Every entry finite (a NaN or inf makes the sum non-finite; a finite sum's overflow falls
-    back to testing each)."""
-    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+    return n, new_mean, new_scatter
 
 
 def _all_finite(a: np.ndarray) -> bool:
@@ -179,13 +164,18 @@ def _magnitude(config: ModelConfig, dim: int, n: int, m: np.ndarray, scatter: np
     """variance_magnitude(_covariance(...), config.magnitude). The trace of the "replace" sample
     covariance S / (n - 1) is summed from S's diagonal (the symmetrised matrix has the same
     diagonal, and the sum runs over the same numbers in the same order: the same bits)."""
-    if config.prior == "replace" and n >= 2 and config.magnitude in ("trace", "log_trace") and dim < 8:
-        # In Python floats: numpy sums fewer than 8 numbers one after the other from 0.0, as here.
-        diagonal = [v / (n - 1) for v in scatter.diagonal().tolist()]
-        if all(math.isfinite(v + v) for v in diagonal):  # 0.5 (c + c^T) keeps the diagonal, unless c + c overflows
+    if config.prior == "replace" and n >= 2 and config.magnitude in ("trace", "log_trace"):
+        if dim < 8:  # in Python floats: numpy sums fewer than 8 numbers one after another from 0.0, as here
+            diagonal = [v / (n - 1) for v in scatter.diagonal().tolist()]
+            finite = all(math.isfinite(v + v) for v in diagonal)
             t = 0.0
             for v in diagonal:
                 t += v
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):
+                c = np.diagonal(scatter) / (n - 1)
+                finite, t = _all_finite(c + c), float(c.sum())
+        if finite:  # 0.5 (c + c^T) keeps the diagonal, unless c + c overflows
             if config.magnitude == "trace":
                 return t
             return math.log(t) if t > 0.0 else _LOG_TINY
@@ -288,11 +278,11 @@ class GaussianAffordanceModel:
             raise ValueError(f"non-finite features {raw}")
         if raw.shape[0] != self.dim:
             raise ValueError(f"expected {self.dim} features, got {raw.shape[0]}")
-        # A scaled feature that overflows (to inf: Python floats, as the arrays would) makes the
-        # folded mean non-finite, so `_fold_in` rejects it as it rejects any other non-finite result.
-        scale = self.config.feature_scale
-        x = [v / s for v, s in zip(raw.tolist(), scale)] if scale else raw.tolist()
-        folded = _fold_in(self.count, self.data_mean, self.scatter, x)
+        with np.errstate(over="ignore", invalid="ignore"):
+            # A scaled feature that overflows makes the folded mean non-finite, so `_fold_in`
+            # rejects it as it rejects any other non-finite result.
+            x = raw / _scale_array(self.config.feature_scale) if self.config.feature_scale else raw
+            folded = _fold_in(self.count, self.data_mean, self.scatter, x)
         if folded is not None:
             magnitude = _magnitude(self.config, self.dim, *folded)
             if math.isfinite(magnitude) and math.isfinite(magnitude - self.magnitude):

@@ -136,42 +136,31 @@ def test_memory_round_trip_and_corrupt_files(tmp_path):
         load_memory(path)
 
 
-def test_update_in_python_floats_equals_the_array_expressions_bit_for_bit():
-    """The Welford step and the trace magnitude, computed entry by entry in Python floats, give
-    the numpy array expressions' bits: random models of 1 to 9 features, values from 1e-9 to
-    1e300 (overflow to inf rejects the update in both), "replace" and "pseudo" priors."""
+def test_trace_magnitude_in_python_floats_equals_numpys_trace_bit_for_bit():
+    """The trace and log-trace magnitudes summed in Python floats from the scatter's diagonal
+    give the bits of the general path (numpy's trace of the symmetrised covariance): random
+    models of 1 to 9 features after a Welford step, values from 1e-9 to 1e300 (sums that
+    overflow fall back to the general path in both), "replace" and "pseudo" priors."""
     import math
 
-    from dexter_drake.affordance import _fold_in, _magnitude, variance_magnitude, _covariance
-
-    def reference(count, mean, scatter, x):
-        with np.errstate(over="ignore", invalid="ignore"):
-            n = count + 1
-            delta = x - mean
-            new_mean = mean + delta / n
-            s = scatter + delta[:, None] * (x - new_mean)
-            s = 0.5 * (s + s.T)
-        return None if not (np.isfinite(new_mean).all() and np.isfinite(s).all()) else (n, new_mean, s)
+    from dexter_drake.affordance import _covariance, _fold_in, _magnitude, variance_magnitude
 
     rng = np.random.default_rng(11)
+    checked = 0
     for case in range(600):
         d = int(rng.integers(1, 10))
         size = 10.0 ** rng.uniform(-9, 300 if case % 10 == 0 else 3)
-        count = int(rng.integers(0, 60))
-        mean = rng.normal(0, size, d)
         a = rng.normal(0, size, (d, d))
-        scatter = 0.5 * (a @ a.T + (a @ a.T).T) if case % 10 else np.abs(a) * 1e8
-        x = rng.normal(0, size, d)
-        got, want = _fold_in(count, mean, scatter, x.tolist()), reference(count, mean, scatter, x)
-        assert (got is None) == (want is None), case
-        if want is None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            folded = _fold_in(int(rng.integers(0, 60)), rng.normal(0, size, d), a @ a.T, rng.normal(0, size, d))
+        if folded is None:
             continue
-        assert got[0] == want[0] and got[1].tobytes() == want[1].tobytes(), case
-        assert got[2].tobytes() == want[2].tobytes(), case
+        checked += 1
         for prior in ("replace", "pseudo"):
             for kind in ("trace", "log_trace"):
                 config = ModelConfig(prior=prior, magnitude=kind)
                 with np.errstate(over="ignore", invalid="ignore"):
-                    expected = variance_magnitude(_covariance(config, d, *got), kind)
-                value = _magnitude(config, d, *got)
+                    expected = variance_magnitude(_covariance(config, d, *folded), kind)
+                value = _magnitude(config, d, *folded)
                 assert value == expected or (math.isnan(value) and math.isnan(expected)), (case, prior, kind)
+    assert checked > 400
