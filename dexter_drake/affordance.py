@@ -188,6 +188,32 @@ _SURPRISE_FACTORS: dict[tuple, tuple] = {}
 
 
 @functools.lru_cache(maxsize=64)
+def _scaled_identity(dim: int, regulariser: float) -> np.ndarray:
+    """regulariser * I (d, d), read-only (made once per size: the surprise check adds it to every
+    new covariance)."""
+    out = regulariser * np.eye(dim)
+    out.flags.writeable = False
+    return out
+
+
+try:  # the LAPACK inverse np.linalg.inv calls, without the argument checks around it (2/3 of its cost)
+    from numpy.linalg import _umath_linalg
+except ImportError:  # pragma: no cover - another numpy: np.linalg.inv itself
+    _umath_linalg = None
+
+
+def _inverse(a: np.ndarray, regulariser: float) -> np.ndarray:
+    """np.linalg.inv(a) for a = C + regulariser I (C a finite covariance), the same bits: for
+    regulariser > 0, a is positive definite, so numpy's own LAPACK call cannot meet the singular
+    matrix its wrapper checks for; otherwise, or if anything is not finite, the wrapper itself."""
+    if _umath_linalg is not None and regulariser > 0.0 and math.isfinite(regulariser) and a.dtype == np.float64:
+        out = _umath_linalg.inv(a, signature="d->d")
+        if _all_finite(out):
+            return out
+    return np.linalg.inv(a)
+
+
+@functools.lru_cache(maxsize=64)
 def _scale_array(feature_scale: tuple[float, ...]) -> np.ndarray:
     """`feature_scale` as a read-only array (made once: scaling runs for every feature vector)."""
     out = np.asarray(feature_scale, dtype=float)
@@ -322,7 +348,7 @@ class GaussianAffordanceModel:
         x = features
         if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64):
             x = np.asarray(features, dtype=float).reshape(-1)
-        if self.count < 2 or x.shape[0] != self.dim or not _all_finite(x):
+        if self.count < 2 or x.shape[0] != self.dim:
             return float("nan")
         c = self._surprise
         if (c is None or c[0] is not self.data_mean or c[1] is not self.scatter or c[2] != self.count
@@ -330,7 +356,10 @@ class GaussianAffordanceModel:
             c = self._surprise_factor(regulariser)
         inverse, scale, mean = c[4:]
         r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
-        return float(chdtrc(float(self.dim), float(r.dot(inverse.dot(r)))))  # = r @ (inverse @ r): the same products
+        d2 = float(r.dot(inverse.dot(r)))  # = r @ (inverse @ r): the same products
+        if not math.isfinite(d2) and not _all_finite(x):  # (a NaN or inf feature gives a non-finite d2)
+            return float("nan")
+        return float(chdtrc(float(self.dim), d2))
 
     def _surprise_factor(self, regulariser: float) -> tuple:
         """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update
@@ -340,7 +369,7 @@ class GaussianAffordanceModel:
         key = (self.config, self.dim, self.count, regulariser, self.data_mean.tobytes(), self.scatter.tobytes())
         made = _SURPRISE_FACTORS.get(key)
         if made is None:
-            inverse = np.linalg.inv(self.covariance() + regulariser * np.eye(self.dim))
+            inverse = _inverse(self.covariance() + _scaled_identity(self.dim, regulariser), regulariser)
             mean = self.mean()
             inverse.flags.writeable = mean.flags.writeable = False
             made = (inverse, _scale_array(self.config.feature_scale) if self.config.feature_scale else None, mean)

@@ -164,3 +164,21 @@ def test_trace_magnitude_in_python_floats_equals_numpys_trace_bit_for_bit():
                 value = _magnitude(config, d, *folded)
                 assert value == expected or (math.isnan(value) and math.isnan(expected)), (case, prior, kind)
     assert checked > 400
+
+
+def test_the_surprise_inverse_is_numpys_inverse_bit_for_bit():
+    """The surprise check's (C + r I)^-1 is np.linalg.inv's, bit for bit (the same LAPACK call
+    without its wrapper), on random covariances of 1 to 9 features; r = 0 with a singular C
+    still raises numpy's error."""
+    from dexter_drake.affordance import _inverse, _scaled_identity
+
+    rng = np.random.default_rng(4)
+    for case in range(300):
+        d = int(rng.integers(1, 10))
+        a = rng.normal(0, 10.0 ** rng.uniform(-4, 4), (d, int(rng.integers(1, 2 * d + 1))))
+        covariance = a @ a.T / a.shape[1]
+        regulariser = float(rng.choice([1.0, 0.5, 1e-3]))
+        m = covariance + _scaled_identity(d, regulariser)
+        assert _inverse(m, regulariser).tobytes() == np.linalg.inv(m).tobytes(), case
+    with pytest.raises(np.linalg.LinAlgError):
+        _inverse(np.zeros((3, 3)), 0.0)
