@@ -1,7 +1,8 @@
 """The sampled world's cost per action (issue 15: at most 200 µs in the plain loop, 500 µs in
 the Diagram, three objects), against a baseline tree measured in the same run.
 
-Rows: CPU time per action of `bench.plain_loop.run_trial_plain` and of the Diagram
+Rows: CPU time per action of the plain loop (`dexter_drake.exploration_loop.run_trial_plain`,
+also importable from `bench.plain_loop`) and of the Diagram
 (`diagrams.sampled_exploration.run_trial`) on `three-objects`, seed 1, 100 actions a trial.
 With `BENCH_BASELINE_TREE` set to a checkout of an earlier commit (e.g. `git worktree add
 /tmp/base 3d93ec7`), the same measurement runs there too, in a subprocess, alternating with
@@ -74,12 +75,15 @@ def _measure(tree: str, trials: int) -> dict[str, float]:
 
 def _empty_diagram_per_action(trials: int) -> float:
     """CPU seconds per action of a Diagram shaped like the sampled exploration's (a world
-    answering at offset 0 into abstract state, three memories at 0.25 and an explorer at 0.5
-    with discrete state of the same sizes, the same ports and a monitor) whose events do
-    nothing but read their inputs: Drake's own cost of the event structure."""
+    answering at offset 0 into abstract state, three memories polling at the same time and an
+    explorer at 0.5, with discrete state of the same sizes, the reports and the request as
+    state output ports, and a monitor) whose events do nothing but read their inputs and
+    write one entry: Drake's own cost of the event structure."""
     from pydrake.common.value import AbstractValue
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
+
+    done = EventStatus.Succeeded()
 
     class World(LeafSystem):
         def __init__(self):
@@ -91,20 +95,21 @@ def _empty_diagram_per_action(trials: int) -> float:
 
         def update(self, context, state):
             state.get_mutable_abstract_state(self.answer).set_value(int(self.request.Eval(context)[0]) + 1)
-            return EventStatus.Succeeded()
+            return done
 
     class Memory(LeafSystem):
         def __init__(self):
             super().__init__()
             self.outcome = self.DeclareAbstractInputPort("outcome", AbstractValue.Make(0))
             self.x = self.DeclareDiscreteState(70)
-            self.DeclareVectorOutputPort("report", 8, lambda c, o: o.SetFromVector(
-                c.get_discrete_state_vector().get_value()[:8]), prerequisites_of_calc={self.xd_ticket()})
-            self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.25, self.update)
+            self.report = self.DeclareDiscreteState(8)
+            self.DeclareStateOutputPort("report", self.report)
+            self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.0, self.update)
 
         def update(self, context, discrete_state):
             discrete_state.get_mutable_value(self.x)[0] = self.outcome.Eval(context)
-            return EventStatus.Succeeded()
+            discrete_state.get_mutable_value(self.report)[0] = discrete_state.get_mutable_value(self.x)[0]
+            return done
 
     class Explorer(LeafSystem):
         def __init__(self):
@@ -112,15 +117,18 @@ def _empty_diagram_per_action(trials: int) -> float:
             self.outcome = self.DeclareAbstractInputPort("outcome", AbstractValue.Make(0))
             self.reports = [self.DeclareVectorInputPort(f"report_{i}", BasicVector(8)) for i in range(3)]
             self.x = self.DeclareDiscreteState(338)
-            self.DeclareVectorOutputPort("request", 2, lambda c, o: o.SetFromVector(
-                c.get_discrete_state_vector().get_value()[:2]), prerequisites_of_calc={self.xd_ticket()})
+            self.record = self.DeclareDiscreteState(12)
+            self.request = self.DeclareDiscreteState(2)
+            self.DeclareStateOutputPort("request", self.request)
             self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.5, self.update)
 
         def update(self, context, discrete_state):
             for port in self.reports:
                 port.Eval(context)
             discrete_state.get_mutable_value(self.x)[0] = self.outcome.Eval(context)
-            return EventStatus.Succeeded()
+            discrete_state.get_mutable_value(self.record)[0] = 1.0
+            discrete_state.get_mutable_value(self.request)[0] = self.outcome.Eval(context)
+            return done
 
     builder = DiagramBuilder()
     world, explorer = builder.AddSystem(World()), builder.AddSystem(Explorer())
@@ -131,10 +139,16 @@ def _empty_diagram_per_action(trials: int) -> float:
     builder.Connect(world.get_output_port(), explorer.outcome)
     builder.Connect(explorer.get_output_port(), world.request)
     diagram = builder.Build()
+    explorer_context = [None]
+
+    def monitor(context):
+        explorer_context[0].get_discrete_state(1).get_value()  # the run's poll of the step state
+
     start = time.process_time()
     for _ in range(trials):
         simulator = Simulator(diagram)
-        simulator.set_monitor(lambda context: None)
+        explorer_context[0] = explorer.GetMyContextFromRoot(simulator.get_context())
+        simulator.set_monitor(monitor)
         simulator.Initialize()
         simulator.AdvanceTo(ACTIONS - 0.375)
     return (time.process_time() - start) / (trials * ACTIONS)

@@ -486,7 +486,7 @@ def explore_step(state: ExplorerState, config: ExplorerConfig, *, success: bool,
     new.step = state.step + 1
     new.action = choose_action(new, config, rng)
     record = StepRecord(step=state.step, action=a, success=updated, reward=reward, change=changes,
-                        predicates=tuple(int(p) for p in preds), next_action=new.action)
+                        predicates=tuple(map(int, preds)), next_action=new.action)
     return new, record
 
 
