@@ -154,23 +154,25 @@ class _Words(np.random.bit_generator.ISeedSequence):
 def seed_words(entropy: np.ndarray) -> np.ndarray:
     """SeedSequence(row).generate_state(4, uint64) for each row of 32-bit words, (m, 4).
 
-    numpy's algorithm (hashmix into a pool of 4 words, mix every pair, mix in
-    the remaining entropy, then draw the state) vectorised over rows, in uint32
-    arrays: their products and differences wrap modulo 2^32 as the algorithm's do.
+    numpy's algorithm (hashmix into a pool of 4 words, mix every pair, mix in the remaining
+    entropy, then draw the state), vectorised over rows in uint32 arrays (their products and
+    differences wrap modulo 2^32 as the algorithm's do). The hash constant of each hashmix
+    call is known in advance (it only advances), so the calls that read the same word (a
+    source word hashed for each of the other pool words, an entropy word for each pool word,
+    the state's eight outputs) run as one operation over a stack of rows.
     """
     ent = np.asarray(entropy, dtype=np.uint64).astype(np.uint32)
     m, length = ent.shape
-    h = _INIT_A
+    xor, mult = _hash_constants(max(length, _POOL))
+    shift = np.uint32(16)
 
-    def hashmix(v):
-        nonlocal h
-        v = v ^ np.uint32(h)
-        h = (h * _MULT_A) & _M32
-        v *= np.uint32(h)
-        v ^= v >> np.uint32(16)
+    def hashmix(values, k, calls):  # calls k .. k + calls - 1 of the sequence, a row each
+        v = values ^ xor[k:k + calls]  # (a single row of values broadcasts to every call)
+        v *= mult[k:k + calls]
+        v ^= v >> shift
         return v
 
-    left, right, shift = np.uint32(_MIX_L), np.uint32(_MIX_R), np.uint32(16)
+    left, right = np.uint32(_MIX_L), np.uint32(_MIX_R)
 
     def mix(x, y):
         r = left * x
@@ -178,23 +180,45 @@ def seed_words(entropy: np.ndarray) -> np.ndarray:
         r ^= r >> shift
         return r
 
-    zero = np.zeros(m, np.uint32)
-    pool = [hashmix(ent[:, i] if i < length else zero) for i in range(_POOL)]
-    for src in range(_POOL):
-        for dst in range(_POOL):
-            if src != dst:
-                pool[dst] = mix(pool[dst], hashmix(pool[src]))
-    for src in range(_POOL, length):
-        for dst in range(_POOL):
-            pool[dst] = mix(pool[dst], hashmix(ent[:, src]))
-    hb = _INIT_B
-    out = np.empty((m, 2 * _POOL), np.uint32)
-    for i in range(2 * _POOL):
-        v = pool[i % _POOL] ^ np.uint32(hb)
-        hb = (hb * _MULT_B) & _M32
-        v *= np.uint32(hb)
-        out[:, i] = v ^ (v >> shift)
-    return out.view("<u8").astype(np.uint64)
+    pool = np.zeros((_POOL, m), np.uint32)
+    pool[:min(length, _POOL)] = ent[:, :_POOL].T
+    pool = hashmix(pool, 0, _POOL)
+    k = _POOL
+    for src in range(_POOL):  # every other pool word mixed with this one, hashed once per target
+        others = [d for d in range(_POOL) if d != src]
+        pool[others] = mix(pool[others], hashmix(pool[src], k, _POOL - 1))
+        k += _POOL - 1
+    for src in range(_POOL, length):  # the remaining entropy, mixed into every pool word
+        pool = mix(pool, hashmix(ent[:, src], k, _POOL))
+        k += _POOL
+    out = pool[[i % _POOL for i in range(2 * _POOL)]] ^ _STATE_XOR
+    out *= _STATE_MULT
+    out ^= out >> shift
+    return np.ascontiguousarray(out.T).view("<u8").astype(np.uint64)
+
+
+@functools.lru_cache(maxsize=None)
+def _hash_constants(length: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per hashmix call k of a SeedSequence of `length` >= 4 entropy words, the constant it
+    XORs in and the one it multiplies by ((calls, 1) uint32 columns): h_0 = INIT_A,
+    h_(k+1) = h_k * MULT_A; call k uses h_k, then h_(k+1)."""
+    calls = _POOL + _POOL * (_POOL - 1) + _POOL * (length - _POOL)
+    h = [_INIT_A]
+    for _ in range(calls):
+        h.append((h[-1] * _MULT_A) & _M32)
+    column = (lambda v: np.array(v, np.uint32).reshape(-1, 1))
+    return column(h[:-1]), column(h[1:])
+
+
+def _state_constants() -> tuple[np.ndarray, np.ndarray]:
+    """generate_state's constants for its 8 outputs: XOR with h_i, multiply by h_(i+1) (h_0 = INIT_B)."""
+    h = [_INIT_B]
+    for _ in range(2 * _POOL):
+        h.append((h[-1] * _MULT_B) & _M32)
+    return np.array(h[:-1], np.uint32).reshape(-1, 1), np.array(h[1:], np.uint32).reshape(-1, 1)
+
+
+_STATE_XOR, _STATE_MULT = _state_constants()
 
 
 @functools.lru_cache(maxsize=256)
