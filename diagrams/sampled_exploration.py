@@ -7,7 +7,11 @@
 
 Every learner lives in the Diagram's Context; `run_trial` advances a Drake
 Simulator through `actions` action periods and reads each step's record from
-the explorer's state in the simulator's monitor.
+the explorer's state in the simulator's monitor. Two event times an action: the
+world answers and the memories learn at offset 0 (the world's unrestricted
+update is applied first), the explorer decides at 0.5. The Diagram of a run's
+settings is built once (`trial_diagram`); the random streams' seed and trial are
+the world's and the explorer's numeric parameters, set per trial (`set_trial`).
 """
 
 from __future__ import annotations

@@ -10,7 +10,10 @@ reward, the features are folded into the model (a failure changes nothing).
 Whatever the action, it also evaluates the change that folding in the
 currently perceived context would cause (the "surprise" check,
 docs/interpretation.md). The `memory_state` output port is that vector, so a
-`VectorLogSink` records the learning and a copied Context replays it.
+`VectorLogSink` records the learning and a copied Context replays it. The
+explorer's `report` is a second discrete group, written in the same event from
+the first (`_report_of`): a state output port, so that reading it at every step
+runs no Python computation.
 
 The `predicate` output is p(Sigma-dot) of Eq. 3 as the exploration program
 tests it: the one quiescence detector (normalised, filtered, with its hold)
@@ -66,13 +69,13 @@ class AffordanceMemory(LeafSystem):
         variance_magnitude (output, 1), variance_change (output, 1; 0 before
         any update), predicate (output, 1: X=-2, "-"=-1, 0, 1: the
         detector's predicate, "-" while the features are undefined now),
-        report (output, 8: [outcome_id, count, updated (0/1), change,
+        report (state output, 8: [outcome_id, count, updated (0/1), change,
         predicted_defined (0/1), predicted_change, context_p_defined (0/1),
-        context_p]; no NaN leaves the system: an undefined value is 0 with
-        its flag 0), model (output, abstract GaussianAffordanceModel: the
+        context_p], the second discrete group; no NaN leaves the system: an
+        undefined value is 0 with its flag 0), model (output, abstract GaussianAffordanceModel: the
         current model, unpacked from the state; read by reward families that
-        compare the model before and after an update), memory_state (output:
-        the discrete state, `affordance.memory_layout(d)`).
+        compare the model before and after an update), memory_state (state
+        output: the first discrete group, `affordance.memory_layout(d)`).
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, period: float = 1.0,

@@ -89,7 +89,8 @@ class ModelExplorer(LeafSystem):
         model_<i> (inputs, abstract GaussianAffordanceModel; only when the
             reward family or the quiescence test reads models,
             `exploration.needs_models`): each memory's `model` output.
-        action_request (output, 2): [request_id, action].
+        action_request (output, 2): [request_id, action]; a state output port of its own
+            discrete group, written with the program (an agent's: computed from its input).
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
         normaliser (output, 1): the running maximum |Sigma-dot| (1 before any).

@@ -20,7 +20,9 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from dexter_drake.sampled_world import ActionOutcome, SampledWorld
 
 # Poll offsets within one action period, so that within a period the world
-# answers, then the memories learn, then the explorer decides.
+# answers, then the memories learn, then the explorer decides. (The sampled
+# exploration Diagram has its memories poll at the world's offset: Drake applies a
+# time's unrestricted updates, the world's answer, before its discrete ones.)
 WORLD_OFFSET, MEMORY_OFFSET, EXPLORER_OFFSET = 0.0, 0.25, 0.5
 
 

@@ -159,6 +159,33 @@ def test_the_explorer_runs_as_a_diagram_under_a_simulator():
     assert not np.array_equal(a.action, c.action)
 
 
+def test_a_reused_diagram_runs_each_trial_as_one_built_for_it():
+    """run_trial keeps one Diagram per settings and makes a fresh Context the start of each
+    trial (`set_trial`); after running another trial on it, a trial's records equal those of
+    a Diagram built with that seed and trial, run from its default Context."""
+    from pydrake.systems.analysis import Simulator
+
+    from dexter_drake.diagrams.sampled_exploration import build_sampled_exploration, run_trial, trial_diagram
+    from dexter_drake.systems.sampled_world import EXPLORER_OFFSET
+
+    scenario, cal, config, model_config = _small_problem()
+    run_trial(scenario, cal, config, model_config, seed=9, trial=5, actions=12)
+    reused = run_trial(scenario, cal, config, model_config, seed=3, trial=1, actions=12)
+    assert trial_diagram(scenario, cal, config, model_config) is trial_diagram(scenario, cal, config, model_config)
+    built = build_sampled_exploration(scenario, cal, config, model_config, seed=3, trial=1)
+    simulator = Simulator(built.diagram)
+    explorer_context = built.explorer.GetMyContextFromRoot(simulator.get_context())
+    records = []
+    for k in range(12):
+        simulator.AdvanceTo(k + EXPLORER_OFFSET + 0.125)
+        records.append(built.explorer.record(explorer_context))
+    assert reused.action.tolist() == [r.action for r in records]
+    assert reused.reward.tolist() == [r.reward for r in records]
+    np.testing.assert_array_equal(reused.change, np.array([r.change for r in records]))
+    other = run_trial(scenario, cal, config, model_config, seed=9, trial=5, actions=12)
+    assert other.action.tolist() != reused.action.tolist() or other.reward.tolist() != reused.reward.tolist()
+
+
 def test_diagram_graph_shows_the_port_contract():
     from dexter_drake.diagrams.sampled_exploration import build_sampled_exploration
 
