@@ -154,6 +154,50 @@ def _empty_diagram_per_action(trials: int) -> float:
     return (time.process_time() - start) / (trials * ACTIONS)
 
 
+def _plain_parts(trials: int) -> dict[str, float]:
+    """Where the plain loop's time goes, this tree only: CPU seconds per action inside the
+    world's outcomes, the models' updates, the surprise checks (`context_p_value`) and the
+    rest of `explore_step`, timed by wrapping each call (a wrapper adds about half a µs a
+    call), and the remainder (the loop itself, the records, a trial's set-up)."""
+    import dexter_drake.exploration_loop as loop
+    from dexter_drake.affordance import GaussianAffordanceModel
+    from dexter_drake.app.run_config import explorer_config
+    from dexter_drake.sampled_world import SampledWorld, paper_calibration
+    from dexter_drake.scenario import resolve_scenario
+
+    scenario = resolve_scenario(SCENARIO)
+    config, model_config = explorer_config(scenario)
+    calibration = paper_calibration()
+    spent = {"world outcomes": 0.0, "model updates": 0.0, "surprise checks": 0.0, "explore_step": 0.0}
+    wrapped = [(SampledWorld, "outcome", "world outcomes"), (GaussianAffordanceModel, "update", "model updates"),
+               (GaussianAffordanceModel, "context_p_value", "surprise checks"), (loop, "explore_step", "explore_step")]
+    originals = [getattr(owner, name) for owner, name, _ in wrapped]
+
+    def timed(fn, part):
+        def call(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[part] += time.process_time() - start
+        return call
+
+    loop.run_trial_plain(scenario, calibration, config, model_config, 0, 0, 10)  # warm-up
+    for (owner, name, part), fn in zip(wrapped, originals):
+        setattr(owner, name, timed(fn, part))
+    try:
+        start = time.process_time()
+        for t in range(trials):
+            loop.run_trial_plain(scenario, calibration, config, model_config, 2, t, ACTIONS)
+        total = time.process_time() - start
+    finally:
+        for (owner, name, _), fn in zip(wrapped, originals):
+            setattr(owner, name, fn)
+    spent["explore_step"] -= spent["surprise checks"]  # (its surprise checks are read inside it)
+    spent["the rest"] = total - sum(spent.values())
+    return {k: v / (trials * ACTIONS) for k, v in spent.items()}
+
+
 def _commit(tree: str) -> str:
     """The tree's git commit (short), or "unknown" outside a git checkout."""
     done = subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
@@ -183,6 +227,9 @@ def run(quick: bool) -> list[dict]:
         rows.append(row)
     rows.append({"name": "a Diagram of the same shape whose events do nothing, CPU per action",
                  "value": _empty_diagram_per_action(trials) * 1e6, "unit": "us"})
+    for part, seconds in _plain_parts(trials).items():
+        rows.append({"name": f"plain loop, this tree, seed 2: {part}, CPU per action", "value": seconds * 1e6,
+                     "unit": "us"})
     try:
         load = os.getloadavg()[0]
     except OSError:
