@@ -155,10 +155,11 @@ def _empty_diagram_per_action(trials: int) -> float:
 
 
 def _plain_parts(trials: int) -> dict[str, float]:
-    """Where the plain loop's time goes, this tree only: CPU seconds per action inside the
-    world's outcomes, the models' updates, the surprise checks (`context_p_value`) and the
-    rest of `explore_step`, timed by wrapping each call (a wrapper adds about half a µs a
-    call), and the remainder (the loop itself, the records, a trial's set-up)."""
+    """Where the plain loop's time goes, this tree only: the shares (%) of a run's time spent
+    inside the world's outcomes, the models' updates, the surprise checks (`context_p_value`)
+    and the rest of `explore_step`, timed by wrapping each call (perf_counter: a wrapper adds
+    about 1 µs a call, a few % of the run), and the remainder (the loop itself, the step
+    records, a trial's set-up, the first use of each cached block of seed words)."""
     import dexter_drake.exploration_loop as loop
     from dexter_drake.affordance import GaussianAffordanceModel
     from dexter_drake.app.run_config import explorer_config
@@ -175,27 +176,27 @@ def _plain_parts(trials: int) -> dict[str, float]:
 
     def timed(fn, part):
         def call(*args, **kwargs):
-            start = time.process_time()
+            start = time.perf_counter()
             try:
                 return fn(*args, **kwargs)
             finally:
-                spent[part] += time.process_time() - start
+                spent[part] += time.perf_counter() - start
         return call
 
     loop.run_trial_plain(scenario, calibration, config, model_config, 0, 0, 10)  # warm-up
     for (owner, name, part), fn in zip(wrapped, originals):
         setattr(owner, name, timed(fn, part))
     try:
-        start = time.process_time()
+        start = time.perf_counter()
         for t in range(trials):
             loop.run_trial_plain(scenario, calibration, config, model_config, 2, t, ACTIONS)
-        total = time.process_time() - start
+        total = time.perf_counter() - start
     finally:
         for (owner, name, _), fn in zip(wrapped, originals):
             setattr(owner, name, fn)
     spent["explore_step"] -= spent["surprise checks"]  # (its surprise checks are read inside it)
     spent["the rest"] = total - sum(spent.values())
-    return {k: v / (trials * ACTIONS) for k, v in spent.items()}
+    return {k: 100.0 * v / total for k, v in spent.items()}
 
 
 def _commit(tree: str) -> str:
@@ -227,9 +228,9 @@ def run(quick: bool) -> list[dict]:
         rows.append(row)
     rows.append({"name": "a Diagram of the same shape whose events do nothing, CPU per action",
                  "value": _empty_diagram_per_action(trials) * 1e6, "unit": "us"})
-    for part, seconds in _plain_parts(trials).items():
-        rows.append({"name": f"plain loop, this tree, seed 2: {part}, CPU per action", "value": seconds * 1e6,
-                     "unit": "us"})
+    for part, share in _plain_parts(trials).items():
+        rows.append({"name": f"plain loop, this tree, seed 2: share of its time in {part}", "value": share,
+                     "unit": "%"})
     try:
         load = os.getloadavg()[0]
     except OSError:
