@@ -177,7 +177,7 @@ class AffordanceMemory(LeafSystem):
         has_predicted, has_p = math.isfinite(predicted), math.isfinite(p)
         out[self._model_end:] = (outcome.request_id, float(updated), float(defined), float(has_predicted),
                                  predicted if has_predicted else 0.0, float(has_p), p if has_p else 0.0)
-        discrete_state.get_mutable_value(self._report_state)[:] = self._report_of(out)
+        discrete_state.set_value(self._report_state, self._report_of(out))
         return _SUCCEEDED
 
     def _calc_model(self, context, output):

@@ -268,9 +268,9 @@ class ModelExplorer(LeafSystem):
         out = discrete_state.get_mutable_value(self._program)  # holds `program`
         program_changes_into(out, program, new, self._config)  # (but an agent's action: rewritten)
         self._known_program = (out.tobytes(), new)
-        discrete_state.get_mutable_value(self._record)[:] = record_to_vector(record, len(reports))
+        discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
         if self._request is not None:
-            discrete_state.get_mutable_value(self._request)[:] = (new.step, new.action)
+            discrete_state.set_value(self._request, np.array([new.step, new.action], float))
         if state is not None:
             state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
         return _SUCCEEDED
