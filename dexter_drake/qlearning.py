@@ -271,6 +271,51 @@ def _high_word(x: np.ndarray, y: int) -> np.ndarray:
     return p11 + (p01 >> half) + (p10 >> half) + (middle >> half)
 
 
+def pcg64_uniforms(states: np.ndarray, count: int) -> np.ndarray:
+    """The first `count` numbers `Generator.random()` draws from PCG64 streams starting at
+    `states` ((m, 4) uint64, `pcg64_states`' layout), (m, count) float64.
+
+    Each draw advances the 128-bit LCG (state = state * MULT + inc modulo 2^128) and outputs
+    XSL-RR: the high and low words XORed, rotated right by the state's top 6 bits; the double
+    is the output's top 53 bits times 2^-53 (numpy's next_double), exact in float64.
+    """
+    s = np.asarray(states, dtype=np.uint64).reshape(-1, 4)
+    low, high, inc_low, inc_high = (s[:, i].copy() for i in range(4))
+    m_low, m_high = np.uint64(_PCG_MULT_LOW), np.uint64(_PCG_MULT_HIGH)
+    out = np.empty((s.shape[0], count))
+    for j in range(count):
+        product_low = low * m_low
+        product_high = high * m_low + low * m_high + _high_word(low, _PCG_MULT_LOW)
+        low = product_low + inc_low
+        high = product_high + inc_high + (low < product_low).astype(np.uint64)
+        value, rotation = high ^ low, high >> np.uint64(58)
+        word = (value >> rotation) | (value << ((np.uint64(64) - rotation) & np.uint64(63)))
+        out[:, j] = (word >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return out
+
+
+def first_uniforms(seed: int, trial: int, first_step: int, steps: int, count: int, *tail: int) -> list[list[float]]:
+    """`rng_stream(seed, trial, k, *tail).random(count).tolist()` for the `steps` steps k from
+    `first_step`, which lie in one cached block (128 steps from a multiple of 128): made once
+    per block for every stream in it (`pcg64_uniforms`), no Generator constructed."""
+    keys = (trial, first_step, *tail)
+    block = _block_of(seed, keys)
+    s = first_step % _BLOCK
+    if block is None or s + steps > _BLOCK:
+        return [rng_stream(seed, trial, first_step + j, *tail).random(count).tolist() for j in range(steps)]
+    key = (seed, trial // _TRIALS, first_step // _BLOCK, tuple(tail), count)
+    table = _UNIFORMS.get(key)
+    if table is None:
+        if len(_UNIFORMS) >= 64:
+            _UNIFORMS.clear()
+        table = _UNIFORMS[key] = pcg64_uniforms(block[1], count).reshape(_TRIALS, _BLOCK, count)
+    return table[trial % _TRIALS, s:s + steps].tolist()
+
+
+#: (seed, trial // _TRIALS, step // _BLOCK, tail, count) -> `pcg64_uniforms` of that block.
+_UNIFORMS: dict[tuple, np.ndarray] = {}
+
+
 def _state_block(words: np.ndarray) -> np.ndarray:
     """`pcg64_states` of a cached block of seed words, in the block's shape, read-only."""
     out = pcg64_states(words).reshape(words.shape)

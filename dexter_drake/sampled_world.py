@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.errors import ConfigError
-from dexter_drake.qlearning import ReusedStream, rng_draws
+from dexter_drake.qlearning import ReusedStream, first_uniforms, rng_draws
 from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
@@ -611,7 +611,7 @@ class SampledWorld:
             noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
             for j, k in enumerate(steps):
                 self._stream.at(seed, trial, k, RNG_NOISE).standard_normal(out=noise[j])
-        uniforms = [self._stream.at(seed, trial, k, RNG_SUCCESS).random(nb).tolist() for k in steps]
+        uniforms = first_uniforms(seed, trial, first, _CONTEXT_BLOCK, nb, RNG_SUCCESS)  # = step_draws' second array
         for a, (schema, _) in enumerate(self._parsed):
             oi = self._objects[a]
             if not any(present[oi]):

@@ -105,3 +105,21 @@ def test_reused_stream_draws_as_a_fresh_seed_sequence_stream():
             assert g.standard_normal(3).tolist() == want.standard_normal(3).tolist()
             assert g.random(2).tolist() == want.random(2).tolist()
             g.random(dtype=np.float32)  # the next `at` must not see this buffered half
+
+
+def test_first_uniforms_are_the_generators_random_draws_bit_for_bit():
+    """The uniforms computed from the cached PCG64 states (the LCG step and XSL-RR output in
+    uint64 arrays) are each stream's Generator.random draws, in and beyond the cached blocks."""
+    from dexter_drake.qlearning import first_uniforms
+
+    keys = np.random.default_rng(3)
+    for case in range(200):
+        seed = int(keys.integers(0, 2 ** 32 if case % 4 == 0 else 50))
+        trial, step = int(keys.integers(0, 40)), int(keys.integers(0, 300)) // 8 * 8
+        tail = tuple(int(x) for x in keys.integers(0, 30, int(keys.integers(0, 3))))
+        count = int(keys.integers(1, 5))
+        want = [np.random.default_rng(np.random.SeedSequence([seed, trial, step + j, *tail])).random(count).tolist()
+                for j in range(8)]
+        assert first_uniforms(seed, trial, step, 8, count, *tail) == want, case
+    far = [np.random.default_rng(np.random.SeedSequence([1, 2 ** 33, 5, 12])).random(2).tolist()]
+    assert first_uniforms(1, 2 ** 33, 5, 1, 2, 12) == far  # keys beyond the blocks: the Generator's own
