@@ -1,7 +1,8 @@
 """The sampled world's cost per action (issue 15: at most 200 µs in the plain loop, 500 µs in
 the Diagram, three objects), against a baseline tree measured in the same run.
 
-Rows: CPU time per action of `bench.plain_loop.run_trial_plain` and of the Diagram
+Rows: CPU time per action of the plain loop (`dexter_drake.exploration_loop.run_trial_plain`,
+also importable from `bench.plain_loop`) and of the Diagram
 (`diagrams.sampled_exploration.run_trial`) on `three-objects`, seed 1, 100 actions a trial.
 With `BENCH_BASELINE_TREE` set to a checkout of an earlier commit (e.g. `git worktree add
 /tmp/base 3d93ec7`), the same measurement runs there too, in a subprocess, alternating with
@@ -74,12 +75,15 @@ def _measure(tree: str, trials: int) -> dict[str, float]:
 
 def _empty_diagram_per_action(trials: int) -> float:
     """CPU seconds per action of a Diagram shaped like the sampled exploration's (a world
-    answering at offset 0 into abstract state, three memories at 0.25 and an explorer at 0.5
-    with discrete state of the same sizes, the same ports and a monitor) whose events do
-    nothing but read their inputs: Drake's own cost of the event structure."""
+    answering at offset 0 into abstract state, three memories polling at the same time and an
+    explorer at 0.5, with discrete state of the same sizes, the reports and the request as
+    state output ports, and a monitor) whose events do nothing but read their inputs and
+    write one entry: Drake's own cost of the event structure."""
     from pydrake.common.value import AbstractValue
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
+
+    done = EventStatus.Succeeded()
 
     class World(LeafSystem):
         def __init__(self):
@@ -91,20 +95,21 @@ def _empty_diagram_per_action(trials: int) -> float:
 
         def update(self, context, state):
             state.get_mutable_abstract_state(self.answer).set_value(int(self.request.Eval(context)[0]) + 1)
-            return EventStatus.Succeeded()
+            return done
 
     class Memory(LeafSystem):
         def __init__(self):
             super().__init__()
             self.outcome = self.DeclareAbstractInputPort("outcome", AbstractValue.Make(0))
             self.x = self.DeclareDiscreteState(70)
-            self.DeclareVectorOutputPort("report", 8, lambda c, o: o.SetFromVector(
-                c.get_discrete_state_vector().get_value()[:8]), prerequisites_of_calc={self.xd_ticket()})
-            self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.25, self.update)
+            self.report = self.DeclareDiscreteState(8)
+            self.DeclareStateOutputPort("report", self.report)
+            self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.0, self.update)
 
         def update(self, context, discrete_state):
             discrete_state.get_mutable_value(self.x)[0] = self.outcome.Eval(context)
-            return EventStatus.Succeeded()
+            discrete_state.get_mutable_value(self.report)[0] = discrete_state.get_mutable_value(self.x)[0]
+            return done
 
     class Explorer(LeafSystem):
         def __init__(self):
@@ -112,15 +117,18 @@ def _empty_diagram_per_action(trials: int) -> float:
             self.outcome = self.DeclareAbstractInputPort("outcome", AbstractValue.Make(0))
             self.reports = [self.DeclareVectorInputPort(f"report_{i}", BasicVector(8)) for i in range(3)]
             self.x = self.DeclareDiscreteState(338)
-            self.DeclareVectorOutputPort("request", 2, lambda c, o: o.SetFromVector(
-                c.get_discrete_state_vector().get_value()[:2]), prerequisites_of_calc={self.xd_ticket()})
+            self.record = self.DeclareDiscreteState(12)
+            self.request = self.DeclareDiscreteState(2)
+            self.DeclareStateOutputPort("request", self.request)
             self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.5, self.update)
 
         def update(self, context, discrete_state):
             for port in self.reports:
                 port.Eval(context)
             discrete_state.get_mutable_value(self.x)[0] = self.outcome.Eval(context)
-            return EventStatus.Succeeded()
+            discrete_state.get_mutable_value(self.record)[0] = 1.0
+            discrete_state.get_mutable_value(self.request)[0] = self.outcome.Eval(context)
+            return done
 
     builder = DiagramBuilder()
     world, explorer = builder.AddSystem(World()), builder.AddSystem(Explorer())
@@ -131,13 +139,64 @@ def _empty_diagram_per_action(trials: int) -> float:
     builder.Connect(world.get_output_port(), explorer.outcome)
     builder.Connect(explorer.get_output_port(), world.request)
     diagram = builder.Build()
+    explorer_context = [None]
+
+    def monitor(context):
+        explorer_context[0].get_discrete_state(1).get_value()  # the run's poll of the step state
+
     start = time.process_time()
     for _ in range(trials):
         simulator = Simulator(diagram)
-        simulator.set_monitor(lambda context: None)
+        explorer_context[0] = explorer.GetMyContextFromRoot(simulator.get_context())
+        simulator.set_monitor(monitor)
         simulator.Initialize()
         simulator.AdvanceTo(ACTIONS - 0.375)
     return (time.process_time() - start) / (trials * ACTIONS)
+
+
+def _plain_parts(trials: int) -> dict[str, float]:
+    """Where the plain loop's time goes, this tree only: the shares (%) of a run's time spent
+    inside the world's outcomes, the models' updates, the surprise checks (`context_p_value`)
+    and the rest of `explore_step`, timed by wrapping each call (perf_counter: a wrapper adds
+    about 1 µs a call, a few % of the run), and the remainder (the loop itself, the step
+    records, a trial's set-up, the first use of each cached block of seed words)."""
+    import dexter_drake.exploration_loop as loop
+    from dexter_drake.affordance import GaussianAffordanceModel
+    from dexter_drake.app.run_config import explorer_config
+    from dexter_drake.sampled_world import SampledWorld, paper_calibration
+    from dexter_drake.scenario import resolve_scenario
+
+    scenario = resolve_scenario(SCENARIO)
+    config, model_config = explorer_config(scenario)
+    calibration = paper_calibration()
+    spent = {"world outcomes": 0.0, "model updates": 0.0, "surprise checks": 0.0, "explore_step": 0.0}
+    wrapped = [(SampledWorld, "outcome", "world outcomes"), (GaussianAffordanceModel, "update", "model updates"),
+               (GaussianAffordanceModel, "context_p_value", "surprise checks"), (loop, "explore_step", "explore_step")]
+    originals = [getattr(owner, name) for owner, name, _ in wrapped]
+
+    def timed(fn, part):
+        def call(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - start
+        return call
+
+    loop.run_trial_plain(scenario, calibration, config, model_config, 0, 0, 10)  # warm-up
+    for (owner, name, part), fn in zip(wrapped, originals):
+        setattr(owner, name, timed(fn, part))
+    try:
+        start = time.perf_counter()
+        for t in range(trials):
+            loop.run_trial_plain(scenario, calibration, config, model_config, 2, t, ACTIONS)
+        total = time.perf_counter() - start
+    finally:
+        for (owner, name, _), fn in zip(wrapped, originals):
+            setattr(owner, name, fn)
+    spent["explore_step"] -= spent["surprise checks"]  # (its surprise checks are read inside it)
+    spent["the rest"] = total - sum(spent.values())
+    return {k: 100.0 * v / total for k, v in spent.items()}
 
 
 def _commit(tree: str) -> str:
@@ -169,6 +228,9 @@ def run(quick: bool) -> list[dict]:
         rows.append(row)
     rows.append({"name": "a Diagram of the same shape whose events do nothing, CPU per action",
                  "value": _empty_diagram_per_action(trials) * 1e6, "unit": "us"})
+    for part, share in _plain_parts(trials).items():
+        rows.append({"name": f"plain loop, this tree, seed 2: share of its time in {part}", "value": share,
+                     "unit": "%"})
     try:
         load = os.getloadavg()[0]
     except OSError:

@@ -10,7 +10,10 @@ reward, the features are folded into the model (a failure changes nothing).
 Whatever the action, it also evaluates the change that folding in the
 currently perceived context would cause (the "surprise" check,
 docs/interpretation.md). The `memory_state` output port is that vector, so a
-`VectorLogSink` records the learning and a copied Context replays it.
+`VectorLogSink` records the learning and a copied Context replays it. The
+explorer's `report` is a second discrete group, written in the same event from
+the first (`_report_of`): a state output port, so that reading it at every step
+runs no Python computation.
 
 The `predicate` output is p(Sigma-dot) of Eq. 3 as the exploration program
 tests it: the one quiescence detector (normalised, filtered, with its hold)
@@ -51,6 +54,10 @@ class AffordanceMemory(LeafSystem):
             "change" or "none", `exploration.SURPRISES`): only that one is
             evaluated on the perceived context (the others report undefined);
             None: both.
+        offset: the poll's offset in the period, s (default `MEMORY_OFFSET`, after the
+            world's poll). A world whose answer is an unrestricted update may poll at the
+            same time: Drake applies a time's unrestricted updates before it computes its
+            discrete ones, so the memory then learns from the answer just given.
 
     Ports:
         action_outcome (input, abstract ActionOutcome).
@@ -62,17 +69,17 @@ class AffordanceMemory(LeafSystem):
         variance_magnitude (output, 1), variance_change (output, 1; 0 before
         any update), predicate (output, 1: X=-2, "-"=-1, 0, 1: the
         detector's predicate, "-" while the features are undefined now),
-        report (output, 8: [outcome_id, count, updated (0/1), change,
+        report (state output, 8: [outcome_id, count, updated (0/1), change,
         predicted_defined (0/1), predicted_change, context_p_defined (0/1),
-        context_p]; no NaN leaves the system: an undefined value is 0 with
-        its flag 0), model (output, abstract GaussianAffordanceModel: the
+        context_p], the second discrete group; no NaN leaves the system: an
+        undefined value is 0 with its flag 0), model (output, abstract GaussianAffordanceModel: the
         current model, unpacked from the state; read by reward families that
-        compare the model before and after an update), memory_state (output:
-        the discrete state, `affordance.memory_layout(d)`).
+        compare the model before and after an update), memory_state (state
+        output: the first discrete group, `affordance.memory_layout(d)`).
     """
 
     def __init__(self, action: int, model: GaussianAffordanceModel, period: float = 1.0,
-                 surprise: str | None = None):
+                 surprise: str | None = None, offset: float = MEMORY_OFFSET):
         super().__init__()
         self._surprise = surprise
         self._action = int(action)
@@ -94,8 +101,12 @@ class AffordanceMemory(LeafSystem):
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
             ActionOutcome(-1, -1, False, (), ())))
         self._quiescence = self.DeclareVectorInputPort("quiescence", BasicVector(STATE_SIZE))
-        self._state = self.DeclareDiscreteState(memory_to_vector(MemoryState(model.copy())))
-        ticket = {self.xd_ticket()}
+        initial = memory_to_vector(MemoryState(model.copy()))
+        self._state = self.DeclareDiscreteState(initial)
+        # The report, kept as a second discrete group written with the first (`_report_of`), so
+        # that the explorer reads it without a Python computation (it reads all n at every step).
+        self._report_state = self.DeclareDiscreteState(self._report_of(initial))
+        ticket = {self.discrete_state_ticket(self._state)}
         self.DeclareVectorOutputPort("mean", d, self._calc_mean, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("covariance", d * d, self._calc_covariance,
                                      prerequisites_of_calc=ticket)
@@ -104,15 +115,13 @@ class AffordanceMemory(LeafSystem):
         self.DeclareVectorOutputPort("variance_change", 1, self._calc_change,
                                      prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("predicate", 1, self._calc_predicate,
-                                     prerequisites_of_calc={self.xd_ticket(),
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._state),
                                                             self._quiescence.ticket()})
-        self.DeclareVectorOutputPort("report", REPORT_SIZE, self._calc_report,
-                                     prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("report", self._report_state)
         self.DeclareAbstractOutputPort("model", lambda: AbstractValue.Make(model.copy()),
                                        self._calc_model, prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("memory_state", self._state)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=MEMORY_OFFSET,
-                                                update=self._learn)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._learn)
 
     def memory(self, context) -> MemoryState:
         """The memory held in `context` (a copy, unpacked from the discrete state)."""
@@ -123,7 +132,9 @@ class AffordanceMemory(LeafSystem):
         """Writes `memory` into `context` (e.g. a loaded model into a fresh context)."""
         if memory.model.dim != self._dim or memory.model.config != self._config:
             raise ValueError("the memory's model has another dimension or configuration")
-        context.SetDiscreteState(self._state, memory_to_vector(memory))
+        v = memory_to_vector(memory)
+        context.SetDiscreteState(self._state, v)
+        context.SetDiscreteState(self._report_state, self._report_of(v))
 
     def _value(self, context, block: str) -> float:
         return self.layout.scalar(context.get_discrete_state(self._state).get_value(), block)
@@ -139,11 +150,10 @@ class AffordanceMemory(LeafSystem):
 
     def _learn(self, context, discrete_state):
         outcome: ActionOutcome = self._outcome.Eval(context)
-        v = context.get_discrete_state_vector().get_value()  # (its one group)
-        if outcome.request_id <= int(v[self._at_outcome]):
-            return EventStatus.DidNothing()
-        model = self._model(v)
-        out = discrete_state.get_mutable_value(self._state)  # holds v now
+        out = discrete_state.get_mutable_value(self._state)  # holds the state now: read, then written
+        if outcome.request_id <= int(out[self._at_outcome]):
+            return _DID_NOTHING
+        model = self._model(out)
         updated = False
         if outcome.action == self._action and outcome.success:
             f = np.asarray(outcome.features, float)
@@ -167,7 +177,8 @@ class AffordanceMemory(LeafSystem):
         has_predicted, has_p = math.isfinite(predicted), math.isfinite(p)
         out[self._model_end:] = (outcome.request_id, float(updated), float(defined), float(has_predicted),
                                  predicted if has_predicted else 0.0, float(has_p), p if has_p else 0.0)
-        return EventStatus.Succeeded()
+        discrete_state.set_value(self._report_state, self._report_of(out))
+        return _SUCCEEDED
 
     def _calc_model(self, context, output):
         output.set_value(self.memory(context).model)  # a fresh copy each time
@@ -194,11 +205,16 @@ class AffordanceMemory(LeafSystem):
             p = predicate_of(np.asarray(self._quiescence.Eval(context), dtype=float))
         output.SetAtIndex(0, float(p))
 
-    def _calc_report(self, context, output):
-        v = context.get_discrete_state_vector().get_value()
+    def _report_of(self, v: np.ndarray) -> np.ndarray:
+        """The `report` of memory state vector `v` (the report's layout, REPORT_*): "updated"
+        only when the change is defined, and the change 0 unless updated."""
         report = v[self._report_from]
         updated = report[REPORT_UPDATED] > 0.5 and v[self._change_defined] > 0.5
         report[REPORT_UPDATED] = float(updated)
         if not updated:
             report[REPORT_CHANGE] = 0.0
-        output.SetFromVector(report)
+        return report
+
+
+#: The event status of an update that ran (a value: one object serves every event).
+_SUCCEEDED, _DID_NOTHING = EventStatus.Succeeded(), EventStatus.DidNothing()

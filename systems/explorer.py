@@ -58,7 +58,7 @@ from dexter_drake.exploration import (RNG_CHOICE, ExplorerConfig, ExplorerState,
                                       program_from_vector, program_layout, program_to_vector,
                                       record_from_vector, record_layout, record_to_vector)
 from dexter_drake.predicate import STATE_SIZE
-from dexter_drake.qlearning import rng_stream
+from dexter_drake.qlearning import ReusedStream, rng_stream
 from dexter_drake.sampled_world import ActionOutcome
 from dexter_drake.systems.affordance_memory import (REPORT_CHANGE, REPORT_CONTEXT_P,
                                                     REPORT_CONTEXT_P_DEFINED, REPORT_COUNT,
@@ -73,7 +73,8 @@ class ModelExplorer(LeafSystem):
 
     Args:
         config: the program's parameters (actions, epsilon, rho, epsilon_m, ...).
-        seed, trial: keys of the random streams (rng_stream(seed, trial, step, RNG_CHOICE)).
+        seed, trial: keys of the random streams (rng_stream(seed, trial, step, RNG_CHOICE)): the
+            defaults of the numeric parameter [seed, trial] (`set_trial`: one Diagram, many trials).
         period: poll period, s.
         agent_action: the actions come from the `agent_action` input instead
             of the program's epsilon-greedy choice (an outside agent, e.g. the
@@ -88,7 +89,8 @@ class ModelExplorer(LeafSystem):
         model_<i> (inputs, abstract GaussianAffordanceModel; only when the
             reward family or the quiescence test reads models,
             `exploration.needs_models`): each memory's `model` output.
-        action_request (output, 2): [request_id, action].
+        action_request (output, 2): [request_id, action]; a state output port of its own
+            discrete group, written with the program (an agent's: computed from its input).
         predicates (output, n): the program state, X=-2, "-"=-1, 0, 1.
         reward (output, 1): the intrinsic reward of the last evaluated action.
         normaliser (output, 1): the running maximum |Sigma-dot| (1 before any).
@@ -103,7 +105,7 @@ class ModelExplorer(LeafSystem):
                  agent_action: bool = False):
         super().__init__()
         self._config = config
-        self._seed, self._trial = int(seed), int(trial)
+        self._keys = self.DeclareNumericParameter(BasicVector([float(seed), float(trial)]))
         self._reward = config.make_reward()
         n = len(config.actions)
         self._outcome = self.DeclareAbstractInputPort("action_outcome", AbstractValue.Make(
@@ -118,9 +120,9 @@ class ModelExplorer(LeafSystem):
             self._held = self.DeclareAbstractState(AbstractValue.Make(_ModelRecord((), ((),) * n)))
             self.DeclareInitializationUnrestrictedUpdateEvent(self._hold_models)
         initial = first_action(config, rng_stream(seed, trial, 0, RNG_CHOICE))
+        self._choice = ReusedStream()  # each decision's rng_stream(seed, trial, step, RNG_CHOICE)
         self.program_layout, self.record_layout = program_layout(config), record_layout(n)
         self._at_step = self.program_layout.offset("step")
-        self._request_from = np.array([self._at_step, self.program_layout.offset("action")])
         # The last program unpacked or written, keyed by its vector's bytes (a Context stays
         # the whole truth: this only spares unpacking the same numbers again).
         self._known_program: tuple[bytes, ExplorerState] | None = None
@@ -130,9 +132,13 @@ class ModelExplorer(LeafSystem):
             {self.discrete_state_ticket(self._record)}
         self._agent = (self.DeclareVectorInputPort("agent_action", BasicVector(1))
                        if agent_action else None)
-        request_ticket = program | ({self._agent.ticket()} if self._agent else set())
-        self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
-                                     prerequisites_of_calc=request_ticket)
+        if self._agent is None:  # [step, action] of the program, kept as its own group (read each step)
+            self._request = self.DeclareDiscreteState(np.array([initial.step, initial.action], float))
+            self.DeclareStateOutputPort("action_request", self._request)
+        else:
+            self._request = None
+            self.DeclareVectorOutputPort("action_request", 2, self._calc_action_request,
+                                         prerequisites_of_calc=program | {self._agent.ticket()})
         self.DeclareVectorOutputPort("predicates", n, self._calc_predicates,
                                      prerequisites_of_calc=record)
         self.DeclareVectorOutputPort("reward", 1, self._calc_reward, prerequisites_of_calc=record)
@@ -158,6 +164,16 @@ class ModelExplorer(LeafSystem):
     def config(self) -> ExplorerConfig:
         return self._config
 
+    def set_trial(self, context, seed: int, trial: int) -> None:
+        """Makes `context` (this system's) the start of trial `trial` of seed `seed`: its
+        parameters, the initial program with its first action, and no step yet."""
+        context.get_mutable_numeric_parameter(self._keys).SetFromVector([float(seed), float(trial)])
+        initial = first_action(self._config, rng_stream(int(seed), int(trial), 0, RNG_CHOICE))
+        context.SetDiscreteState(self._program, program_to_vector(initial, self._config))
+        context.SetDiscreteState(self._record, record_to_vector(None, len(self._config.actions)))
+        if self._request is not None:
+            context.SetDiscreteState(self._request, np.array([initial.step, initial.action], float))
+
     def model_report_port(self, i: int):
         return self._reports[i]
 
@@ -170,17 +186,17 @@ class ModelExplorer(LeafSystem):
         errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
         return program_from_vector(self._vector(context, self._program), self._config, errors)
 
-    def _program_now(self, context) -> ExplorerState:
-        """`program(context)`, not to be changed: the last one unpacked or written is reused
-        while the state vector (and, with models, the error histories) are the same."""
-        v = self._vector(context, self._program)
+    def _program_now(self, context, v: np.ndarray) -> ExplorerState:
+        """`program(context)`, not to be changed, `v` its program vector: the last one unpacked
+        or written is reused while the vector (and, with models, the error histories) are the same."""
         key = v.tobytes()
         known = self._known_program
         if known is not None and known[0] == key and (
                 self._held is None
                 or context.get_abstract_state(self._held).get_value().errors is known[1].errors):
             return known[1]
-        program = self.program(context)
+        errors = None if self._held is None else context.get_abstract_state(self._held).get_value().errors
+        program = program_from_vector(v, self._config, errors)
         self._known_program = (key, program)
         return program
 
@@ -188,6 +204,11 @@ class ModelExplorer(LeafSystem):
         """The last step held in `context` (None before the first): the `step_record` output,
         which Drake's cache keeps until the step state changes (so its arrays are read-only)."""
         return self._step_record.Eval(context)
+
+    def record_vector(self, context) -> np.ndarray:
+        """The last step as held in `context`: the `step_state` group (`record_layout(n)`; read
+        it at once, it is the Context's own memory). Cheaper to poll than `record`."""
+        return context.get_discrete_state(self._record).get_value()
 
     @staticmethod
     def _vector(context, group) -> np.ndarray:
@@ -208,14 +229,15 @@ class ModelExplorer(LeafSystem):
 
     def _step(self, context, discrete_state, state):
         """One decision: writes the discrete state (and, with models, the model record in `state`)."""
-        step = int(self._vector(context, self._program)[self._at_step])
+        v = self._vector(context, self._program)
+        step = int(v[self._at_step])
         outcome: ActionOutcome = self._outcome.Eval(context)
         if outcome.request_id != step:
-            return EventStatus.DidNothing()  # the world has not answered yet
+            return _DID_NOTHING  # the world has not answered yet
         reports = [port.Eval(context) for port in self._reports]
         if any(int(r[REPORT_OUTCOME_ID]) != step for r in reports):
-            return EventStatus.DidNothing()  # a memory has not learned from it yet
-        program = self._program_now(context)
+            return _DID_NOTHING  # a memory has not learned from it yet
+        program = self._program_now(context, v)
         if self._agent is not None:  # evaluate the action the world ran (the agent's)
             program = dataclasses.replace(program, action=int(outcome.action))
         a = program.action
@@ -230,7 +252,8 @@ class ModelExplorer(LeafSystem):
         context_p = [float(r[REPORT_CONTEXT_P]) if r[REPORT_CONTEXT_P_DEFINED] else float("nan")
                      for r in reports]
         defined = list(outcome.defined) if len(outcome.defined) == len(reports) else [True] * len(reports)
-        rng = rng_stream(self._seed, self._trial, program.step + 1, RNG_CHOICE)
+        seed, trial = context.get_numeric_parameter(self._keys).get_value().tolist()
+        rng = self._choice.at(int(seed), int(trial), program.step + 1, RNG_CHOICE)
         models, models_kw = (), {}
         if self._models:
             held = context.get_abstract_state(self._held).get_value().models
@@ -245,17 +268,16 @@ class ModelExplorer(LeafSystem):
         out = discrete_state.get_mutable_value(self._program)  # holds `program`
         program_changes_into(out, program, new, self._config)  # (but an agent's action: rewritten)
         self._known_program = (out.tobytes(), new)
-        discrete_state.get_mutable_value(self._record)[:] = record_to_vector(record, len(reports))
+        discrete_state.set_value(self._record, record_to_vector(record, len(reports)))
+        if self._request is not None:
+            discrete_state.set_value(self._request, np.array([new.step, new.action], float))
         if state is not None:
             state.get_mutable_abstract_state(self._held).set_value(_ModelRecord(models, new.errors))
-        return EventStatus.Succeeded()
+        return _SUCCEEDED
 
-    def _calc_action_request(self, context, output):
+    def _calc_action_request(self, context, output):  # (an agent's: the program's own is state)
         v = self._vector(context, self._program)
-        if self._agent is None:
-            output.SetFromVector(v[self._request_from])  # [step, action]
-        else:
-            output.SetFromVector([float(v[self._at_step]), self._agent_choice(context)])
+        output.SetFromVector([float(v[self._at_step]), self._agent_choice(context)])
 
     def _agent_choice(self, context) -> int:
         """The agent's action (-1: none given, which no world runs)."""
@@ -290,6 +312,10 @@ class ModelExplorer(LeafSystem):
         if rec is not None:
             rec.change.flags.writeable = False
         output.set_value(rec)
+
+
+#: Event statuses (values: one object serves every event).
+_SUCCEEDED, _DID_NOTHING = EventStatus.Succeeded(), EventStatus.DidNothing()
 
 
 class _ModelRecord:

@@ -134,3 +134,51 @@ def test_memory_round_trip_and_corrupt_files(tmp_path):
     path.write_text("{not json")
     with pytest.raises(ConfigError, match="not valid JSON"):
         load_memory(path)
+
+
+def test_trace_magnitude_in_python_floats_equals_numpys_trace_bit_for_bit():
+    """The trace and log-trace magnitudes summed in Python floats from the scatter's diagonal
+    give the bits of the general path (numpy's trace of the symmetrised covariance): random
+    models of 1 to 9 features after a Welford step, values from 1e-9 to 1e300 (sums that
+    overflow fall back to the general path in both), "replace" and "pseudo" priors."""
+    import math
+
+    from dexter_drake.affordance import _covariance, _fold_in, _magnitude, variance_magnitude
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for case in range(600):
+        d = int(rng.integers(1, 10))
+        size = 10.0 ** rng.uniform(-9, 300 if case % 10 == 0 else 3)
+        a = rng.normal(0, size, (d, d))
+        with np.errstate(over="ignore", invalid="ignore"):
+            folded = _fold_in(int(rng.integers(0, 60)), rng.normal(0, size, d), a @ a.T, rng.normal(0, size, d))
+        if folded is None:
+            continue
+        checked += 1
+        for prior in ("replace", "pseudo"):
+            for kind in ("trace", "log_trace"):
+                config = ModelConfig(prior=prior, magnitude=kind)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    expected = variance_magnitude(_covariance(config, d, *folded), kind)
+                value = _magnitude(config, d, *folded)
+                assert value == expected or (math.isnan(value) and math.isnan(expected)), (case, prior, kind)
+    assert checked > 400
+
+
+def test_the_surprise_inverse_is_numpys_inverse_bit_for_bit():
+    """The surprise check's (C + r I)^-1 is np.linalg.inv's, bit for bit (the same LAPACK call
+    without its wrapper), on random covariances of 1 to 9 features; r = 0 with a singular C
+    still raises numpy's error."""
+    from dexter_drake.affordance import _inverse, _scaled_identity
+
+    rng = np.random.default_rng(4)
+    for case in range(300):
+        d = int(rng.integers(1, 10))
+        a = rng.normal(0, 10.0 ** rng.uniform(-4, 4), (d, int(rng.integers(1, 2 * d + 1))))
+        covariance = a @ a.T / a.shape[1]
+        regulariser = float(rng.choice([1.0, 0.5, 1e-3]))
+        m = covariance + _scaled_identity(d, regulariser)
+        assert _inverse(m, regulariser).tobytes() == np.linalg.inv(m).tobytes(), case
+    with pytest.raises(np.linalg.LinAlgError):
+        _inverse(np.zeros((3, 3)), 0.0)
