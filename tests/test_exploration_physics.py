@@ -164,7 +164,10 @@ def test_paper_mode_runs_several_experiments_robot_trials_in_one_pool(tmp_path):
     side by side and gives what `--jobs 1` gives, file for file."""
     from dexter_drake.app.reproduce import reproduce
 
-    kwargs = dict(mode="paper", trials=2, actions=1, seed=5, show_progress=False)
+    # Seed 2: each experiment's robot trial starts with a REACHTOUCH(red) that touches (about
+    # 5 s simulated; seed 5's first actions, a blue ball out of view and one not yet there,
+    # ran 13 and 21 s).
+    kwargs = dict(mode="paper", trials=2, actions=1, seed=2, show_progress=False)
     serial = reproduce(["three-objects", "novel-surprise"], jobs=1, out=tmp_path / "serial", **kwargs)
     parallel = reproduce(["three-objects", "novel-surprise"], jobs=2, out=tmp_path / "parallel", **kwargs)
     assert set(parallel) == {"three-objects", "novel-surprise"}
