@@ -17,17 +17,15 @@ DEFAULT = False: about twelve CPU minutes; `python -m bench.run --only plant_ste
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
-from bench import pin_one_core
+from bench import physics_configs, pin_one_core
 
 DEFAULT = False
 STEPS = (0.002, 0.003, 0.004)
 ACTIONS = 12
 
 
-def test_placements() -> list[list[float]]:
+def schema_test_placements() -> list[list[float]]:
     """The schema test's 10 REACHTOUCH(red) placements (its own seeded draw)."""
     rng = np.random.default_rng(4)
     return [[float(rng.uniform(0.42, 0.6)), float(rng.choice([-1, 1]) * rng.uniform(0.12, 0.3)), 0.79]
@@ -45,7 +43,7 @@ def run(quick: bool) -> list[dict]:
     pin_one_core()
     policy = load_shipped_policy("REACHTOUCH")
     n = 1 if quick else PER_BALL
-    tests = test_placements()[:2 if quick else 10]
+    tests = schema_test_placements()[:2 if quick else 10]
     bench = ([("station", "red", p) for p in EARLIER[:n]] + [("station", c, p) for c in BALLS for p in placements(c, n)]
              + [("table", "green", None)])
     actions = 3 if quick else ACTIONS
@@ -55,7 +53,7 @@ def run(quick: bool) -> list[dict]:
 
         def execute(scenario_name, colour, placement):
             if (scenario_name, colour) not in runners:
-                sc = dataclasses.replace(resolve_scenario(scenario_name), time_step=step)
+                sc = physics_configs.apply(resolve_scenario(scenario_name), {"time_step": step})
                 runners[(scenario_name, colour)] = RobotSchemaRunner(policy, colour, sc)
             return runners[(scenario_name, colour)].run(placement=placement)
 
@@ -71,8 +69,7 @@ def run(quick: bool) -> list[dict]:
                      "value": sum(r.outcome == Outcome.SUCCESS for r in results), "unit": f"of {len(results)}"})
         rows.append({"name": f"plant step {1e3 * step:g} ms: simulated seconds, bench_touch_step's runs",
                      "value": round(sum(r.duration_s for r in results), 3), "unit": "s simulated"})
-        spec = _spec(actions)
-        spec = dataclasses.replace(spec, scenario=dataclasses.replace(spec.scenario, time_step=step))
+        spec = _spec(actions, overrides={"time_step": step})
         trial, _, cpu, _ = _trial(spec, actions, profile=False)
         per_sim = cpu / trial.sim_s
         baseline = baseline or per_sim

@@ -78,18 +78,17 @@ class ReusedStream:
 
     def at(self, seed: int, *keys: int) -> np.random.Generator:
         """The Generator, positioned at the start of stream (seed, *keys)."""
-        try:
+        if self._state is None:
+            return rng_stream(seed, *keys)
+        try:  # `_block_of`'s lookup inlined: this runs several times a sampled step
             row = _BLOCKS[(seed, keys[0] // _TRIALS, keys[1] // _BLOCK, keys[2:])][1][
                 keys[0] % _TRIALS, keys[1] % _BLOCK]
         except (KeyError, IndexError, TypeError):
             block = _block_of(seed, keys)
-            if block is None or self._state is None:
+            if block is None:
                 return rng_stream(seed, *keys)
             row = block[1][int(keys[0]) % _TRIALS, int(keys[1]) % _BLOCK]
-        state = self._state
-        if state is None:
-            return rng_stream(seed, *keys)
-        state[:] = row
+        self._state[:] = row
         self._flags[0] = 0  # has_uint32: no buffered half of an earlier 64-bit draw
         return self._generator
 
