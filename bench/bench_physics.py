@@ -118,13 +118,15 @@ def _render_ms(scenario) -> float:
     return 1e3 * float(np.median(times))
 
 
-def _trial(spec, actions: int, profile: bool):
-    """(trial, build wall s, cpu s of the run, stats): the diagram is built first, outside the
-    run's wall time (a fixed cost per trial, not per action)."""
+def _trial(spec, actions: int, profile: bool, options: dict | None = None):
+    """(trial, build wall s, cpu s of the run, stats): the diagram is built first (with the
+    configuration's `build_exploration` options), outside the run's wall time (a fixed cost
+    per trial, not per action)."""
     from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
 
     t0 = time.perf_counter()
-    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
+    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0,
+                              **(options or {}))
     build_s = time.perf_counter() - t0
     profiler = cProfile.Profile(time.process_time) if profile else None  # CPU time: shares stay true under load
     cpu0 = time.process_time()
@@ -139,10 +141,10 @@ def _trial(spec, actions: int, profile: bool):
 
 def _measure(actions: int, overrides: dict) -> dict:
     """Wall, simulated and CPU figures and the profile's shares of one configuration."""
-    spec = _spec(actions, overrides=overrides)
+    spec, options = _spec(actions, overrides=overrides), physics_configs.build_options(overrides)
     render_on_demand = spec.scenario.cameras.render_on_demand
-    trial, build_s, cpu_plain, _ = _trial(spec, actions, profile=False)  # wall figures, no profiler
-    profiled, _, cpu, stats = _trial(spec, actions, profile=True)  # the same trial again, for the split
+    trial, build_s, cpu_plain, _ = _trial(spec, actions, False, options)  # wall figures, no profiler
+    profiled, _, cpu, stats = _trial(spec, actions, True, options)  # the same trial again, for the split
     cats = _category_times(stats)
     segmented = sum(n for (f, _, fn), (_, n, *_rest) in stats.stats.items()
                     if f.endswith("dexter_drake/perception.py") and fn == "colour_blobs")

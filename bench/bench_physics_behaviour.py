@@ -1,14 +1,15 @@
 """Issue 14's behaviour check: the same robot trials before and after the speed-ups.
 
 For each experiment (table, three-objects, novel-surprise) one trial of `ACTIONS`
-actions (seed 0, trial 0) runs in the first and the last configuration of
-`bench.physics_configs.CONFIGS` (before issue 14, and today's defaults). Rows per
+actions (seed 0, trial 0) runs in the first, the last but one and the last
+configuration of `bench.physics_configs.CONFIGS` (before issue 14, the seventh
+session's, and today's defaults). Rows per
 behaviour and configuration: executions, the MMI success rate with its 95 % Wilson interval, and the share of steps whose context
 had the behaviour's features defined; plus the wall, CPU and simulated seconds
-per action. The two configurations choose the same actions until their outcomes
+per action. The configurations choose the same actions until their outcomes
 differ (the explorer's draws are keyed by seed, trial and step), so the rates
 compare like with like. Trials run in parallel processes (one per core).
-DEFAULT = False: about an hour of CPU; run with `python -m bench.run --only physics_behaviour`.
+DEFAULT = False: about 40 CPU minutes; run with `python -m bench.run --only physics_behaviour`.
 """
 
 from __future__ import annotations
@@ -34,12 +35,16 @@ def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 def _trial(job: tuple[str, str, dict, int]) -> dict:
     from bench.bench_physics import _spec
-    from dexter_drake.diagrams.exploration import run_physics_trial
+    from bench.physics_configs import build_options
+    from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
 
     experiment, label, overrides, actions = job
     spec = _spec(actions, overrides=overrides, experiment=experiment)
     cpu = time.process_time()
-    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions)
+    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0,
+                              **build_options(overrides))
+    t = run_physics_trial(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0, actions,
+                          built=built)
     cpu = time.process_time() - cpu
     names = list(spec.config.actions)
     per = {}
@@ -58,26 +63,29 @@ def _trial(job: tuple[str, str, dict, int]) -> dict:
 def run(quick: bool) -> list[dict]:
     from bench.physics_configs import CONFIGS
 
-    return compare(EXPERIMENTS, (CONFIGS[0], CONFIGS[-1]), 4 if quick else ACTIONS)  # before issue 14, today
+    # before issue 14, the seventh session's (the touch landing), today's (the action cycle)
+    return compare(EXPERIMENTS, (CONFIGS[0], CONFIGS[-2], CONFIGS[-1]), 4 if quick else ACTIONS)
 
 
-def compare(experiments, ends, actions: int) -> list[dict]:
-    """Rows comparing one trial of each experiment in the two configurations `ends`
-    ((label, overrides) pairs, older first), run two at a time."""
-    jobs = [(e, label, overrides, actions) for e in experiments for label, overrides in ends]
+def compare(experiments, configs, actions: int) -> list[dict]:
+    """Rows comparing one trial of each experiment in each of `configs` ((label,
+    overrides) pairs, oldest first) with the one before it, run two at a time."""
+    jobs = [(e, label, overrides, actions) for e in experiments for label, overrides in configs]
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_trial, jobs))
     rows = []
     for e in experiments:
-        before, now = (next(r for r in results if r["experiment"] == e and r["config"] == label)
-                       for label, _ in ends)
-        for key, unit in (("wall_per_action", "s"), ("cpu_per_action", "s"), ("sim_per_action", "s")):
-            rows.append({"name": f"{e}: {key.replace('_', ' ')}", "value": now[key], "unit": unit,
-                         "baseline": before[key], "ratio": now[key] / before[key]})
-        same = sum(a == b for a, b in zip(before["sequence"], now["sequence"]))
-        rows.append({"name": f"{e}: steps with the same action and outcome", "value": same,
-                     "unit": f"of {actions}"})
-        for r in (before, now):
+        trials = [next(r for r in results if r["experiment"] == e and r["config"] == label)
+                  for label, _ in configs]
+        for before, now in zip(trials, trials[1:]):
+            against = "" if len(configs) == 2 else f" ({now['config']} against {before['config']})"
+            for key, unit in (("wall_per_action", "s"), ("cpu_per_action", "s"), ("sim_per_action", "s")):
+                rows.append({"name": f"{e}: {key.replace('_', ' ')}{against}", "value": now[key], "unit": unit,
+                             "baseline": before[key], "ratio": now[key] / before[key]})
+            same = sum(a == b for a, b in zip(before["sequence"], now["sequence"]))
+            rows.append({"name": f"{e}: steps with the same action and outcome{against}", "value": same,
+                         "unit": f"of {actions}"})
+        for r in trials:
             for name, b in r["behaviours"].items():
                 lo, hi = wilson(b["successes"], b["executions"])
                 rate = b["successes"] / b["executions"] if b["executions"] else None  # JSON: no NaN

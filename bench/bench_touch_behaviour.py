@@ -3,7 +3,7 @@
 One three-objects robot trial of `ACTIONS` actions (seed 0, trial 0, cameras
 rendered on demand) with the control block before the change
 (`physics_configs.TOUCH_BEFORE`, "render on demand (sixth session)") and with the
-shipped one ("touch landing (now)"), side by side (`bench_physics_behaviour.compare`).
+landing ("touch landing (seventh session)"), side by side (`bench_physics_behaviour.compare`).
 Rows per configuration and behaviour: executions, the MMI success rate with its
 95 % Wilson interval, the share of steps whose context had the behaviour's features
 defined; and the wall, CPU and simulated seconds per action. The explorer's draws are
@@ -23,4 +23,5 @@ def run(quick: bool) -> list[dict]:
     from bench.bench_physics_behaviour import compare
     from bench.physics_configs import CONFIGS
 
-    return compare((EXPERIMENT,), (CONFIGS[-2], CONFIGS[-1]), 4 if quick else ACTIONS)
+    # "render on demand (sixth session)" against "touch landing (seventh session)"
+    return compare((EXPERIMENT,), CONFIGS[1:3], 4 if quick else ACTIONS)

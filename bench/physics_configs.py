@@ -18,19 +18,37 @@ import dataclasses
 TOUCH_BEFORE = {"control.arm.reach.gain": 0.3, "control.arm.reach.max_step": 0.02,
                 "control.arm.closing_max_step": 0.03, "control.arm.closing_lever": 0.005}
 
+#: Before the action-cycle work (issue 14, eighth session; docs/closing_the_loop.md "The
+#: settle"): a 0.5 s settle in which perception looks throughout, and the explorer and the
+#: memories polling at 10 Hz at their sampled-world offsets (0.25 s, 0.5 s).
+CYCLE_BEFORE = {"cameras.settle_frames": 5, "cameras.settle_gap_frames": 0,
+                "build.period": 0.1, "build.poll_offsets": (0.25, 0.5)}
+
+#: Prefix of a configuration key that is an option of
+#: `diagrams.exploration.build_exploration`, not a scenario field.
+BUILD = "build."
+
 #: (label, overrides), oldest first; the last is today's default (no overrides).
 CONFIGS: tuple[tuple[str, dict], ...] = (
-    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **TOUCH_BEFORE}),
-    ("render on demand (sixth session)", dict(TOUCH_BEFORE)),
-    ("touch landing (now)", {}),
+    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **TOUCH_BEFORE, **CYCLE_BEFORE}),
+    ("render on demand (sixth session)", {**TOUCH_BEFORE, **CYCLE_BEFORE}),
+    ("touch landing (seventh session)", dict(CYCLE_BEFORE)),
+    ("action cycle (now)", {}),
 )
 
 
 def apply(scenario, overrides: dict):
-    """`scenario` with each dotted field of `overrides` replaced (nested dataclasses copied)."""
+    """`scenario` with each dotted field of `overrides` replaced (nested dataclasses copied;
+    `build.` keys are left to `build_options`)."""
     for path, value in overrides.items():
-        scenario = _replace(scenario, path.split("."), value)
+        if not path.startswith(BUILD):
+            scenario = _replace(scenario, path.split("."), value)
     return scenario
+
+
+def build_options(overrides: dict) -> dict:
+    """The `build_exploration` keyword arguments among `overrides` (its `build.` keys)."""
+    return {k[len(BUILD):]: v for k, v in overrides.items() if k.startswith(BUILD)}
 
 
 def _replace(obj, keys: list[str], value):

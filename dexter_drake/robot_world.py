@@ -17,10 +17,11 @@ unrestricted update event. It honours the explorer's port contract
 3. SCENE: the world asks the scenario director for the scene of the next step
    (relocations, appearances, displacements, robot at rest) and waits until it
    is applied.
-4. SETTLE: after `settle` seconds at rest (perception has segmented fresh
-   images and its velocity filters have decayed), the context every behaviour
-   would perceive now and which stimuli are present ("-" otherwise) are read,
-   and the outcome is emitted.
+4. SETTLE: after `settle` seconds at rest, the context every behaviour would
+   perceive now and which stimuli are present ("-" otherwise) are read, and
+   the outcome is emitted. For its first `perception_gap` seconds perception
+   does not look (its velocity filters restart on the new scene); then it
+   segments at least two frames of the scene at rest.
 
 Trial start is steps 3-4 for step 0, with no outcome emitted.
 """
@@ -36,7 +37,7 @@ import numpy as np
 
 from dexter_drake import perception as P
 from dexter_drake.sampled_world import FEATURE_DIMS, ActionOutcome
-from dexter_drake.scenario import parse_behaviour
+from dexter_drake.scenario import Cameras, parse_behaviour
 
 #: Width of a behaviour's row in `sigma_rows`: [defined, f_0 .. f_6].
 ROW = 8
@@ -55,8 +56,11 @@ class WorldParams:
     """Timing of the robot world, s.
 
     Attributes:
-        settle: rest after a scene change before the context is read (>= two
-            camera periods, and 5 time constants of perception's velocity filter).
+        settle: rest after a scene change before the context is read (the gap
+            and two camera periods: `for_cameras`).
+        perception_gap: the settle's first seconds, in which perception does
+            not look (>= one camera period, so one of its updates falls in
+            the gap and resets its velocity filters; 0: it looks throughout).
         noop_duration: how long NOOP lets time pass (two camera frames: the
             robot stays at rest, and the settle that follows every action
             already gives perception five frames of the next scene, so a
@@ -65,13 +69,22 @@ class WorldParams:
         slack: extra time beyond a schema's limit before it is stopped.
     """
 
-    settle: float = 0.5
+    settle: float = 0.3
+    perception_gap: float = 0.1
     noop_duration: float = 0.2
     limits: tuple[tuple[str, float], ...] = ()
     slack: float = 1.0
 
     def limit(self, schema: str) -> float:
         return dict(self.limits).get(schema, 10.0) + self.slack
+
+    @staticmethod
+    def for_cameras(cameras: Cameras, limits: tuple[tuple[str, float], ...] = ()) -> "WorldParams":
+        """The timing implied by a scenario's `Cameras` (frames at `rate` Hz): the gap
+        is `settle_gap_frames` camera periods, the settle that plus `settle_frames`."""
+        period = 1.0 / cameras.rate
+        return WorldParams(settle=(cameras.settle_gap_frames + cameras.settle_frames) * period,
+                           perception_gap=cameras.settle_gap_frames * period, limits=limits)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,16 +227,20 @@ def commands(behaviours: Behaviours, s: WorldState) -> Commands:
     return Commands(tuple(run), colour, s.scene_step)
 
 
-def perception_needed(phase: Phase, latched: bool) -> bool:
+def perception_needed(phase: Phase, latched: bool, in_phase: float = math.inf, gap: float = 0.0) -> bool:
     """Whether anything reads perception's output in this phase.
 
     The world reads it at SETTLE (the context every behaviour would perceive)
     and IDLE (the features, when a request comes); a running schema reads it
     unless REACHTOUCH's reach has latched its target (the approach reference
     then holds it and the touch reads the load cells; SEARCHTRACK never
-    latches). During NOOP and SCENE the robot is at rest and nothing reads it.
+    latches). During NOOP and SCENE the robot is at rest and nothing reads it,
+    nor in SETTLE's first `gap` seconds (`in_phase`: time since the phase
+    began, s), so a scene change is never differenced by the velocity filters.
     """
-    return phase in (Phase.SETTLE, Phase.IDLE) or (phase == Phase.RUNNING and not latched)
+    if phase == Phase.SETTLE:
+        return bool(in_phase >= gap - 1e-9)
+    return phase == Phase.IDLE or (phase == Phase.RUNNING and not latched)
 
 
 @dataclasses.dataclass(frozen=True)

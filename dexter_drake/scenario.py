@@ -159,6 +159,16 @@ class Cameras:
             them only while its output is used (`robot_world.perception_needed`);
             false samples both cameras at `rate` throughout, as the schema
             station does (docs/closing_the_loop.md, "A robot trial in minutes").
+        settle_frames: in the exploration diagram, camera frames of a new scene
+            (after each action's scene change) that perception segments before the
+            context is read: 2, so the velocity filters see two frames of the
+            scene at rest and measure its velocity (docs/closing_the_loop.md,
+            "The settle").
+        settle_gap_frames: camera frames at the start of that settle in which
+            perception does not look (`robot_world.perception_needed`), so its
+            velocity filters restart on the new scene instead of differencing
+            across the scene change; 0 looks throughout (as before the eighth
+            session, with 5 settle frames).
     """
 
     width: int = 320
@@ -169,6 +179,8 @@ class Cameras:
     far: float = 5.0
     sample_depth: bool = True
     render_on_demand: bool = True
+    settle_frames: int = 2
+    settle_gap_frames: int = 1
 
 
 @dataclasses.dataclass
@@ -312,6 +324,8 @@ def validate(scenario: Scenario, file: str = "<scenario>") -> Scenario:
     cam = scenario.cameras
     within("cameras.width", cam.width, 1, MAX_IMAGE_PX)
     within("cameras.height", cam.height, 1, MAX_IMAGE_PX)
+    within("cameras.settle_frames", cam.settle_frames, 1, 100)
+    within("cameras.settle_gap_frames", cam.settle_gap_frames, 0, 100)
     if not 0.0 < cam.fov_y < math.pi:
         fail("cameras.fov_y", f"must be in (0, pi) rad, got {cam.fov_y}")
     within("cameras.rate", cam.rate, 0.0, MAX_RATE_HZ, open_low=True)

@@ -53,12 +53,14 @@ from dexter_drake.schema_learning import LearningParams, reference_learner
 from dexter_drake.systems.affordance_memory import AffordanceMemory
 from dexter_drake.systems.explorer import ModelExplorer
 from dexter_drake.systems.perception import SIGMA_PORTS
-from dexter_drake.systems.robot_world import RobotWorld, SigmaRows, SigmaSelector
+from dexter_drake.systems.robot_world import WORLD_PERIOD, RobotWorld, SigmaRows, SigmaSelector
 from dexter_drake.systems.scenario_director import ScenarioDirector
 
-#: Poll period of the explorer and the memories, s: short, so that little
-#: simulated (and so wall) time passes between an outcome and the next action.
-EXPLORATION_PERIOD = 0.1
+#: Poll period of the explorer and the memories, s: the robot world's, with the
+#: memories a quarter and the explorer half a period after the world's tick, so
+#: an outcome is learnt from, and the next action chosen, before the world's next
+#: tick: one world period between an outcome and the next action.
+EXPLORATION_PERIOD = WORLD_PERIOD
 
 
 @dataclasses.dataclass
@@ -101,8 +103,8 @@ def schema_learners(learners: dict | None = None) -> tuple[dict, str]:
 
 def build_exploration(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
                       model_config: ModelConfig, seed: int, trial: int, *, meshcat=None,
-                      period: float = EXPLORATION_PERIOD, world_params: WorldParams | None = None,
-                      learners: dict | None = None,
+                      period: float = EXPLORATION_PERIOD, poll_offsets: tuple[float, float] | None = None,
+                      world_params: WorldParams | None = None, learners: dict | None = None,
                       agent_action: bool = False) -> PhysicsExploration:
     """Builds the one Diagram of a physics trial.
 
@@ -115,6 +117,8 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         seed, trial: keys of every random stream (explorer, director).
         meshcat: optional Meshcat for the station.
         period: explorer and memory poll period, s.
+        poll_offsets: (memories', explorer's) poll offsets, s (default a quarter
+            and half a period, after the world's tick at 0).
         world_params: the robot world's timing (default: schema limits from
             the policies' LearningParams).
         learners: {schema: Learner}; default `schema_learners()`.
@@ -122,6 +126,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
             (an outside agent's), not the explorer's choice (systems/explorer.py).
     """
     behaviours = Behaviours(config.actions)
+    memory_offset, explorer_offset = poll_offsets or (period / 4, period / 2)
     learners, source = schema_learners(learners)
     # Perception segments colour (paper, Sec. IV-A); it reads depth only for
     # extended blobs (surfaces), so depth is rendered on demand, never at the
@@ -162,7 +167,8 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
     # The robot world and the director.
     if world_params is None:
         lp = LearningParams()
-        world_params = WorldParams(limits=tuple((s, lp.limit(get_schema(s))) for s in behaviours.schemas))
+        world_params = WorldParams.for_cameras(scenario.cameras,
+                                               tuple((s, lp.limit(get_schema(s))) for s in behaviours.schemas))
     world = builder.AddNamedSystem("robot_world", RobotWorld(behaviours, world_params,
                                                              latches=len(latches) if on_demand else 0))
     builder.Connect(world.GetOutputPort("colour_index"), selector.GetInputPort("colour_index"))
@@ -194,7 +200,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
 
     # The affordance memories and the model exploration program.
     explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
-                                                                agent_action=agent_action))
+                                                                agent_action=agent_action, offset=explorer_offset))
     if agent_action:
         builder.ExportInput(explorer.GetInputPort("agent_action"), "agent_action")
     memories = []
@@ -202,7 +208,7 @@ def build_exploration(scenario: Scenario, calibration: Calibration, config: Expl
         model = GaussianAffordanceModel(behaviours.dim(i), dataclasses.replace(
             model_config, feature_scale=tuple(calibration.behaviour(parse_behaviour(name)[0]).model_scale)))
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
-            i, model, period, config.surprise))
+            i, model, period, config.surprise, offset=memory_offset))
         builder.Connect(world.GetOutputPort("action_outcome"), memory.GetInputPort("action_outcome"))
         builder.Connect(memory.GetOutputPort("report"), explorer.model_report_port(i))
         if explorer.model_port(i) is not None:  # a reward family that reads models

@@ -80,6 +80,8 @@ class ModelExplorer(LeafSystem):
             of the program's epsilon-greedy choice (an outside agent, e.g. the
             Gymnasium environment, decides; the program still evaluates each
             action: reward, predicates, normaliser).
+        offset: the poll's offset in the period, s (default `EXPLORER_OFFSET`,
+            after the memories').
 
     Ports:
         action_outcome (input, abstract ActionOutcome).
@@ -102,7 +104,7 @@ class ModelExplorer(LeafSystem):
     """
 
     def __init__(self, config: ExplorerConfig, seed: int, trial: int, period: float = 1.0,
-                 agent_action: bool = False):
+                 agent_action: bool = False, offset: float = EXPLORER_OFFSET):
         super().__init__()
         self._config = config
         self._keys = self.DeclareNumericParameter(BasicVector([float(seed), float(trial)]))
@@ -154,10 +156,10 @@ class ModelExplorer(LeafSystem):
         self.DeclareStateOutputPort("program_state", self._program)
         self.DeclareStateOutputPort("step_state", self._record)
         if self._models:
-            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=offset,
                                                         update=self._decide_with_models)
         else:
-            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=EXPLORER_OFFSET,
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset,
                                                     update=self._decide)
 
     @property

@@ -117,7 +117,7 @@ class RobotWorld(LeafSystem):
 
     Args:
         behaviours: the behaviours (NOOP is index len(names)).
-        params: timing (settle, NOOP duration, schema limits).
+        params: timing (settle and its perception gap, NOOP duration, schema limits).
         period: poll period, s.
 
     Ports:
@@ -203,7 +203,9 @@ class RobotWorld(LeafSystem):
 
     def _calc_perception_active(self, context, output) -> None:
         latched = any(p.HasValue(context) and p.Eval(context)[0] > 0.5 for p in self._latched)
-        output.SetAtIndex(0, float(W.perception_needed(self.world_state(context).phase, latched)))
+        s = self.world_state(context)
+        output.SetAtIndex(0, float(W.perception_needed(s.phase, latched, context.get_time() - s.t0,
+                                                       self._params.perception_gap)))
 
     def _calc_outcome(self, context, output) -> None:
         output.set_value(self.world_state(context).outcome)

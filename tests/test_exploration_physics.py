@@ -140,6 +140,25 @@ def test_short_physics_trial_three_objects():
     assert dut.sim_s > 10 * 0.5
 
 
+def test_every_context_is_perceived_at_rest_even_after_the_head_moved():
+    """After each action the director puts the robot back at rest (the head jumps back
+    from where SEARCHTRACK left it); the settle's gap restarts perception's velocity
+    filters, so the context read then measures the scene at rest: no velocity across the
+    jump (with a 0.5 s settle and no gap, the context after SEARCHTRACK(green) here read
+    u-dot = -8 px/s and x-dot = 8 mm/s)."""
+    from dexter_drake.diagrams.exploration import run_physics_trial
+
+    table = resolve_scenario("table")
+    config, model_config = explorer_config(table)
+    dut = run_physics_trial(table, paper_calibration(), config, model_config, seed=0, trial=0, actions=4)
+    st, rt = config.actions.index("SEARCHTRACK(green)"), config.actions.index("REACHTOUCH(green)")
+    assert st in [o.action for o in dut.outcomes[:-1]]  # a SEARCHTRACK moved the head before a context
+    for o in dut.outcomes:
+        assert o.defined[st] and o.defined[rt]
+        assert np.all(np.abs(o.context[st, 2:4]) < 0.5)  # u-dot, v-dot, px/s
+        assert np.all(np.abs(o.context[rt, 3:6]) < 1e-3)  # x-dot, m/s
+
+
 def test_parallel_physics_trials_equal_serial():
     """--jobs 2 gives the same physics results as --jobs 1 (2 trials of 1 action)."""
     from dexter_drake.app.runner import Runner, RunnerOptions

@@ -18,6 +18,31 @@ def test_perception_is_needed_where_its_output_is_read(phase, latched, needed):
     assert perception_needed(phase, latched) is needed
 
 
+@pytest.mark.parametrize("in_phase, needed", [(0.0, False), (0.0999, False), (0.1, True), (0.25, True)])
+def test_the_settle_begins_with_a_gap_in_which_perception_does_not_look(in_phase, needed):
+    assert perception_needed(Phase.SETTLE, False, in_phase, gap=0.1) is needed
+    assert perception_needed(Phase.IDLE, False, in_phase, gap=0.1)  # the gap is the settle's only
+
+
+def test_the_settle_implied_by_the_cameras_has_a_reset_and_two_frames():
+    """The gap holds one of perception's 10 Hz updates wherever the settle starts, and the
+    rest of the settle at least two more (a sample and a velocity)."""
+    import dataclasses
+
+    from dexter_drake.robot_world import WorldParams
+    from dexter_drake.scenario import Cameras
+
+    p = WorldParams.for_cameras(Cameras())
+    assert (p.perception_gap, p.settle) == pytest.approx((0.1, 0.3))
+    for start in np.arange(0.0, 0.2, 0.04):  # the world's ticks
+        updates = np.arange(0.0, 1.0, 0.1)
+        in_settle = updates[(updates >= start - 1e-9) & (updates < start + p.settle - 1e-9)]
+        looking = [perception_needed(Phase.SETTLE, False, float(u - start), p.perception_gap) for u in in_settle]
+        assert not looking[0] and sum(looking) >= 2
+    before = WorldParams.for_cameras(dataclasses.replace(Cameras(), settle_frames=5, settle_gap_frames=0))
+    assert (before.perception_gap, before.settle) == (0.0, 0.5)  # the seventh session's
+
+
 def _gated_perception_with_a_ball(centre):
     from pydrake.math import RigidTransform, RotationMatrix
     from pydrake.systems.sensors import ImageRgba8U
@@ -85,7 +110,9 @@ def test_robot_world_asks_for_perception_by_its_phase_and_any_latch():
     dut.GetInputPort("latched_0").FixValue(context, [0.0])
     dut.GetInputPort("latched_1").FixValue(context, [1.0])
     assert out.Eval(context)[0] == 0.0
-    at(Phase.SETTLE)
+    at(Phase.SETTLE)  # entered at t = 0: the gap first, then perception looks
+    assert out.Eval(context)[0] == 0.0
+    context.SetTime(dut.params.perception_gap)
     assert out.Eval(context)[0] == 1.0
     at(Phase.NOOP)
     dut.GetInputPort("latched_1").FixValue(context, [0.0])
