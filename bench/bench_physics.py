@@ -154,6 +154,7 @@ def _measure(actions: int, overrides: dict) -> dict:
         cats["perception"] = max(cats["perception"] - render_s, 0.0)
     physics_s = max(cpu - sum(cats.values()) - render_s, 0.0)
     return {"trial": trial, "profiled": profiled, "build_s": build_s, "cpu_per_action": cpu_plain / actions,
+            "names": list(spec.config.actions),
             "frames_per_sim_s": frames / profiled.sim_s, "shares": {
                 "physics (plant step and Drake framework, C++)": physics_s / cpu,
                 "rendering (2 colour cameras)": render_s / cpu,
@@ -182,6 +183,11 @@ def _config_rows(label: str, m: dict, actions: int, before: dict | None) -> list
             target="<= 240"),
         row("colour frames rendered per simulated second", m["frames_per_sim_s"], "1/s", "frames"),
     ]
+    red = [c for o, c in zip(trial.outcomes, trial.run_cpu_s)
+           if o.success and 0 <= o.action < len(m["names"]) and m["names"][o.action] == "REACHTOUCH(red)"]
+    if red:  # issue 14's "REACHTOUCH(red) success in at most 2.5 s of wall time": the schema's run
+        rows.append(row(f"REACHTOUCH(red) success: CPU of the schema's run, median of {len(red)}",
+                        float(np.median(red)), "s", target="<= 2.5"))
     rows += [row(f"profile: {name}", share, "fraction of cpu") for name, share in m["shares"].items()]
     rows.append(row("MMI successes in the trial", int(trial.result.success.sum()), "of "
                     f"{int((trial.result.action < len(trial.result.executions) - 1).sum())} behaviours"))

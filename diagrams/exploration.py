@@ -28,6 +28,7 @@ outside events is `ScenarioDirector.apply` (see systems/scenario_director.py).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 from pydrake.geometry import StartMeshcat
@@ -237,6 +238,8 @@ class PhysicsTrial:
         sim_s: simulated time, s.
         action_sim_s: per action, simulated time from its request to its outcome, s.
         policy_source: where the schemas' policies came from.
+        run_cpu_s: per action, this process's CPU time while its schema ran (the
+            world's RUNNING phase; 0 for NOOP), s: a behaviour's own cost.
     """
 
     result: object
@@ -246,6 +249,7 @@ class PhysicsTrial:
     sim_s: float
     action_sim_s: list[float]
     policy_source: str
+    run_cpu_s: list[float] = dataclasses.field(default_factory=list)
 
 
 def run_physics_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
@@ -281,11 +285,16 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     outcomes: list[ActionOutcome] = []
     started: dict[int, float] = {}
     durations: list[float] = []
+    run_cpu: dict[int, list[float]] = {}  # request id -> [CPU at its RUNNING start, CPU in RUNNING]
 
     def monitor(root_context):
         s = built.world.world_state(world_context)
         if s.request_id >= 0 and s.request_id not in started:
             started[s.request_id] = root_context.get_time()
+        if s.phase == Phase.RUNNING and s.request_id not in run_cpu:
+            run_cpu[s.request_id] = [time.process_time(), math.nan]
+        elif s.phase != Phase.RUNNING and s.request_id in run_cpu and math.isnan(run_cpu[s.request_id][1]):
+            run_cpu[s.request_id][1] = time.process_time() - run_cpu[s.request_id][0]
         if s.outcome.request_id >= 0 and (not outcomes or outcomes[-1].request_id != s.outcome.request_id):
             outcomes.append(s.outcome)
             durations.append(root_context.get_time() - started.get(s.outcome.request_id, 0.0))
@@ -326,5 +335,6 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     names = built.behaviours.names
     fit = [OutcomeRecord(names[o.action], bool(o.success), tuple(o.features))
            for o in outcomes[:actions] if 0 <= o.action < len(names) and len(o.features) == built.behaviours.dim(o.action)]
+    run_cpu_s = [run_cpu.get(o.request_id, [0.0, 0.0])[1] for o in outcomes[:actions]]
     return PhysicsTrial(result, outcomes[:actions], fit, time.perf_counter() - wall, context.get_time(),
-                        durations[:actions], built.policy_source)
+                        durations[:actions], built.policy_source, run_cpu_s)
