@@ -92,6 +92,22 @@ class ReusedStream:
         self._flags[0] = 0  # has_uint32: no buffered half of an earlier 64-bit draw
         return self._generator
 
+    def steps(self, seed: int, trial: int, first_step: int, count: int, *tail: int):
+        """Yields the Generator at streams (seed, trial, k, *tail) for the `count` steps k from
+        `first_step` in turn (each valid until the next is yielded): `at` for each, with the
+        cached block's rows looked up once when the steps lie in one block."""
+        block = None if self._state is None else _block_of(seed, (trial, first_step, *tail))
+        s = first_step % _BLOCK
+        if block is None or s + count > _BLOCK:
+            for k in range(first_step, first_step + count):
+                yield self.at(seed, trial, k, *tail)
+            return
+        state, flags, generator = self._state, self._flags, self._generator
+        for row in block[1][trial % _TRIALS, s:s + count]:
+            state[:] = row
+            flags[0] = 0
+            yield generator
+
 
 def _state_views(bits: np.random.PCG64) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Writable views of `bits`' 128-bit state and increment (4 uint64, low word first) and of

@@ -498,6 +498,13 @@ class SampledWorld:
         self._laws = {oi: _gaussian_ball_law(scenario.objects[oi], self._top) for oi in set(self._objects)}
         self._reach = ([tuple(map(float, o)) for o in calibration.reach_origins], calibration.reach_radius)
         self._stream = ReusedStream()  # every draw of a context block, made at once
+        # The same per behaviour as rows, for a block's arithmetic over behaviours at once.
+        self._noise_rows = np.zeros((len(self._parsed), _MAX_DIM))
+        for a, noise in enumerate(self._noise):
+            self._noise_rows[a, :noise.shape[0]] = noise
+        self._volumes = np.asarray(self._volume, float)
+        self._behaviour_index = np.arange(len(self._parsed))
+        self._last_feature = np.asarray(self._dims) - 1
 
     def _draws(self, seed: int, trial: int, step: int):
         return step_draws(int(seed), int(trial), int(step), len(self.behaviours))
@@ -579,8 +586,8 @@ class SampledWorld:
 
     def _step(self, step: int, seed: int, trial: int) -> tuple:
         """What a step's outcome reads, made with its block: (context, defined, per behaviour
-        its features finite, per behaviour its success probability, the step's success
-        uniforms: `step_draws`' second array)."""
+        its features finite, per behaviour its object's position (x, y, z) or None where
+        absent, the step's success uniforms: `step_draws`' second array)."""
         out = self._steps.get((seed, trial, step))
         if out is None:
             self._context_block(seed, trial, step - step % _CONTEXT_BLOCK)
@@ -592,9 +599,9 @@ class SampledWorld:
 
         Every draw still comes from its own step's stream, and every feature is the same
         elementwise arithmetic as `features` (so the same bits), but the REACHTOUCH
-        features of a block are computed as arrays over its steps: a step costs a few
-        array operations instead of a few per behaviour. SEARCHTRACK's (a projection per
-        step) are computed step by step as in `features`.
+        features of a block are computed as arrays over its steps and behaviours: a block
+        costs a few array operations instead of a few per step and behaviour. SEARCHTRACK's
+        (a projection per step) are computed step by step as in `features`.
         """
         steps = range(first, first + _CONTEXT_BLOCK)
         nb = len(self.behaviours)
@@ -606,40 +613,42 @@ class SampledWorld:
             obj = self.scenario.objects[oi]
             present[oi] = [object_present(obj, k) for k in steps]
             positions[oi] = self._block_positions(oi, first, present[oi], seed, trial)
-        noise = None  # `step_draws`' numbers, drawn here into one array
-        if any("REACHTOUCH" == sc for sc, _ in self._parsed) and any(any(v) for v in present.values()):
+        reaching = [a for a, (schema, _) in enumerate(self._parsed)
+                    if schema == "REACHTOUCH" and any(present[self._objects[a]])]
+        if reaching:  # the noise, `step_draws`' first array, drawn here into one array
             noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
-            for j, k in enumerate(steps):
-                self._stream.at(seed, trial, k, RNG_NOISE).standard_normal(out=noise[j])
+            for j, g in enumerate(self._stream.steps(seed, trial, first, _CONTEXT_BLOCK, RNG_NOISE)):
+                g.standard_normal(out=noise[j])
+            # = `_features_into`'s REACHTOUCH arithmetic, for every reaching behaviour at once
+            e = noise[:, reaching, :] * self._noise_rows[reaching]
+            block[:, reaching, :3] = np.stack([positions[self._objects[a]] for a in reaching], axis=1) + e[:, :, :3]
+            block[:, reaching, 3:6] = e[:, :, 3:6]
+            block[:, reaching, 6] = self._volumes[reaching] * (1.0 + e[:, :, 6])
+            for a in reaching:
+                for j in range(_CONTEXT_BLOCK):
+                    if not present[self._objects[a]][j]:
+                        block[j, a] = np.nan
         uniforms = first_uniforms(seed, trial, first, _CONTEXT_BLOCK, nb, RNG_SUCCESS)  # = step_draws' second array
         for a, (schema, _) in enumerate(self._parsed):
-            oi = self._objects[a]
-            if not any(present[oi]):
-                continue
-            if schema == "REACHTOUCH":
-                e = noise[:, a, :7] * self._noise[a]
-                block[:, a, :3] = positions[oi] + e[:, :3]
-                block[:, a, 3:6] = e[:, 3:6]
-                block[:, a, 6] = self._volume[a] * (1.0 + e[:, 6])
-                for j in range(_CONTEXT_BLOCK):
-                    if not present[oi][j]:
-                        block[j, a] = np.nan
-            else:
+            if schema != "REACHTOUCH" and any(present[self._objects[a]]):
                 for j, k in enumerate(steps):
                     self._features_into(block[j, a], a, k, seed, trial)
         block.flags.writeable = False
-        finite = np.column_stack([np.isfinite(block[:, a, :dim]).all(axis=1)
-                                  for a, dim in enumerate(self._dims)]).tolist()
+        # Per step and behaviour: its first `dim` features all finite (those after are NaN).
+        finite = np.logical_and.accumulate(np.isfinite(block), axis=2)[:, self._behaviour_index,
+                                                                        self._last_feature].tolist()
         defined = list(zip(*(present[oi] for oi in self._objects)))
-        success = list(zip(*(self._block_success(a, first, present[oi], positions[oi])
-                             for a, oi in enumerate(self._objects))))
+        rows = {oi: [tuple(p) if here else None for p, here in zip(positions[oi].tolist(), present[oi])]
+                for oi in positions}
+        where = list(zip(*(rows[oi] for oi in self._objects)))
         for j, k in enumerate(steps):
-            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), success[j], uniforms[j])
+            self._steps[(seed, trial, k)] = (block[j], defined[j], tuple(finite[j]), where[j], uniforms[j])
 
     def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
         """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
         where absent), by `object_position`'s law. A ball relocated by a Gaussian about a fixed
-        nominal position takes the short way for its first draw (the same numbers)."""
+        nominal position takes the short way for its first draw (the same numbers:
+        `Generator.normal(0, sd)` is 0 + sd z for its standard normals z)."""
         law = self._laws[oi]
         if law is None:
             pos = np.zeros((_CONTEXT_BLOCK, 3))
@@ -650,13 +659,13 @@ class SampledWorld:
         (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
         stream = self._stream
         rows = []
-        for j in range(_CONTEXT_BLOCK):
+        for j, g in enumerate(stream.steps(seed, trial, first, _CONTEXT_BLOCK, RNG_RELOCATE, oi)):
             if not present[j]:
                 rows.append((0.0, 0.0, 0.0))
                 continue
+            z0, z1 = g.standard_normal(2).tolist()
+            x, y = nx + (0.0 + sd * z0), ny + (0.0 + sd * z1)  # = relocation_draw's p[:2] += draw
             k = first + j
-            d0, d1 = stream.at(seed, trial, k, RNG_RELOCATE, oi).normal(0.0, sd, 2).tolist()
-            x, y = nx + d0, ny + d1  # = relocation_draw's p[:2] += draw
             attempt = 1
             while not (x0 <= x <= x1 and y0 <= y <= y1):  # off the usable top: drawn again
                 if attempt == MAX_ATTEMPTS - 1:  # the law's last draw, then its clamp
@@ -670,31 +679,30 @@ class SampledWorld:
                 rows.append((x, y, nz))
         return np.array(rows)
 
-    def _block_success(self, action: int, first: int, present: list[bool], positions: np.ndarray) -> list[float]:
-        """`success_probability` of `action` before steps first, first + 1, ... for its
-        object's `positions` there (0 where absent)."""
+    def _success_p(self, action: int, step: int, position: tuple[float, float, float] | None) -> float:
+        """`success_probability` of `action` before `step`, its object at `position` (None:
+        absent); the reach test is `in_reach`'s arithmetic inline."""
+        if position is None:
+            return 0.0
         schema, _ = self._parsed[action]
-        obj = self.scenario.objects[self._objects[action]]
         b = self.calibration.behaviour(schema)
         if schema == "SEARCHTRACK":
-            out = [b.success_in_range] * _CONTEXT_BLOCK
-        elif obj.shape == "table":  # the table's near edge: no draw
-            out = [self.success_probability(action, first + j, 0, 0) for j in range(_CONTEXT_BLOCK)]
-        else:  # = in_reach(self.calibration, p) for each position p, the same arithmetic inline
-            origins, radius = self._reach
-            out = [b.success_in_range
-                   if min([math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2) for ox, oy, oz in origins]) <= radius
-                   else b.success_out_of_range for x, y, z in positions.tolist()]
-        return [p if here else 0.0 for p, here in zip(out, present)]
+            return b.success_in_range
+        if self.scenario.objects[self._objects[action]].shape == "table":  # the table's near edge: no draw
+            return self.success_probability(action, step, 0, 0)
+        x, y, z = position
+        origins, radius = self._reach
+        near = min([math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2) for ox, oy, oz in origins]) <= radius
+        return b.success_in_range if near else b.success_out_of_range
 
     def outcome(self, request_id: int, action: int, seed: int, trial: int) -> ActionOutcome:
         """Runs action `action` as the `request_id`-th action of trial `trial`."""
         step, seed, trial = int(request_id), int(seed), int(trial)
-        now, _, finite, success_p, uniforms = self._step(step, seed, trial)
+        now, _, finite, where, uniforms = self._step(step, seed, trial)
         context, defined = self._step(step + 1, seed, trial)[:2]  # = context(step + 1), defined(step + 1)
         if action == len(self.behaviours) or not finite[action]:  # NOOP, or no stimulus: nothing measured
             return ActionOutcome(step, action, False, (), defined, context)
-        success = uniforms[action] < success_p[action]
+        success = uniforms[action] < self._success_p(action, step, where[action])
         return ActionOutcome(step, action, success, tuple(now[action, :self._dims[action]].tolist()),
                              defined, context)
 

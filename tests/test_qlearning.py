@@ -107,6 +107,26 @@ def test_reused_stream_draws_as_a_fresh_seed_sequence_stream():
             g.random(dtype=np.float32)  # the next `at` must not see this buffered half
 
 
+def test_reused_stream_steps_are_each_steps_stream_bit_for_bit():
+    """`ReusedStream.steps` yields each consecutive step's stream, in a cached block, across a
+    block edge and beyond the blocks' key range, also after a draw that left a half buffered."""
+    from dexter_drake.qlearning import ReusedStream
+
+    stream = ReusedStream()
+    for seed, trial, first, count, tail in ((3, 9, 0, 8, (11, 2)), (0, 0, 120, 16, (13,)),
+                                            (5, 2 ** 32 - 1, 2 ** 32 - 3, 3, ()), (1, 2, 40, 8, (11, 0))):
+        got = []
+        for g in stream.steps(seed, trial, first, count, *tail):
+            g.random(dtype=np.float32)  # leaves a half buffered: the next stream must not see it
+            got.append(g.standard_normal(3).tolist())
+        want = []
+        for k in range(first, first + count):
+            w = np.random.default_rng(np.random.SeedSequence([seed, trial, k, *tail]))
+            w.random(dtype=np.float32)
+            want.append(w.standard_normal(3).tolist())
+        assert got == want
+
+
 def test_first_uniforms_are_the_generators_random_draws_bit_for_bit():
     """The uniforms computed from the cached PCG64 states (the LCG step and XSL-RR output in
     uint64 arrays) are each stream's Generator.random draws, in and beyond the cached blocks."""
