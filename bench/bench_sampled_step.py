@@ -156,7 +156,7 @@ def _empty_diagram_per_action(trials: int) -> float:
 
 def _plain_parts(trials: int) -> dict[str, float]:
     """Where the plain loop's time goes, this tree only: the shares (%) of a run's time spent
-    inside the world's outcomes, the models' updates, the surprise checks (`context_p_value`)
+    inside the world's outcomes, the models' updates, the surprise checks (`context_surprise`)
     and the rest of `explore_step`, timed by wrapping each call (perf_counter: a wrapper adds
     about 1 µs a call, a few % of the run), and the remainder (the loop itself, the step
     records, a trial's set-up, the first use of each cached block of seed words)."""
@@ -171,7 +171,7 @@ def _plain_parts(trials: int) -> dict[str, float]:
     calibration = paper_calibration()
     spent = {"world outcomes": 0.0, "model updates": 0.0, "surprise checks": 0.0, "explore_step": 0.0}
     wrapped = [(SampledWorld, "outcome", "world outcomes"), (GaussianAffordanceModel, "update", "model updates"),
-               (GaussianAffordanceModel, "context_p_value", "surprise checks"), (loop, "explore_step", "explore_step")]
+               (GaussianAffordanceModel, "context_surprise", "surprise checks"), (loop, "explore_step", "explore_step")]
     originals = [getattr(owner, name) for owner, name, _ in wrapped]
 
     def timed(fn, part):

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.special import chdtrc  # the chi-square survival function, as a fast ufunc
+from scipy.special import chdtrc, chdtri  # the chi-square survival function and its inverse, fast ufuncs
 
 from dexter_drake.atomic_io import write_json
 from dexter_drake.bounded_parse import parse_json
@@ -134,7 +134,9 @@ def _fold_in(count: int, mean: np.ndarray, scatter: np.ndarray,
     new_mean = mean + delta / n
     new_scatter = scatter + delta[:, None] * (x - new_mean)  # = np.outer(delta, x - new_mean)
     new_scatter = 0.5 * (new_scatter + new_scatter.T)
-    if not (_all_finite(new_mean) and _all_finite(new_scatter)):
+    # A non-finite mean entry j makes x - new_mean non-finite at j (x - inf, x - NaN, inf - inf),
+    # so column j of the product, and of the symmetrised scatter, is non-finite: one test suffices.
+    if not _all_finite(new_scatter):
         return None
     return n, new_mean, new_scatter
 
@@ -194,6 +196,27 @@ def _scaled_identity(dim: int, regulariser: float) -> np.ndarray:
     out = regulariser * np.eye(dim)
     out.flags.writeable = False
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def chi2_survival_band(dim: int, alpha: float) -> tuple[float, float]:
+    """(low, high), squared distances about the alpha quantile of a chi-square with `dim` degrees
+    of freedom, such that chdtrc(dim, d2) >= alpha for every d2 <= low and < alpha for every
+    d2 >= high, as computed: the surprise test `p < alpha` needs no p-value outside [low, high].
+
+    low and high are the quantile -/+ 1e-6 of it, and each is checked to give a p-value at
+    least 1e-9 (relative) on its side of alpha; the chi-square survival is strictly decreasing
+    and chdtrc's relative error is about 1e-14, so no d2 beyond either bound can compute to
+    the other side. Alpha outside (0, 1), or a check that fails: (-inf, inf), always computed.
+    """
+    if not 0.0 < alpha < 1.0:
+        return -math.inf, math.inf
+    quantile = float(chdtri(float(dim), alpha))
+    low, high = quantile * (1.0 - 1e-6), quantile * (1.0 + 1e-6)
+    if not (math.isfinite(quantile) and float(chdtrc(float(dim), low)) >= alpha * (1.0 + 1e-9)
+            and float(chdtrc(float(dim), high)) <= alpha * (1.0 - 1e-9)):
+        return -math.inf, math.inf
+    return low, high
 
 
 try:  # the LAPACK inverse np.linalg.inv calls, without the argument checks around it (2/3 of its cost)
@@ -345,11 +368,32 @@ class GaussianAffordanceModel:
         of freedom. NaN when the features are undefined or the model has fewer
         than two samples (it has no estimate to be surprised by).
         """
+        d2 = self._context_distance(features, regulariser)
+        return d2 if d2 != d2 else float(chdtrc(float(self.dim), d2))  # (NaN: chdtrc's NaN too)
+
+    def context_surprise(self, features: Sequence[float], alpha: float, regulariser: float = 1.0) -> float:
+        """`context_p_value` as the surprise test `p < alpha` reads it: NaN where the p-value is,
+        else a number below `alpha` exactly when the p-value is. That is the p-value itself
+        where d2 lies near the chi-square's alpha quantile, and 0.0 (beyond it) or 1.0 (within
+        it) elsewhere, where the p-value is not computed (`chi2_survival_band`)."""
+        d2 = self._context_distance(features, regulariser)
+        if d2 != d2:
+            return d2
+        low, high = chi2_survival_band(self.dim, float(alpha))
+        if d2 <= low:
+            return 1.0
+        if d2 >= high:
+            return 0.0
+        return float(chdtrc(float(self.dim), d2))
+
+    def _context_distance(self, features: Sequence[float], regulariser: float) -> float:
+        """d2 of `context_p_value` (squared scaled units; inf where the p-value is 0), NaN where
+        the p-value is NaN (no features, too few samples)."""
         x = features
         if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64):
             x = np.asarray(features, dtype=float).reshape(-1)
         if self.count < 2 or x.shape[0] != self.dim:
-            return float("nan")
+            return math.nan
         c = self._surprise
         if (c is None or c[0] is not self.data_mean or c[1] is not self.scatter or c[2] != self.count
                 or c[3] != regulariser):
@@ -358,8 +402,8 @@ class GaussianAffordanceModel:
         r = (x / scale if scale is not None else x) - mean  # = self.scale(x) - self.mean()
         d2 = float(r.dot(inverse.dot(r)))  # = r @ (inverse @ r): the same products
         if not math.isfinite(d2) and not _all_finite(x):  # (a NaN or inf feature gives a non-finite d2)
-            return float("nan")
-        return float(chdtrc(float(self.dim), d2))
+            return math.nan
+        return d2
 
     def _surprise_factor(self, regulariser: float) -> tuple:
         """Caches (C + regulariser I)^-1, the feature scale and the mean until the next update

@@ -45,17 +45,19 @@ QUIESCENCE_FIELDS = ("model", "step", "executions", "count", "raw", "relative", 
 
 
 class _PerModel:
-    """Per model, `check(model, its context features)`, computed when read."""
+    """Per model, `check(model, its features in the step's context)`, computed when read (the
+    loop sets `context` at every step)."""
 
-    def __init__(self, models, context: np.ndarray, check):
-        self._models, self._context, self._check = models, context, check
+    def __init__(self, models, check):
+        self._models, self._check = models, check
+        self.context = np.zeros((0, 7))
 
     def __len__(self) -> int:
         return len(self._models)
 
     def __getitem__(self, i: int) -> float:
         m = self._models[i]
-        return self._check(m, self._context[i, :m.dim])
+        return self._check(m, self.context[i, :m.dim])
 
 
 def run_trial_plain(scenario: Scenario, calibration: Calibration, config: ExplorerConfig,
@@ -87,6 +89,16 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
     owner = -1  # the model that set the shared normaliser (-1: none, or no shared normaliser)
     shared = config.normalisation in ("running_max", "running_max_data")
     events = []
+    # explore_step reads only the surprise test's own input (the other is not computed), and
+    # only a quiescent model's (computed when read); the p-values only as `p < surprise_alpha`.
+    surprise, surprise_kw = None, {}
+    if config.surprise == "change":
+        surprise = _PerModel(models, GaussianAffordanceModel.predicted_change)
+        surprise_kw = {"predicted": surprise}
+    elif config.surprise == "likelihood":
+        alpha = config.surprise_alpha
+        surprise = _PerModel(models, lambda m, x: m.context_surprise(x, alpha))
+        surprise_kw = {"context_p": surprise}
     for k in range(actions):
         a = state.action
         out = world.outcome(k, a, seed, trial)
@@ -98,17 +110,13 @@ def run_trial_plain(scenario: Scenario, calibration: Calibration, config: Explor
             count = models[a].count
             if before is not None:  # a reward family or a quiescence test that reads the models
                 kw = {"before": before, "after": models[a].copy(), "features": models[a].scale(out.features)}
-        # explore_step reads only the surprise test's own input (the other is not computed),
-        # and only a quiescent model's (computed when read).
-        predicted = (_PerModel(models, out.context, GaussianAffordanceModel.predicted_change)
-                     if config.surprise == "change" else None)
-        context_p = (_PerModel(models, out.context, GaussianAffordanceModel.context_p_value)
-                     if config.surprise == "likelihood" else None)
+        if surprise is not None:
+            surprise.context = out.context
         was_quiet = a < n and float(state.detectors[a][4]) == _QUIET
         normaliser = state.normaliser
         state, rec = explore_step(state, config, success=out.success, raw_change=raw,
                                   defined=out.defined, rng=choice.at(seed, trial, k + 1, RNG_CHOICE),
-                                  model_count=count, predicted=predicted, context_p=context_p,
+                                  model_count=count, **surprise_kw,
                                   reward_fn=reward_fn, **kw)
         columns.append(rec)
         if rec.success:

@@ -156,10 +156,10 @@ class AffordanceMemory(LeafSystem):
         model = self._model(out)
         updated = False
         if outcome.action == self._action and outcome.success:
-            f = np.asarray(outcome.features, float)
-            if f.shape == (model.dim,) and np.all(np.isfinite(f)):
-                model = model.copy()
-                model.update(f)
+            f = outcome.features
+            if len(f) == model.dim and (math.isfinite(sum(f)) or all(map(math.isfinite, f))):
+                # `_model`'s own object, changed in place: it is keyed by the new state below.
+                model.update(np.asarray(f, float))
                 updated = True
                 model_into_vector(out, model)
                 self._known = (out[:self._model_end].tobytes(), model)

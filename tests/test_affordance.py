@@ -116,6 +116,54 @@ def test_context_p_value_flags_contexts_outside_the_model():
     assert dut.context_p_value(dut.mean() + [40.0, 0.0]) < 1e-6
 
 
+
+def test_chi2_survival_band_holds_on_either_side_as_computed():
+    """Every d2 at or below `low` computes to a p-value >= alpha, every d2 at or above `high` to
+    one below it: sampled densely up to each bound, the bounds' own neighbours included."""
+    from scipy.special import chdtrc
+
+    from dexter_drake.affordance import chi2_survival_band
+
+    for dim in (1, 2, 5, 7, 12):
+        for alpha in (1e-4, 0.01, 0.3, 0.9):
+            low, high = chi2_survival_band(dim, alpha)
+            assert 0.0 < low < high < low * 1.00001  # a narrow band about the quantile
+            inside = np.concatenate([np.linspace(0.0, low, 2001), [np.nextafter(low, 0.0)]])
+            beyond = np.concatenate([np.linspace(high, 3.0 * high, 2001), [np.nextafter(high, np.inf)]])
+            assert (chdtrc(float(dim), inside) >= alpha).all()
+            assert (chdtrc(float(dim), beyond) < alpha).all()
+    assert chi2_survival_band(3, 0.0) == chi2_survival_band(3, 1.5) == (-np.inf, np.inf)
+
+
+def test_context_surprise_is_below_alpha_exactly_when_the_p_value_is():
+    """On contexts swept through the alpha quantile of random models (d2 from 0 to 4 times it,
+    densest at the band), `context_surprise < alpha` equals `context_p_value < alpha`, NaN
+    where the p-value is NaN, and is the p-value itself inside the band."""
+    from scipy.special import chdtri
+
+    from dexter_drake.affordance import chi2_survival_band
+
+    rng = np.random.default_rng(12)
+    alpha, where = 1e-4, []
+    for dim in (5, 7):
+        dut, _ = _fit(rng.normal(size=(6, dim)) * rng.uniform(0.5, 3.0, dim))
+        inverse = np.linalg.inv(dut.covariance() + np.eye(dim))
+        quantile = float(chdtri(float(dim), alpha))
+        for _ in range(300):
+            v = rng.normal(size=dim)
+            unit = v / np.sqrt(v @ inverse @ v)  # d2 of mean + t unit is t^2
+            ratio = rng.choice([rng.uniform(0.0, 4.0), 1.0 + rng.normal() * 2e-6])
+            x = dut.mean() + np.sqrt(ratio * quantile) * unit
+            p, q = dut.context_p_value(x), dut.context_surprise(x, alpha)
+            assert (q < alpha) == (p < alpha)
+            low, high = chi2_survival_band(dim, alpha)
+            d2 = dut._context_distance(x, 1.0)
+            where.append((d2 > low) + (d2 >= high))
+            if low < d2 < high:
+                assert q == p
+    assert set(where) == {0, 1, 2}  # within, in and beyond the band, each met
+    assert np.isnan(GaussianAffordanceModel(3).context_surprise([0.0, 0.0, 0.0], alpha))
+    assert np.isnan(dut.context_surprise([np.nan] * 7, alpha))
 def test_memory_round_trip_and_corrupt_files(tmp_path):
     rng = np.random.default_rng(7)
     model, _ = _fit(rng.normal(size=(9, 3)), magnitude="geometric")
