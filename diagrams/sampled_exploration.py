@@ -8,8 +8,10 @@
 Every learner lives in the Diagram's Context; `run_trial` advances a Drake
 Simulator through `actions` action periods and reads each step's record from
 the explorer's state in the simulator's monitor. Two event times an action: the
-world answers and the memories learn at offset 0 (the world's unrestricted
-update is applied first), the explorer decides at 0.5. The Diagram of a run's
+memories learn at offset 0 from the world's answer to the pending request (the
+world's output, computed from the request and cached by Drake until it changes; an
+agent's world answers in an unrestricted update at offset 0, applied first), the
+explorer decides at 0.5. The Diagram of a run's
 settings is built once (`trial_diagram`); the random streams' seed and trial are
 the world's and the explorer's numeric parameters, set per trial (`set_trial`).
 """
@@ -71,7 +73,10 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
     """
     builder = DiagramBuilder()
     world_model = SampledWorld(scenario, calibration, config.actions)
-    world = builder.AddNamedSystem("sampled_world", SampledWorldSystem(world_model, seed, trial, period))
+    # The program's own requests each name an action: the world answers them in its output port,
+    # no event of its own (an agent's may name none: the world polled, `SampledWorldSystem`).
+    world = builder.AddNamedSystem("sampled_world", SampledWorldSystem(world_model, seed, trial, period,
+                                                                      polled=agent_action))
     explorer = builder.AddNamedSystem("explorer", ModelExplorer(config, seed, trial, period,
                                                                agent_action=agent_action))
     if agent_action:
@@ -83,8 +88,8 @@ def build_sampled_exploration(scenario: Scenario, calibration: Calibration, conf
         else:
             model = GaussianAffordanceModel(world_model.feature_dim(i), dataclasses.replace(
                 model_config, feature_scale=world_model.model_scale(i)))
-        # The memories poll with the world (after its unrestricted update; `AffordanceMemory`'s
-        # `offset`): two event times an action, the explorer's after them.
+        # The memories poll at the world's offset (after an agent's world's unrestricted update;
+        # `AffordanceMemory`'s `offset`): two event times an action, the explorer's after them.
         memory = builder.AddNamedSystem(f"memory_{name}", AffordanceMemory(
             i, model, period, config.surprise, offset=WORLD_OFFSET))
         builder.Connect(world.get_output_port(), memory.GetInputPort("action_outcome"))

@@ -6,8 +6,9 @@ action] and, at its periodic poll, answers a request it has not answered yet by
 drawing an `ActionOutcome` from `dexter_drake.sampled_world.SampledWorld` (success,
 features measured before the action, stimuli present and the perceived context
 after it). The outcome lives in abstract state and is exposed as
-`action_outcome`. Every draw comes from rng_stream(seed, trial, step, ...), so
-the outcome of a request depends only on (seed, trial, request_id, action).
+`action_outcome` (or, not `polled`, is that output, computed from the request). Every
+draw comes from rng_stream(seed, trial, step, ...), so the outcome of a request depends
+only on (seed, trial, request_id, action).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 import math
 
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, NumericParameterIndex
 
 from dexter_drake.sampled_world import ActionOutcome, SampledWorld
 
@@ -40,6 +41,13 @@ class SampledWorldSystem(LeafSystem):
         trial: the trial index (second key of every random stream; the parameter's second entry).
         period: seconds between polls of `action_request` (one sampled action
             takes one period).
+        polled: the world answers at its periodic poll (offset `WORLD_OFFSET`) into abstract
+            state, keeping its last answer while a request names no action (an outside agent's
+            `-1`). False: the outcome is computed from the request itself, a pure function of
+            (seed, trial, request_id, action) that Drake caches until the request changes: no
+            event and no state, for a program whose every request names an action (a request
+            that names none is an error). Memories polling at `WORLD_OFFSET` see the same
+            answers either way.
 
     Parameters: [seed, trial] (numeric), the random streams' first keys, so that one Diagram
     serves every trial of a run (`set_trial`).
@@ -49,11 +57,18 @@ class SampledWorldSystem(LeafSystem):
         action_outcome (output, abstract ActionOutcome): the latest answer.
     """
 
-    def __init__(self, world: SampledWorld, seed: int, trial: int, period: float = 1.0):
+    def __init__(self, world: SampledWorld, seed: int, trial: int, period: float = 1.0, polled: bool = True):
         super().__init__()
         self._world = world
         self._keys = self.DeclareNumericParameter(BasicVector([float(seed), float(trial)]))
         self._request = self.DeclareVectorInputPort("action_request", BasicVector(2))
+        self._outcome_index = None
+        if not polled:
+            self.DeclareAbstractOutputPort(
+                "action_outcome", lambda: AbstractValue.Make(ActionOutcome(-1, -1, False, (), ())),
+                self._calc_answer, prerequisites_of_calc={self._request.ticket(),
+                                                          self.numeric_parameter_ticket(NumericParameterIndex(self._keys))})
+            return
         self._outcome_index = self.DeclareAbstractState(
             AbstractValue.Make(_no_outcome(world, seed, trial)))
         self.DeclareStateOutputPort("action_outcome", self._outcome_index)
@@ -62,9 +77,20 @@ class SampledWorldSystem(LeafSystem):
 
     def set_trial(self, context, seed: int, trial: int) -> None:
         """Makes `context` (this system's) the start of trial `trial` of seed `seed`: its
-        parameters and the outcome before any request."""
+        parameters and (polled) the outcome before any request."""
         context.get_mutable_numeric_parameter(self._keys).SetFromVector([float(seed), float(trial)])
-        context.SetAbstractState(self._outcome_index, _no_outcome(self._world, int(seed), int(trial)))
+        if self._outcome_index is not None:
+            context.SetAbstractState(self._outcome_index, _no_outcome(self._world, int(seed), int(trial)))
+
+    def _calc_answer(self, context, output):
+        """The outcome of the request on the input (not polled)."""
+        request_id, action = self._request.Eval(context).tolist()
+        if not (math.isfinite(request_id) and math.isfinite(action) and 0 <= action <= len(self._world.behaviours)
+                and request_id >= 0):
+            raise ValueError(f"sampled world: request {request_id, action} names no action "
+                             f"(actions 0 to {len(self._world.behaviours)}); an agent's needs the polled world")
+        seed, trial = context.get_numeric_parameter(self._keys).get_value().tolist()
+        output.set_value(self._world.outcome(int(request_id), int(action), int(seed), int(trial)))
 
     def _answer(self, context, state):
         request_id, action = self._request.Eval(context).tolist()
