@@ -103,3 +103,29 @@ def test_fit_calibration_recovers_synthetic_robot_outcomes():
     assert dut.searchtrack == dataclasses.replace(paper_calibration().searchtrack)
     with pytest.raises(ValueError, match="features"):
         fit_calibration([("REACHTOUCH(red)", True, (1.0, 2.0))])
+
+
+def test_the_unpolled_world_answers_the_request_on_its_input_and_follows_its_changes():
+    """`SampledWorldSystem(polled=False)`: its output is `SampledWorld.outcome` of the request
+    and parameters now (Drake's cache follows both), and a request naming no action is an error."""
+    from dexter_drake.systems.sampled_world import SampledWorldSystem
+
+    scenario = resolve_scenario("three-objects")
+    world = SampledWorld(scenario, paper_calibration(), scenario.behaviours)
+    dut = SampledWorldSystem(world, 3, 1, polled=False)
+    context = dut.CreateDefaultContext()
+    port = dut.get_input_port()
+
+    def same(outcome, want):
+        assert (outcome.request_id, outcome.action, outcome.success, outcome.features, outcome.defined) == \
+            (want.request_id, want.action, want.success, want.features, want.defined)
+        np.testing.assert_array_equal(outcome.context, want.context)
+
+    for step, action in ((0, 2), (1, 0), (1, 1), (7, 3)):
+        port.FixValue(context, [float(step), float(action)])
+        same(dut.get_output_port().Eval(context), world.outcome(step, action, 3, 1))
+    dut.set_trial(context, 4, 2)  # new keys, the same request: a new answer
+    same(dut.get_output_port().Eval(context), world.outcome(7, 3, 4, 2))
+    port.FixValue(context, [8.0, -1.0])
+    with pytest.raises(ValueError, match="names no action"):
+        dut.get_output_port().Eval(context)
