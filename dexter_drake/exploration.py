@@ -265,7 +265,7 @@ class ExplorerState:
         return _predicates(self.detectors, defined)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class StepRecord:
     """What one decision saw and did, for logs and figures.
 
@@ -286,6 +286,12 @@ class StepRecord:
     change: np.ndarray
     predicates: tuple[int, ...]
     next_action: int
+
+    def __init__(self, step: int, action: int, success: bool, reward: float, change: np.ndarray,
+                 predicates: tuple[int, ...], next_action: int):
+        # __dict__ filled at once: the frozen dataclass's __init__ (a setattr per field) costs more.
+        self.__dict__.update(step=step, action=action, success=success, reward=reward, change=change,
+                             predicates=predicates, next_action=next_action)
 
 
 def _predicates(detectors: np.ndarray, defined: Sequence[bool] | None) -> list[Predicate]:

@@ -35,7 +35,7 @@ from typing import Any, Callable, Mapping, Protocol, Sequence
 import numpy as np
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class RewardInput:
     """What an intrinsic reward may look at after one action.
 
@@ -69,6 +69,15 @@ class RewardInput:
     executions: int = 0
     errors: tuple[float, ...] = ()
     error: float = float("nan")
+
+    def __init__(self, action: int, is_noop: bool, success: bool, change: float, raw_change: float, rho: float,
+                 features: np.ndarray | None = None, before: Any = None, after: Any = None, executions: int = 0,
+                 errors: tuple[float, ...] = (), error: float = float("nan")):
+        # The dataclass's own frozen __init__ sets each field through object.__setattr__ (twice
+        # the cost of the rest of a sampled step's reward); filling __dict__ at once is the same.
+        self.__dict__.update(action=action, is_noop=is_noop, success=success, change=change,
+                             raw_change=raw_change, rho=rho, features=features, before=before, after=after,
+                             executions=executions, errors=errors, error=error)
 
 
 class IntrinsicReward(Protocol):

@@ -187,12 +187,13 @@ def run_trial(scenario: Scenario, calibration: Calibration, config: ExplorerConf
     records = StepColumns(actions, len(built.memories), columns_folder, chunk_rows)  # 65 B an action, or a chunk
 
     n = len(built.memories)
+    # The explorer's step state as a view of the Context's own memory, which Drake's updates
+    # write in place (its `step_record` output would make a StepRecord at every event time). Were
+    # it ever moved, no record would follow and the count below would say so.
+    v = built.explorer.record_vector(explorer_context)
 
     def monitor(root_context):
-        # The explorer's step state, read as a vector (its `step_record` output would make a
-        # StepRecord at every event time): a record is new when its step is.
-        v = built.explorer.record_vector(explorer_context)
-        if v[0] > 0.5 and v[1] != records.last_step:  # record_layout: has_record, step, ...
+        if v[0] > 0.5 and v[1] != records.last_step:  # record_layout: has_record, step, ...; new when its step is
             rec = record_from_vector(v, n)
             records.append(rec)
             if on_action is not None:
