@@ -92,22 +92,6 @@ class ReusedStream:
         self._flags[0] = 0  # has_uint32: no buffered half of an earlier 64-bit draw
         return self._generator
 
-    def steps(self, seed: int, trial: int, first_step: int, count: int, *tail: int):
-        """Yields the Generator at streams (seed, trial, k, *tail) for the `count` steps k from
-        `first_step` in turn (each valid until the next is yielded): `at` for each, with the
-        cached block's rows looked up once when the steps lie in one block."""
-        block = None if self._state is None else _block_of(seed, (trial, first_step, *tail))
-        s = first_step % _BLOCK
-        if block is None or s + count > _BLOCK:
-            for k in range(first_step, first_step + count):
-                yield self.at(seed, trial, k, *tail)
-            return
-        state, flags, generator = self._state, self._flags, self._generator
-        for row in block[1][trial % _TRIALS, s:s + count]:
-            state[:] = row
-            flags[0] = 0
-            yield generator
-
 
 def _state_views(bits: np.random.PCG64) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Writable views of `bits`' 128-bit state and increment (4 uint64, low word first) and of
@@ -286,49 +270,162 @@ def _high_word(x: np.ndarray, y: int) -> np.ndarray:
     return p11 + (p01 >> half) + (p10 >> half) + (middle >> half)
 
 
-def pcg64_uniforms(states: np.ndarray, count: int) -> np.ndarray:
-    """The first `count` numbers `Generator.random()` draws from PCG64 streams starting at
-    `states` ((m, 4) uint64, `pcg64_states`' layout), (m, count) float64.
+def pcg64_outputs(states: np.ndarray, count: int) -> np.ndarray:
+    """The first `count` 64-bit outputs of PCG64 streams starting at `states` ((m, 4) uint64,
+    `pcg64_states`' layout), (m, count) uint64.
 
-    Each draw advances the 128-bit LCG (state = state * MULT + inc modulo 2^128) and outputs
-    XSL-RR: the high and low words XORed, rotated right by the state's top 6 bits; the double
-    is the output's top 53 bits times 2^-53 (numpy's next_double), exact in float64.
+    Each output advances the 128-bit LCG (state = state * MULT + inc modulo 2^128) and is
+    XSL-RR of the new state: its high and low words XORed, rotated right by its top 6 bits.
     """
     s = np.asarray(states, dtype=np.uint64).reshape(-1, 4)
     low, high, inc_low, inc_high = (s[:, i].copy() for i in range(4))
     m_low, m_high = np.uint64(_PCG_MULT_LOW), np.uint64(_PCG_MULT_HIGH)
-    out = np.empty((s.shape[0], count))
+    out = np.empty((s.shape[0], count), np.uint64)
     for j in range(count):
         product_low = low * m_low
         product_high = high * m_low + low * m_high + _high_word(low, _PCG_MULT_LOW)
         low = product_low + inc_low
         high = product_high + inc_high + (low < product_low).astype(np.uint64)
         value, rotation = high ^ low, high >> np.uint64(58)
-        word = (value >> rotation) | (value << ((np.uint64(64) - rotation) & np.uint64(63)))
-        out[:, j] = (word >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+        out[:, j] = (value >> rotation) | (value << ((np.uint64(64) - rotation) & np.uint64(63)))
     return out
+
+
+def pcg64_uniforms(states: np.ndarray, count: int) -> np.ndarray:
+    """The first `count` numbers `Generator.random()` draws from PCG64 streams starting at
+    `states` ((m, 4) uint64, `pcg64_states`' layout), (m, count) float64: each output's top
+    53 bits times 2^-53 (numpy's next_double), exact in float64."""
+    return (pcg64_outputs(states, count) >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def pcg64_normals(states: np.ndarray, count: int) -> np.ndarray:
+    """The first `count` numbers `Generator.standard_normal` draws from PCG64 streams starting
+    at `states` ((m, 4) uint64), (m, count) float64.
+
+    numpy's ziggurat: an output r gives the layer i = r & 255, the sign bit 8 and the 52 bits
+    a = r >> 9; while a < k_i (99 % of draws) the normal is +-a w_i, one output a draw
+    (`_ziggurat_layers` probes w and k from numpy's own generator). A stream with a draw
+    beyond that fast path is drawn by a Generator positioned on it, as is every stream when
+    the layers could not be probed.
+    """
+    s = np.asarray(states, dtype=np.uint64).reshape(-1, 4)
+    layers = _ziggurat_layers()
+    if layers is None:
+        return _drawn_normals(s, np.arange(s.shape[0]), count, np.empty((s.shape[0], count)))
+    w, k = layers
+    r = pcg64_outputs(s, count)
+    layer = (r & np.uint64(0xFF)).astype(np.intp)
+    a = (r >> np.uint64(9)) & np.uint64(0xFFFFFFFFFFFFF)
+    out = a.astype(np.float64) * w[layer]
+    np.negative(out, out=out, where=((r >> np.uint64(8)) & np.uint64(1)).astype(bool))
+    slow = np.flatnonzero(~(a < k[layer]).all(axis=1))
+    return _drawn_normals(s, slow, count, out)
+
+
+def _drawn_normals(states: np.ndarray, rows: np.ndarray, count: int, out: np.ndarray) -> np.ndarray:
+    """`out` with `rows` replaced by `count` standard normals drawn from their streams."""
+    stream = ReusedStream()
+    for i in rows.tolist():
+        if stream._state is None:  # no writable state: through the public one
+            low, high, inc_low, inc_high = states[i].tolist()
+            bits = np.random.PCG64()
+            bits.state = {"bit_generator": "PCG64", "has_uint32": 0, "uinteger": 0,
+                          "state": {"state": (high << 64) | low, "inc": (inc_high << 64) | inc_low}}
+            out[i] = np.random.Generator(bits).standard_normal(count)
+        else:
+            stream._state[:] = states[i]
+            stream._flags[0] = 0
+            out[i] = stream._generator.standard_normal(count)
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _ziggurat_layers() -> tuple[np.ndarray, np.ndarray] | None:
+    """numpy's double ziggurat layers, probed once: per layer i, w_i (the draw of a = 1) and
+    k_i (the least a that leaves the fast path, found by bisection), each probe one draw from a
+    PCG64 state whose next output is chosen (the state before the LCG step that gives high
+    word 0, low word r: XSL-RR's output r). None unless the result reproduces
+    `Generator.standard_normal` on random streams, bit for bit (or the state cannot be written)."""
+    stream = ReusedStream()
+    state, flags, generator = stream._state, stream._flags, stream._generator
+    if state is None:
+        return None
+    multiplier = (_PCG_MULT_HIGH << 64) | _PCG_MULT_LOW
+    inverse = pow(multiplier, -1, 1 << 128)
+
+    def one_output(r: int) -> tuple[float, bool]:  # (the draw, whether it used one output only)
+        before = ((r - 1) * inverse) % (1 << 128)  # increment 1
+        state[:] = [before & _M64, before >> 64, 1, 0]
+        flags[0] = 0
+        x = generator.standard_normal()
+        return x, state.tolist() == [r, 0, 1, 0]
+
+    w, k = np.full(256, np.nan), np.zeros(256, np.uint64)
+    for i in range(256):
+        x, fast = one_output(i | (1 << 9))
+        if not fast:  # k_i <= 1: a = 0 must leave the fast path too
+            if one_output(i)[1]:
+                return None
+            continue
+        w[i] = x
+        low, high = 1, 1 << 52  # fast at low; high: the first a that is not (or none below 2^52)
+        while high - low > 1:
+            middle = (low + high) // 2
+            low, high = (middle, high) if one_output(i | (middle << 9))[1] else (low, middle)
+        k[i] = high
+    w.flags.writeable = k.flags.writeable = False
+    check = pcg64_states(seed_words(np.arange(256, dtype=np.uint64).reshape(64, 4)))
+    want = _drawn_normals(check, np.arange(64), 24, np.empty((64, 24)))
+    r = pcg64_outputs(check, 24)
+    layer = (r & np.uint64(0xFF)).astype(np.intp)
+    a = (r >> np.uint64(9)) & np.uint64(0xFFFFFFFFFFFFF)
+    got = np.where(((r >> np.uint64(8)) & np.uint64(1)) == 1, -1.0, 1.0) * (a.astype(np.float64) * w[layer])
+    fast = np.logical_and.accumulate(a < k[layer], axis=1)
+    if not fast.any() or not np.array_equal(got[fast], want[fast]):
+        return None
+    return w, k
 
 
 def first_uniforms(seed: int, trial: int, first_step: int, steps: int, count: int, *tail: int) -> list[list[float]]:
     """`rng_stream(seed, trial, k, *tail).random(count).tolist()` for the `steps` steps k from
     `first_step`, which lie in one cached block (128 steps from a multiple of 128): made once
     per block for every stream in it (`pcg64_uniforms`), no Generator constructed."""
-    keys = (trial, first_step, *tail)
-    block = _block_of(seed, keys)
+    table = _first_draws(pcg64_uniforms, seed, trial, first_step, steps, count, tail)
+    if table is None:
+        return [rng_stream(seed, trial, first_step + j, *tail).random(count).tolist() for j in range(steps)]
+    return table.tolist()
+
+
+def first_normals(seed: int, trial: int, first_step: int, steps: int, count: int, *tail: int) -> np.ndarray:
+    """`rng_stream(seed, trial, k, *tail).standard_normal(count)` for the `steps` steps k from
+    `first_step`, (steps, count), read-only: made once per cached block for every stream in it
+    (`pcg64_normals`) when the steps lie in one."""
+    table = _first_draws(pcg64_normals, seed, trial, first_step, steps, count, tail)
+    if table is None:
+        return np.array([rng_stream(seed, trial, first_step + j, *tail).standard_normal(count) for j in range(steps)])
+    return table
+
+
+def _first_draws(draws, seed: int, trial: int, first_step: int, steps: int, count: int,
+                 tail: tuple) -> np.ndarray | None:
+    """Rows first_step .. of `draws(states, count)` over the cached block of streams (seed, trial,
+    k, *tail), the block's table made once; None when the steps are not in one block."""
+    block = _block_of(seed, (trial, first_step, *tail))
     s = first_step % _BLOCK
     if block is None or s + steps > _BLOCK:
-        return [rng_stream(seed, trial, first_step + j, *tail).random(count).tolist() for j in range(steps)]
-    key = (seed, trial // _TRIALS, first_step // _BLOCK, tuple(tail), count)
-    table = _UNIFORMS.get(key)
+        return None
+    key = (draws, seed, trial // _TRIALS, first_step // _BLOCK, tuple(tail), count)
+    table = _FIRST_DRAWS.get(key)
     if table is None:
-        if len(_UNIFORMS) >= 64:
-            _UNIFORMS.clear()
-        table = _UNIFORMS[key] = pcg64_uniforms(block[1], count).reshape(_TRIALS, _BLOCK, count)
-    return table[trial % _TRIALS, s:s + steps].tolist()
+        if len(_FIRST_DRAWS) >= 64:
+            _FIRST_DRAWS.clear()
+        table = _FIRST_DRAWS[key] = draws(block[1], count).reshape(_TRIALS, _BLOCK, count)
+        table.flags.writeable = False
+    return table[trial % _TRIALS, s:s + steps]
 
 
-#: (seed, trial // _TRIALS, step // _BLOCK, tail, count) -> `pcg64_uniforms` of that block.
-_UNIFORMS: dict[tuple, np.ndarray] = {}
+#: (draws, seed, trial // _TRIALS, step // _BLOCK, tail, count) -> that block's table of draws.
+_FIRST_DRAWS: dict[tuple, np.ndarray] = {}
 
 
 def _state_block(words: np.ndarray) -> np.ndarray:

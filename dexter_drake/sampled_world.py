@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from dexter_drake.errors import ConfigError
-from dexter_drake.qlearning import ReusedStream, first_uniforms, rng_draws
+from dexter_drake.qlearning import ReusedStream, first_normals, first_uniforms, rng_draws
 from dexter_drake.scenario import MAX_DISTANCE_M, MAX_IMAGE_PX, MAX_SIZE_M, Scenario, SceneObject, parse_behaviour
 from dexter_drake.typed_yaml import load_typed
 
@@ -433,7 +433,7 @@ def in_reach(cal: Calibration, point: Sequence[float]) -> bool:
                for ox, oy, oz in cal.reach_origins) <= cal.reach_radius
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class ActionOutcome:
     """The world's answer to one action request (see systems/explorer.py).
 
@@ -456,6 +456,12 @@ class ActionOutcome:
     features: tuple[float, ...]
     defined: tuple[bool, ...]
     context: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 7)))
+
+    def __init__(self, request_id: int, action: int, success: bool, features: tuple[float, ...],
+                 defined: tuple[bool, ...], context: np.ndarray | None = None):
+        # __dict__ filled at once: the frozen dataclass's __init__ (a setattr per field) costs more.
+        self.__dict__.update(request_id=request_id, action=action, success=success, features=features,
+                             defined=defined, context=np.zeros((0, 7)) if context is None else context)
 
     # Immutable (its arrays are never written), so a Drake state clone shares it.
     def __copy__(self) -> "ActionOutcome":
@@ -615,15 +621,15 @@ class SampledWorld:
             positions[oi] = self._block_positions(oi, first, present[oi], seed, trial)
         reaching = [a for a, (schema, _) in enumerate(self._parsed)
                     if schema == "REACHTOUCH" and any(present[self._objects[a]])]
-        if reaching:  # the noise, `step_draws`' first array, drawn here into one array
-            noise = np.empty((_CONTEXT_BLOCK, nb, _MAX_DIM))
-            for j, g in enumerate(self._stream.steps(seed, trial, first, _CONTEXT_BLOCK, RNG_NOISE)):
-                g.standard_normal(out=noise[j])
+        if reaching:  # the noise, `step_draws`' first array, from the block's cached table
+            noise = first_normals(seed, trial, first, _CONTEXT_BLOCK, nb * _MAX_DIM, RNG_NOISE).reshape(
+                _CONTEXT_BLOCK, nb, _MAX_DIM)
             # = `_features_into`'s REACHTOUCH arithmetic, for every reaching behaviour at once
-            e = noise[:, reaching, :] * self._noise_rows[reaching]
-            block[:, reaching, :3] = np.stack([positions[self._objects[a]] for a in reaching], axis=1) + e[:, :, :3]
-            block[:, reaching, 3:6] = e[:, :, 3:6]
-            block[:, reaching, 6] = self._volumes[reaching] * (1.0 + e[:, :, 6])
+            at = slice(None) if len(reaching) == nb else reaching  # (a slice: cheaper than a list)
+            e = noise[:, at, :] * self._noise_rows[at]
+            block[:, at, :3] = np.stack([positions[self._objects[a]] for a in reaching], axis=1) + e[:, :, :3]
+            block[:, at, 3:6] = e[:, :, 3:6]
+            block[:, at, 6] = self._volumes[at] * (1.0 + e[:, :, 6])
             for a in reaching:
                 for j in range(_CONTEXT_BLOCK):
                     if not present[self._objects[a]][j]:
@@ -647,8 +653,8 @@ class SampledWorld:
     def _block_positions(self, oi: int, first: int, present: list[bool], seed: int, trial: int) -> np.ndarray:
         """(_CONTEXT_BLOCK, 3): object `oi`'s positions before steps first, first + 1, ... (zeros
         where absent), by `object_position`'s law. A ball relocated by a Gaussian about a fixed
-        nominal position takes the short way for its first draw (the same numbers:
-        `Generator.normal(0, sd)` is 0 + sd z for its standard normals z)."""
+        nominal position takes the short way for its first draw, from the block's cached table
+        of standard normals (the same numbers: `Generator.normal(0, sd)` is 0 + sd z for them)."""
         law = self._laws[oi]
         if law is None:
             pos = np.zeros((_CONTEXT_BLOCK, 3))
@@ -659,11 +665,10 @@ class SampledWorld:
         (nx, ny, nz), sd, (x0, y0), (x1, y1) = law
         stream = self._stream
         rows = []
-        for j, g in enumerate(stream.steps(seed, trial, first, _CONTEXT_BLOCK, RNG_RELOCATE, oi)):
+        for j, (z0, z1) in enumerate(first_normals(seed, trial, first, _CONTEXT_BLOCK, 2, RNG_RELOCATE, oi).tolist()):
             if not present[j]:
                 rows.append((0.0, 0.0, 0.0))
                 continue
-            z0, z1 = g.standard_normal(2).tolist()
             x, y = nx + (0.0 + sd * z0), ny + (0.0 + sd * z1)  # = relocation_draw's p[:2] += draw
             k = first + j
             attempt = 1

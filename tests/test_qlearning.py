@@ -107,24 +107,36 @@ def test_reused_stream_draws_as_a_fresh_seed_sequence_stream():
             g.random(dtype=np.float32)  # the next `at` must not see this buffered half
 
 
-def test_reused_stream_steps_are_each_steps_stream_bit_for_bit():
-    """`ReusedStream.steps` yields each consecutive step's stream, in a cached block, across a
-    block edge and beyond the blocks' key range, also after a draw that left a half buffered."""
+def test_first_normals_are_the_generators_standard_normals_bit_for_bit():
+    """The normals computed from the cached PCG64 states (numpy's ziggurat fast path, its layers
+    probed from numpy; a stream off it drawn by a Generator) are each stream's
+    Generator.standard_normal draws, in and beyond the cached blocks."""
+    from dexter_drake.qlearning import _ziggurat_layers, first_normals, pcg64_normals, pcg64_states, seed_words
+
+    assert _ziggurat_layers() is not None  # the fast path is what is tested (numpy 2's generator)
+    keys = np.random.default_rng(8)
+    for case in range(120):
+        seed = int(keys.integers(0, 2 ** 32 if case % 4 == 0 else 50))
+        trial = int(keys.integers(0, 2 ** 32 if case % 5 == 0 else 20))
+        step = int(keys.integers(0, 300)) // 8 * 8
+        tail = tuple(int(v) for v in keys.integers(0, 30, int(keys.integers(0, 3))))
+        count = int(keys.integers(1, 30))
+        got = first_normals(seed, trial, step, 8, count, *tail)
+        want = [np.random.default_rng(np.random.SeedSequence([seed, trial, step + j, *tail])).standard_normal(count)
+                for j in range(8)]
+        assert got.tolist() == np.array(want).tolist(), case
+    far = first_normals(1, 2 ** 33, 5, 1, 2, 12)  # keys beyond the blocks: the Generator's own
+    assert far.tolist() == [np.random.default_rng(np.random.SeedSequence([1, 2 ** 33, 5, 12])).standard_normal(2).tolist()]
+    # Many streams of 40 draws: most leave the fast path somewhere (drawn by a Generator), and
+    # those that do not are computed; both equal the Generator's.
+    states = pcg64_states(seed_words(np.arange(2000, dtype=np.uint64).reshape(500, 4)))
     from dexter_drake.qlearning import ReusedStream
 
     stream = ReusedStream()
-    for seed, trial, first, count, tail in ((3, 9, 0, 8, (11, 2)), (0, 0, 120, 16, (13,)),
-                                            (5, 2 ** 32 - 1, 2 ** 32 - 3, 3, ()), (1, 2, 40, 8, (11, 0))):
-        got = []
-        for g in stream.steps(seed, trial, first, count, *tail):
-            g.random(dtype=np.float32)  # leaves a half buffered: the next stream must not see it
-            got.append(g.standard_normal(3).tolist())
-        want = []
-        for k in range(first, first + count):
-            w = np.random.default_rng(np.random.SeedSequence([seed, trial, k, *tail]))
-            w.random(dtype=np.float32)
-            want.append(w.standard_normal(3).tolist())
-        assert got == want
+    for i, row in enumerate(pcg64_normals(states, 40)):
+        stream._state[:] = states[i]
+        stream._flags[0] = 0
+        assert row.tolist() == stream._generator.standard_normal(40).tolist()
 
 
 def test_first_uniforms_are_the_generators_random_draws_bit_for_bit():
