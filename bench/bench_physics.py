@@ -118,13 +118,15 @@ def _render_ms(scenario) -> float:
     return 1e3 * float(np.median(times))
 
 
-def _trial(spec, actions: int, profile: bool):
-    """(trial, build wall s, cpu s of the run, stats): the diagram is built first, outside the
-    run's wall time (a fixed cost per trial, not per action)."""
+def _trial(spec, actions: int, profile: bool, options: dict | None = None):
+    """(trial, build wall s, cpu s of the run, stats): the diagram is built first (with the
+    configuration's `build_exploration` options), outside the run's wall time (a fixed cost
+    per trial, not per action)."""
     from dexter_drake.diagrams.exploration import build_exploration, run_physics_trial
 
     t0 = time.perf_counter()
-    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0)
+    built = build_exploration(spec.scenario, spec.calibration, spec.config, spec.model_config, spec.seed, 0,
+                              **(options or {}))
     build_s = time.perf_counter() - t0
     profiler = cProfile.Profile(time.process_time) if profile else None  # CPU time: shares stay true under load
     cpu0 = time.process_time()
@@ -139,10 +141,10 @@ def _trial(spec, actions: int, profile: bool):
 
 def _measure(actions: int, overrides: dict) -> dict:
     """Wall, simulated and CPU figures and the profile's shares of one configuration."""
-    spec = _spec(actions, overrides=overrides)
+    spec, options = _spec(actions, overrides=overrides), physics_configs.build_options(overrides)
     render_on_demand = spec.scenario.cameras.render_on_demand
-    trial, build_s, cpu_plain, _ = _trial(spec, actions, profile=False)  # wall figures, no profiler
-    profiled, _, cpu, stats = _trial(spec, actions, profile=True)  # the same trial again, for the split
+    trial, build_s, cpu_plain, _ = _trial(spec, actions, False, options)  # wall figures, no profiler
+    profiled, _, cpu, stats = _trial(spec, actions, True, options)  # the same trial again, for the split
     cats = _category_times(stats)
     segmented = sum(n for (f, _, fn), (_, n, *_rest) in stats.stats.items()
                     if f.endswith("dexter_drake/perception.py") and fn == "colour_blobs")
@@ -152,6 +154,7 @@ def _measure(actions: int, overrides: dict) -> dict:
         cats["perception"] = max(cats["perception"] - render_s, 0.0)
     physics_s = max(cpu - sum(cats.values()) - render_s, 0.0)
     return {"trial": trial, "profiled": profiled, "build_s": build_s, "cpu_per_action": cpu_plain / actions,
+            "names": list(spec.config.actions),
             "frames_per_sim_s": frames / profiled.sim_s, "shares": {
                 "physics (plant step and Drake framework, C++)": physics_s / cpu,
                 "rendering (2 colour cameras)": render_s / cpu,
@@ -180,6 +183,11 @@ def _config_rows(label: str, m: dict, actions: int, before: dict | None) -> list
             target="<= 240"),
         row("colour frames rendered per simulated second", m["frames_per_sim_s"], "1/s", "frames"),
     ]
+    red = [c for o, c in zip(trial.outcomes, trial.run_cpu_s)
+           if o.success and 0 <= o.action < len(m["names"]) and m["names"][o.action] == "REACHTOUCH(red)"]
+    if red:  # issue 14's "REACHTOUCH(red) success in at most 2.5 s of wall time": the schema's run
+        rows.append(row(f"REACHTOUCH(red) success: CPU of the schema's run, median of {len(red)}",
+                        float(np.median(red)), "s", target="<= 2.5"))
     rows += [row(f"profile: {name}", share, "fraction of cpu") for name, share in m["shares"].items()]
     rows.append(row("MMI successes in the trial", int(trial.result.success.sum()), "of "
                     f"{int((trial.result.action < len(trial.result.executions) - 1).sum())} behaviours"))
