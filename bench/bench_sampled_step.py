@@ -75,10 +75,10 @@ def _measure(tree: str, trials: int) -> dict[str, float]:
 
 def _empty_diagram_per_action(trials: int) -> float:
     """CPU seconds per action of a Diagram shaped like the sampled exploration's (a world
-    answering at offset 0 into abstract state, three memories polling at the same time and an
-    explorer at 0.5, with discrete state of the same sizes, the reports and the request as
-    state output ports, and a monitor) whose events do nothing but read their inputs and
-    write one entry: Drake's own cost of the event structure."""
+    answering in an abstract output port computed from the request, three memories polling at
+    offset 0 and an explorer at 0.5, with discrete state of the same sizes, the reports and the
+    request as state output ports, and a monitor) whose events do nothing but read their inputs
+    and write one entry: Drake's own cost of the event structure."""
     from pydrake.common.value import AbstractValue
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
@@ -89,13 +89,11 @@ def _empty_diagram_per_action(trials: int) -> float:
         def __init__(self):
             super().__init__()
             self.request = self.DeclareVectorInputPort("request", BasicVector(2))
-            self.answer = self.DeclareAbstractState(AbstractValue.Make(0))
-            self.DeclareStateOutputPort("outcome", self.answer)
-            self.DeclarePeriodicUnrestrictedUpdateEvent(1.0, 0.0, self.update)
+            self.DeclareAbstractOutputPort("outcome", lambda: AbstractValue.Make(0), self.answer,
+                                           prerequisites_of_calc={self.request.ticket()})
 
-        def update(self, context, state):
-            state.get_mutable_abstract_state(self.answer).set_value(int(self.request.Eval(context)[0]) + 1)
-            return done
+        def answer(self, context, output):
+            output.set_value(int(self.request.Eval(context)[0]) + 1)
 
     class Memory(LeafSystem):
         def __init__(self):
