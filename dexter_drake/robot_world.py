@@ -63,7 +63,7 @@ class WorldParams:
             the gap and resets its velocity filters; 0: it looks throughout).
         noop_duration: how long NOOP lets time pass (two camera frames: the
             robot stays at rest, and the settle that follows every action
-            already gives perception five frames of the next scene, so a
+            already gives perception fresh frames of the next scene, so a
             longer NOOP only costs simulated time; docs/closing_the_loop.md).
         limits: per schema name, its time limit (the schema's own).
         slack: extra time beyond a schema's limit before it is stopped.

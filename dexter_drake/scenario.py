@@ -167,8 +167,7 @@ class Cameras:
         settle_gap_frames: camera frames at the start of that settle in which
             perception does not look (`robot_world.perception_needed`), so its
             velocity filters restart on the new scene instead of differencing
-            across the scene change; 0 looks throughout (as before the eighth
-            session, with 5 settle frames).
+            across the scene change (0: it looks throughout).
     """
 
     width: int = 320

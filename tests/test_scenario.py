@@ -32,6 +32,9 @@ def test_paper_values_in_shipped_scenarios():
      "no object of colour"),
     ("objects: [{name: a, colour: red, appears_after: 2.5}]", "objects[0].appears_after", "integer"),
     ("name: [", "", "broken YAML"),
+    ("cameras: {settle_frames: 0}", "cameras.settle_frames", ">= 1"),
+    ("cameras: {settle_gap_frames: -1}", "cameras.settle_gap_frames", ">= 0"),
+    ("cameras: {settle_frames: 1.5}", "cameras.settle_frames", "integer"),
 ])
 def test_bad_scenarios_name_the_field(text, field, reason):
     with pytest.raises(ConfigError) as info:
