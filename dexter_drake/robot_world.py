@@ -57,7 +57,8 @@ class WorldParams:
 
     Attributes:
         settle: rest after a scene change before the context is read (the gap
-            and two camera periods: `for_cameras`).
+            and two camera periods: `for_cameras`; the defaults are those of the
+            default `Cameras`).
         perception_gap: the settle's first seconds, in which perception does
             not look (>= one camera period, so one of its updates falls in
             the gap and resets its velocity filters; 0: it looks throughout).
@@ -69,8 +70,8 @@ class WorldParams:
         slack: extra time beyond a schema's limit before it is stopped.
     """
 
-    settle: float = 0.3
-    perception_gap: float = 0.1
+    settle: float = (Cameras.settle_gap_frames + Cameras.settle_frames) / Cameras.rate
+    perception_gap: float = Cameras.settle_gap_frames / Cameras.rate
     noop_duration: float = 0.2
     limits: tuple[tuple[str, float], ...] = ()
     slack: float = 1.0
@@ -82,9 +83,8 @@ class WorldParams:
     def for_cameras(cameras: Cameras, limits: tuple[tuple[str, float], ...] = ()) -> "WorldParams":
         """The timing implied by a scenario's `Cameras` (frames at `rate` Hz): the gap
         is `settle_gap_frames` camera periods, the settle that plus `settle_frames`."""
-        period = 1.0 / cameras.rate
-        return WorldParams(settle=(cameras.settle_gap_frames + cameras.settle_frames) * period,
-                           perception_gap=cameras.settle_gap_frames * period, limits=limits)
+        return WorldParams(settle=(cameras.settle_gap_frames + cameras.settle_frames) / cameras.rate,
+                           perception_gap=cameras.settle_gap_frames / cameras.rate, limits=limits)
 
 
 @dataclasses.dataclass(frozen=True)

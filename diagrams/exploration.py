@@ -28,7 +28,6 @@ outside events is `ScenarioDirector.apply` (see systems/scenario_director.py).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 from pydrake.geometry import StartMeshcat
@@ -285,16 +284,18 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     outcomes: list[ActionOutcome] = []
     started: dict[int, float] = {}
     durations: list[float] = []
-    run_cpu: dict[int, list[float]] = {}  # request id -> [CPU at its RUNNING start, CPU in RUNNING]
+    run_start: dict[int, float] = {}  # request id -> process CPU time when its schema started, s
+    run_cpu: dict[int, float] = {}  # request id -> CPU time while its schema ran, s
 
     def monitor(root_context):
         s = built.world.world_state(world_context)
         if s.request_id >= 0 and s.request_id not in started:
             started[s.request_id] = root_context.get_time()
-        if s.phase == Phase.RUNNING and s.request_id not in run_cpu:
-            run_cpu[s.request_id] = [time.process_time(), math.nan]
-        elif s.phase != Phase.RUNNING and s.request_id in run_cpu and math.isnan(run_cpu[s.request_id][1]):
-            run_cpu[s.request_id][1] = time.process_time() - run_cpu[s.request_id][0]
+        if s.phase == Phase.RUNNING:
+            if s.request_id not in run_start:
+                run_start[s.request_id] = time.process_time()
+        elif s.request_id in run_start and s.request_id not in run_cpu:
+            run_cpu[s.request_id] = time.process_time() - run_start[s.request_id]
         if s.outcome.request_id >= 0 and (not outcomes or outcomes[-1].request_id != s.outcome.request_id):
             outcomes.append(s.outcome)
             durations.append(root_context.get_time() - started.get(s.outcome.request_id, 0.0))
@@ -335,6 +336,6 @@ def run_physics_trial(scenario: Scenario, calibration: Calibration, config: Expl
     names = built.behaviours.names
     fit = [OutcomeRecord(names[o.action], bool(o.success), tuple(o.features))
            for o in outcomes[:actions] if 0 <= o.action < len(names) and len(o.features) == built.behaviours.dim(o.action)]
-    run_cpu_s = [run_cpu.get(o.request_id, [0.0, 0.0])[1] for o in outcomes[:actions]]
+    run_cpu_s = [run_cpu.get(o.request_id, 0.0) for o in outcomes[:actions]]
     return PhysicsTrial(result, outcomes[:actions], fit, time.perf_counter() - wall, context.get_time(),
                         durations[:actions], built.policy_source, run_cpu_s)
