@@ -2,10 +2,10 @@
 
 For each experiment (table, three-objects, novel-surprise) one trial of `ACTIONS`
 actions (seed 0, trial 0) runs in the first, the last but one and the last
-configuration of `bench.physics_configs.CONFIGS` (before issue 14, the seventh
-session's, and today's defaults). Rows per
-behaviour and configuration: executions, the MMI success rate with its 95 % Wilson interval, and the share of steps whose context
-had the behaviour's features defined; plus the wall, CPU and simulated seconds
+configuration of `bench.physics_configs.CONFIGS` (before issue 14, the eighth
+session's, and today's defaults). Rows per behaviour and configuration: executions,
+the MMI success rate with its 95 % Wilson interval, and the share of steps whose
+context had the behaviour's features defined; plus the wall, CPU and simulated seconds
 per action. The configurations choose the same actions until their outcomes
 differ (the explorer's draws are keyed by seed, trial and step), so the rates
 compare like with like. Trials run in parallel processes (one per core).
@@ -63,7 +63,7 @@ def _trial(job: tuple[str, str, dict, int]) -> dict:
 def run(quick: bool) -> list[dict]:
     from bench.physics_configs import CONFIGS
 
-    # before issue 14, the seventh session's (the touch landing), today's (the action cycle)
+    # before issue 14, the eighth session's (the action cycle), today's (live plant outputs)
     return compare(EXPERIMENTS, (CONFIGS[0], CONFIGS[-2], CONFIGS[-1]), 4 if quick else ACTIONS)
 
 

@@ -24,16 +24,23 @@ TOUCH_BEFORE = {"control.arm.reach.gain": 0.3, "control.arm.reach.max_step": 0.0
 CYCLE_BEFORE = {"cameras.settle_frames": 5, "cameras.settle_gap_frames": 0,
                 "build.period": 0.1, "build.poll_offsets": (0.25, 0.5)}
 
+#: Before the live plant outputs (issue 14, ninth session; docs/closing_the_loop.md "Live
+#: plant outputs"): Drake's default sampled output ports, so the plant's step is an
+#: unrestricted update that also records the step's contact results and reaction forces.
+OUTPUTS_BEFORE = {"sampled_output_ports": True}
+
 #: Prefix of a configuration key that is an option of
 #: `diagrams.exploration.build_exploration`, not a scenario field.
 BUILD = "build."
 
 #: (label, overrides), oldest first; the last is today's default (no overrides).
 CONFIGS: tuple[tuple[str, dict], ...] = (
-    ("sampled cameras (before issue 14)", {"cameras.render_on_demand": False, **TOUCH_BEFORE, **CYCLE_BEFORE}),
-    ("render on demand (sixth session)", {**TOUCH_BEFORE, **CYCLE_BEFORE}),
-    ("touch landing (seventh session)", dict(CYCLE_BEFORE)),
-    ("action cycle (now)", {}),
+    ("sampled cameras (before issue 14)",
+     {"cameras.render_on_demand": False, **TOUCH_BEFORE, **CYCLE_BEFORE, **OUTPUTS_BEFORE}),
+    ("render on demand (sixth session)", {**TOUCH_BEFORE, **CYCLE_BEFORE, **OUTPUTS_BEFORE}),
+    ("touch landing (seventh session)", {**CYCLE_BEFORE, **OUTPUTS_BEFORE}),
+    ("action cycle (eighth session)", dict(OUTPUTS_BEFORE)),
+    ("live plant outputs (now)", {}),
 )
 
 

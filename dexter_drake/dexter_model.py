@@ -385,7 +385,9 @@ def add_station_plant(builder, scenario: "Scenario", *, with_pd_gains: bool = Tr
 
     The plant is discrete at `scenario.time_step` with point contact and the
     SAP-based "lagged" approximation (needed for the hands' coupler
-    constraints and the plant's implicit PD motor units).
+    constraints and the plant's implicit PD motor units); its output ports
+    are live unless `scenario.sampled_output_ports` (then its state is only
+    the numeric [q, v] and its step a discrete update).
 
     Args:
         builder: a DiagramBuilder.
@@ -399,7 +401,8 @@ def add_station_plant(builder, scenario: "Scenario", *, with_pd_gains: bool = Tr
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 
     config = MultibodyPlantConfig(time_step=scenario.time_step, contact_model="point",
-                                  discrete_contact_approximation="lagged")
+                                  discrete_contact_approximation="lagged",
+                                  use_sampled_output_ports=scenario.sampled_output_ports)
     plant, scene_graph = AddMultibodyPlant(config, builder)
     robot = add_dexter(plant, scenario.layout)
     add_floor(plant)

@@ -262,6 +262,10 @@ class Scenario:
     Attributes:
         name: a short name, used for output folders.
         time_step: MultibodyPlant discrete time step, s.
+        sampled_output_ports: the plant's force-dependent output ports (contact
+            results, hence the load cells) hold the last step's values, Drake's
+            default, instead of being computed live from the current state and
+            inputs (docs/closing_the_loop.md "Live plant outputs").
         layout: the robot's layout parameters.
         cameras: the head cameras.
         objects: the table and balls.
@@ -274,6 +278,7 @@ class Scenario:
 
     name: str = "scenario"
     time_step: float = 0.002
+    sampled_output_ports: bool = False
     layout: Layout = dataclasses.field(default_factory=Layout)
     cameras: Cameras = dataclasses.field(default_factory=Cameras)
     objects: list[SceneObject] = dataclasses.field(default_factory=list)

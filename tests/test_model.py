@@ -337,3 +337,26 @@ def test_vergence_turns_each_camera_inwards_about_its_vertical_axis(station_plan
     np.testing.assert_allclose(meet_l, meet_r, atol=1e-9)
     assert meet_l[1] == pytest.approx(0.5 * (pL + pR)[1], abs=1e-9)
     assert meet_l[0] - pL[0] == pytest.approx(resources.NEUTRAL_FIXATION_DISTANCE, abs=2e-3)
+
+
+@pytest.mark.parametrize("sampled", [False, True])
+def test_contact_results_are_live_unless_sampled_output_ports(sampled):
+    """Live (the default): the contact results, hence the load cells, are those of the
+    current state, with no step taken; sampled (Drake's default): the last step's."""
+    import dataclasses
+
+    from pydrake.systems.framework import DiagramBuilder
+
+    scenario = dataclasses.replace(resolve_scenario("three-objects"), sampled_output_ports=sampled)
+    builder = DiagramBuilder()
+    plant, _, scene = dexter_model.add_station_plant(builder, scenario)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    assert plant.has_sampled_output_ports() is sampled
+    assert (plant_context.num_abstract_states() > 0) is sampled  # live: the state is [q, v] only
+    ball = scene.balls[0]
+    resting = next(o for o in scenario.objects if o.name == ball).position
+    dexter_model.set_object_position(plant, plant_context, ball, np.add(resting, [0.0, 0.0, -0.002]))
+    contacts = plant.get_contact_results_output_port().Eval(plant_context).num_point_pair_contacts()
+    assert (contacts == 0) is sampled

@@ -305,3 +305,56 @@ def test_summary_json_is_unchanged_by_the_store(tmp_path):
         written.pop("files")
         written.pop("result_format_version")
     assert json.dumps(printed, sort_keys=True) == json.dumps(stored, sort_keys=True)
+
+
+class _RecordingExecutor:
+    """Runs tasks in this process in the order given, remembering that order."""
+
+    shares_files = True
+
+    def __init__(self):
+        self.order: list[int] = []
+
+    def run(self, tasks, code, on_step, on_done):
+        for j, task in enumerate(tasks):
+            self.order.append(task.trial)
+            on_done(j, run_task(task, code))
+
+    def close(self):
+        pass
+
+
+def test_costliest_tasks_start_first_and_results_stay_in_task_order():
+    spec = _prepared(actions=4).spec
+    costs = [1.0, None, 5.0, 3.0, 5.0]
+    tasks = [Task("sampled", spec, t, cost=c) for t, c in enumerate(costs)]
+    reference = [run_task(Task("sampled", spec, t)) for t in range(len(tasks))]
+    dut = Runner(RunnerOptions(quiet=True))
+    dut._executor = recording = _RecordingExecutor()
+    results = dut.run(tasks)
+    assert recording.order == [2, 4, 3, 0, 1]  # by cost, ties in task order, unknown last
+    for got, want in zip(results, reference):
+        np.testing.assert_array_equal(got["action"], want["action"])
+    assert len({t.key() for t in tasks}) == len(tasks)
+    assert tasks[2].key() == Task("sampled", spec, 2).key()  # the cost is not part of the key
+
+
+def test_robot_trials_go_to_the_runner_with_their_experiments_costs(monkeypatch):
+    from dexter_drake.app import run_config
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(self, tasks, label="trials"):
+        seen.extend(tasks)
+        raise Stop
+
+    monkeypatch.setattr(Runner, "run", capture)
+    prepared = [_prepared("table", actions=5), _prepared("novel-surprise", actions=5)]
+    with pytest.raises(Stop), Runner(RunnerOptions(quiet=True)) as dut:
+        run_prepared(prepared, "paper", 3, dut)
+    assert [(t.kind, t.trial) for t in seen] == [("physics", 0), ("physics", 0)]
+    assert [t.cost for t in seen] == [5 * run_config.ROBOT_CPU_PER_ACTION_S[e] for e in ("table", "novel-surprise")]
+    assert run_config.robot_trial_cost("my-scenario", 10) == 10 * max(run_config.ROBOT_CPU_PER_ACTION_S.values())

@@ -32,7 +32,7 @@ from dexter_drake.app.figures import scenario_events
 from dexter_drake.app.metrics import summarise
 from dexter_drake.app.result_folder import check_output_folder, result_folder
 from dexter_drake.app.run_config import (EXPERIMENTS, Prepared, check_mode, check_models_finite, check_run_size,
-                                         prepare)
+                                         prepare, robot_trial_cost)
 from dexter_drake.app.run_files import write_trials_run
 from dexter_drake.app.runner import Runner, RunnerOptions
 from dexter_drake.app.trial_task import Task
@@ -47,7 +47,7 @@ def run_prepared(prepared: Sequence[Prepared], mode: str, trials: int, runner: R
     """Runs prepared experiments' trials with `runner`; writes OUT/<experiment>/ if `out` is given.
 
     All experiments' trials go to the runner at once (so `--jobs 2` keeps two workers
-    busy across experiments): in `physics` mode every trial on the robot; in `sampled`
+    busy across experiments; robot trials costliest first, `robot_trial_cost`): in `physics` mode every trial on the robot; in `sampled`
     mode every trial in the sampled world; in `paper` mode first trial 0 of each
     experiment on the robot, then trials 1.. in the sampled world with the calibration
     fitted from it. `record`: a Meshcat HTML replay of each experiment's first robot trial.
@@ -59,7 +59,8 @@ def run_prepared(prepared: Sequence[Prepared], mode: str, trials: int, runner: R
         for p in prepared:
             replay = _record_path(record, p.experiment, len(prepared))
             mine = range(trials) if mode == "physics" else [0]
-            tasks += [Task("physics", p.spec, t, replay if t == 0 else None) for t in mine]
+            cost = robot_trial_cost(p.experiment, p.spec.actions)
+            tasks += [Task("physics", p.spec, t, replay if t == 0 else None, cost=cost) for t in mine]
             owners += [p.experiment] * len(mine)
         for owner, result in zip(owners, runner.run(tasks, _label(prepared, mode, "robot"))):
             robot[owner].append(result)

@@ -18,6 +18,17 @@ from dexter_drake.scenario import Scenario, validate
 EXPERIMENTS = ("table", "three-objects", "novel-surprise")
 MODES = ("sampled", "physics", "paper")
 
+#: Expected CPU seconds per action of a robot (physics-mode) trial of each shipped
+#: experiment, from `make demo`'s robot trials (docs/results/physics_speed/demo_timing.json);
+#: another scenario is taken to cost the most. Only the order in which the runner starts
+#: trials depends on it (`Task.cost`: costliest first), never a result.
+ROBOT_CPU_PER_ACTION_S = {"table": 1.2, "three-objects": 2.0, "novel-surprise": 2.3}
+
+
+def robot_trial_cost(experiment: str, actions: int) -> float:
+    """Expected CPU seconds of one robot trial of `actions` actions (`ROBOT_CPU_PER_ACTION_S`)."""
+    return actions * ROBOT_CPU_PER_ACTION_S.get(experiment, max(ROBOT_CPU_PER_ACTION_S.values()))
+
 #: The paper's reported figures (Hart 2009, Sec. IV-B), for comparison.
 PAPER: dict[str, dict[str, Any]] = {
     "table": {"habituation_actions": [20, 30],

@@ -264,7 +264,8 @@ class Runner:
         return self._executor
 
     def run(self, tasks: Sequence[Task], label: str = "trials") -> list[dict[str, Any]]:
-        """Runs `tasks` (or takes them from the store); their results in task order."""
+        """Runs `tasks` (or takes them from the store), costliest first (`Task.cost`);
+        their results in task order."""
         if not tasks:
             return []
         keys = [t.key(self.code) for t in tasks]
@@ -273,7 +274,9 @@ class Runner:
             for i, (task, key) in enumerate(zip(tasks, keys)):
                 if task.record is None or Path(task.record).exists():
                     results[i] = self.store.get(key)
-        pending = [i for i, r in enumerate(results) if r is None]
+        # Costliest first (longest-processing-time order; ties keep task order): with
+        # several workers the last to finish then starts early. Results stay in task order.
+        pending = sorted((i for i, r in enumerate(results) if r is None), key=lambda i: -(tasks[i].cost or 0.0))
         stats = RunStats(len(tasks), len(tasks) - len(pending), len(pending))
         self.stats.append(stats)
         stored = {i for i, r in enumerate(results) if r is not None}

@@ -63,6 +63,9 @@ class Task:
             Does not change the result (the runner sets it: `runner.Runner.run`).
         chunk_rows: steps a streaming trial holds in memory (None: this process's
             `step_columns.CHUNK_ROWS`; the runner sends the client's); does not change the result.
+        cost: the trial's expected CPU seconds (None: unknown, 0): the runner starts the
+            costliest pending tasks first, so parallel workers finish together; does not
+            change the result.
     """
 
     kind: str
@@ -71,6 +74,7 @@ class Task:
     record: str | None = None
     scratch: str | None = None
     chunk_rows: int | None = None
+    cost: float | None = None
 
     def __post_init__(self):
         if self.kind not in KINDS:
