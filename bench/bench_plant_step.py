@@ -4,9 +4,9 @@ The plant step (`Scenario.time_step`, 2 ms) sets how often the MultibodyPlant's 
 the motor units and the framework's per-step work run. For each step in `STEPS` this
 bench measures, with today's controllers:
 
-* REACHTOUCH on the robot (shipped learned policy): the 10 red placements of
-  `tests/test_schema_sim.py::test_reachtouch_red_succeeds_in_9_of_10_reachable_placements`
-  (seeded, the test asks for 9 successes on the expected arm) and the 17 runs of
+* REACHTOUCH on the robot (shipped learned policy): the first 10 red placements of
+  `tests/test_schema_sim.py::test_reachtouch_red_succeeds_in_18_of_20_reachable_placements`
+  (seeded; the test asked for 9 of these 10 on the expected arm when this bench ran) and the 17 runs of
   `bench_touch_step` (red, yellow and blue over their relocation spreads, and the
   table touch): successes and simulated seconds;
 * the CPU seconds per simulated second of a 12-action three-objects exploration trial
@@ -17,7 +17,6 @@ DEFAULT = False: about twelve CPU minutes; `python -m bench.run --only plant_ste
 
 from __future__ import annotations
 
-import numpy as np
 from bench import physics_configs, pin_one_core
 
 DEFAULT = False
@@ -26,10 +25,10 @@ ACTIONS = 12
 
 
 def schema_test_placements() -> list[list[float]]:
-    """The schema test's 10 REACHTOUCH(red) placements (its own seeded draw)."""
-    rng = np.random.default_rng(4)
-    return [[float(rng.uniform(0.42, 0.6)), float(rng.choice([-1, 1]) * rng.uniform(0.12, 0.3)), 0.79]
-            for _ in range(10)]
+    """The schema test's first 10 REACHTOUCH(red) placements (its own seeded draw)."""
+    from bench.bench_touch_outputs import placements
+
+    return placements(4, 10)
 
 
 def run(quick: bool) -> list[dict]:

@@ -81,15 +81,19 @@ def test_reachtouch_without_a_red_object_is_undefined():
     assert [t.action for t in dut.transitions][-1] == REACHTOUCH.action_index("searchtrack")
 
 
-def test_reachtouch_red_succeeds_in_9_of_10_reachable_placements(reachtouch_runner):
+def test_reachtouch_red_succeeds_in_18_of_20_reachable_placements(reachtouch_runner):
+    """At least 90 % with the expected arm. Placements near the torso on the left are the
+    marginal ones (the ball slides past the fingertips onto the distal links, which have
+    no load cell; docs/closing_the_loop.md "Live plant outputs"), so the rate is measured
+    on 20 placements, not 10: one marginal outcome alone cannot decide it."""
     rng = np.random.default_rng(4)
     results = []
-    for _ in range(10):
+    for _ in range(20):
         placement = [float(rng.uniform(0.42, 0.6)), float(rng.choice([-1, 1]) * rng.uniform(0.12, 0.3)), 0.79]
         dut = reachtouch_runner.run(placement=placement)
         expected = "left_arm" if placement[1] > 0 else "right_arm"
         results.append(dut.outcome == Outcome.SUCCESS and dut.arm == expected)
-    assert sum(results) >= 9
+    assert sum(results) >= 18
 
 
 def test_reachtouch_green_touches_the_table_and_the_touch_lifts_the_pinned_fingertip():
