@@ -22,7 +22,7 @@ MODES = ("sampled", "physics", "paper")
 #: experiment, from `make demo`'s robot trials (docs/results/physics_speed/demo_timing.json);
 #: another scenario is taken to cost the most. Only the order in which the runner starts
 #: trials depends on it (`Task.cost`: costliest first), never a result.
-ROBOT_CPU_PER_ACTION_S = {"table": 1.2, "three-objects": 2.0, "novel-surprise": 2.3}
+ROBOT_CPU_PER_ACTION_S = {"table": 1.25, "three-objects": 2.08, "novel-surprise": 2.25}
 
 
 def robot_trial_cost(experiment: str, actions: int) -> float:

@@ -12,7 +12,7 @@ camera:
 searchtrack:
   success_in_range: 1.0
   success_out_of_range: 0.0
-  noise: [2.0, 2.0, 0.028540452970584974, 0.009067532503633435, 0.0]
+  noise: [2.0, 2.0, 0.03172810900979497, 0.006937060117809251, 1.206586696517469e-05]
   model_scale: [2.0, 2.0, 5.0, 5.0, 200.0]
 reachtouch:
   success_in_range: 1.0
