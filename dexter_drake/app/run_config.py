@@ -29,6 +29,7 @@ def robot_trial_cost(experiment: str, actions: int) -> float:
     """Expected CPU seconds of one robot trial of `actions` actions (`ROBOT_CPU_PER_ACTION_S`)."""
     return actions * ROBOT_CPU_PER_ACTION_S.get(experiment, max(ROBOT_CPU_PER_ACTION_S.values()))
 
+
 #: The paper's reported figures (Hart 2009, Sec. IV-B), for comparison.
 PAPER: dict[str, dict[str, Any]] = {
     "table": {"habituation_actions": [20, 30],
