@@ -312,14 +312,18 @@ def pcg64_normals(states: np.ndarray, count: int) -> np.ndarray:
     layers = _ziggurat_layers()
     if layers is None:
         return _drawn_normals(s, np.arange(s.shape[0]), count, np.empty((s.shape[0], count)))
-    w, k = layers
-    r = pcg64_outputs(s, count)
+    out, fast = _fast_normals(pcg64_outputs(s, count), *layers)
+    return _drawn_normals(s, np.flatnonzero(~fast.all(axis=1)), count, out)
+
+
+def _fast_normals(r: np.ndarray, w: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the ziggurat's fast-path normal of each PCG64 output in `r`, whether it is on that
+    path): layer i = r & 255, sign bit 8, a = r >> 9 (52 bits); +-a w_i where a < k_i."""
     layer = (r & np.uint64(0xFF)).astype(np.intp)
     a = (r >> np.uint64(9)) & np.uint64(0xFFFFFFFFFFFFF)
     out = a.astype(np.float64) * w[layer]
     np.negative(out, out=out, where=((r >> np.uint64(8)) & np.uint64(1)).astype(bool))
-    slow = np.flatnonzero(~(a < k[layer]).all(axis=1))
-    return _drawn_normals(s, slow, count, out)
+    return out, a < k[layer]
 
 
 def _drawn_normals(states: np.ndarray, rows: np.ndarray, count: int, out: np.ndarray) -> np.ndarray:
@@ -376,11 +380,8 @@ def _ziggurat_layers() -> tuple[np.ndarray, np.ndarray] | None:
     w.flags.writeable = k.flags.writeable = False
     check = pcg64_states(seed_words(np.arange(256, dtype=np.uint64).reshape(64, 4)))
     want = _drawn_normals(check, np.arange(64), 24, np.empty((64, 24)))
-    r = pcg64_outputs(check, 24)
-    layer = (r & np.uint64(0xFF)).astype(np.intp)
-    a = (r >> np.uint64(9)) & np.uint64(0xFFFFFFFFFFFFF)
-    got = np.where(((r >> np.uint64(8)) & np.uint64(1)) == 1, -1.0, 1.0) * (a.astype(np.float64) * w[layer])
-    fast = np.logical_and.accumulate(a < k[layer], axis=1)
+    got, fast = _fast_normals(pcg64_outputs(check, 24), w, k)
+    fast = np.logical_and.accumulate(fast, axis=1)
     if not fast.any() or not np.array_equal(got[fast], want[fast]):
         return None
     return w, k

@@ -51,6 +51,13 @@ class Phase(enum.IntEnum):
     NOOP = 4
 
 
+def settle_timing(cameras: Cameras) -> tuple[float, float]:
+    """(settle, perception gap), s, for frames at `cameras.rate` Hz: the gap is
+    `settle_gap_frames` camera periods, the settle that plus `settle_frames`."""
+    return ((cameras.settle_gap_frames + cameras.settle_frames) / cameras.rate,
+            cameras.settle_gap_frames / cameras.rate)
+
+
 @dataclasses.dataclass(frozen=True)
 class WorldParams:
     """Timing of the robot world, s.
@@ -70,8 +77,8 @@ class WorldParams:
         slack: extra time beyond a schema's limit before it is stopped.
     """
 
-    settle: float = (Cameras.settle_gap_frames + Cameras.settle_frames) / Cameras.rate
-    perception_gap: float = Cameras.settle_gap_frames / Cameras.rate
+    settle: float = settle_timing(Cameras())[0]
+    perception_gap: float = settle_timing(Cameras())[1]
     noop_duration: float = 0.2
     limits: tuple[tuple[str, float], ...] = ()
     slack: float = 1.0
@@ -81,10 +88,9 @@ class WorldParams:
 
     @staticmethod
     def for_cameras(cameras: Cameras, limits: tuple[tuple[str, float], ...] = ()) -> "WorldParams":
-        """The timing implied by a scenario's `Cameras` (frames at `rate` Hz): the gap
-        is `settle_gap_frames` camera periods, the settle that plus `settle_frames`."""
-        return WorldParams(settle=(cameras.settle_gap_frames + cameras.settle_frames) / cameras.rate,
-                           perception_gap=cameras.settle_gap_frames / cameras.rate, limits=limits)
+        """The timing implied by a scenario's `Cameras` (`settle_timing`)."""
+        settle, gap = settle_timing(cameras)
+        return WorldParams(settle=settle, perception_gap=gap, limits=limits)
 
 
 @dataclasses.dataclass(frozen=True)

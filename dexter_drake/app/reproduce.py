@@ -50,7 +50,8 @@ def run_prepared(prepared: Sequence[Prepared], mode: str, trials: int, runner: R
     busy across experiments; robot trials carry `robot_trial_cost`, so the costliest
     start first): in `physics` mode every trial on the robot; in `sampled` mode every
     trial in the sampled world; in `paper` mode first trial 0 of each experiment on the
-    robot, then trials 1.. in the sampled world with the calibration fitted from it. `record`: a Meshcat HTML replay of each experiment's first robot trial.
+    robot, then trials 1.. in the sampled world with the calibration fitted from it.
+    `record`: a Meshcat HTML replay of each experiment's first robot trial.
     """
     check_mode(mode)
     robot: dict[str, list[dict]] = {p.experiment: [] for p in prepared}
